@@ -1,0 +1,395 @@
+"""Gait planning with the Two Color Map Theorem (paper §3, model-notes §4).
+
+A gait is data: a closed, directed path of (alpha1, alpha2), a period, a colour
+branch (blue or red), a residual sign and an optional bias factor on alpha3 and
+alpha4.  alpha3 and alpha4 are then the colour's robust partners:
+
+* blue: alpha3 = alpha1,      alpha4 = alpha2 + l pi
+* red:  alpha3 = alpha1 + pi, alpha4 = alpha2 + l pi
+
+with l in {0, 1} chosen so that the residual D_z has the gait's sign.  On these
+planes (plane A and its pi-shifted copies) D_x = D_y = 0, so det Delta =
+cos(phi) D_z / m is non-zero at every |phi| < pi/2 and every theta.  [model-notes §4;
+"blue is alpha3 = alpha1" is our naming, the paper's figures being unavailable.]
+
+A gait is checked before it flies (:func:`check_gait`): crossing the residual-sign
+curve tan(alpha1) - tan(alpha2) = 2 K_m / (K_f L) or asking for tilts beyond the
+limits is refused; an off-surface (e.g. biased) gait and a gait whose hover the
+saturation cannot give fly with a warning.  Every finding names its instant.
+
+Pure: no I/O, no clocks.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+
+from . import kernel
+from .model import d_components, hover_det, thrust_matrix, torque_matrix
+from .params import LimitParams, SimConfig, VehicleParams
+
+Colour = Literal["blue", "red"]
+
+
+class GaitError(ValueError):
+    """A gait was refused.  ``t_s`` names the offending instant (None if not time-bound)."""
+
+    def __init__(self, gait: str, reason: str, t_s: float | None = None):
+        self.gait = gait
+        self.reason = reason
+        self.t_s = t_s
+        at = f" at t = {t_s:.3f} s" if t_s is not None else ""
+        super().__init__(f"gait {gait!r} refused{at}: {reason}")
+
+
+# --------------------------------------------------------------------- paths (data)
+@dataclass(frozen=True)
+class ConstantPath:
+    """A fixed (alpha1, alpha2)."""
+
+    point_rad: tuple[float, float] = (0.0, 0.0)
+
+
+@dataclass(frozen=True)
+class RectanglePath:
+    """An axis-aligned rectangle in the (alpha1, alpha2) plane, walked at constant speed
+    along its perimeter, starting at the (+, +) corner; counter-clockwise unless
+    ``clockwise``.  alpha(t) is continuous, with kinks at the corners."""
+
+    center_rad: tuple[float, float] = (0.0, 0.0)
+    half_width_rad: tuple[float, float] = (0.1, 0.1)
+    clockwise: bool = False
+
+
+@dataclass(frozen=True)
+class CirclePath:
+    """An ellipse (a circle when the radii match), starting at angle 0 (+alpha1 side)."""
+
+    center_rad: tuple[float, float] = (0.0, 0.0)
+    radius_rad: tuple[float, float] = (0.1, 0.1)
+    clockwise: bool = False
+
+
+Path = ConstantPath | RectanglePath | CirclePath
+
+
+@dataclass(frozen=True)
+class GaitSpec:
+    name: str
+    path: Path
+    period_s: float
+    colour: Colour = "blue"
+    #: the sign the residual D_z keeps along the gait (+1: Fig. 2's map, -1: Fig. 3's)
+    residual_sign: int = 1
+    #: scale alpha3 and alpha4 by this (the paper's biased gaits use 0.8)
+    bias: float = 1.0
+    description: str = ""
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.period_s, (int, float)) and math.isfinite(self.period_s) and self.period_s > 0):
+            raise GaitError(self.name, f"period_s must be a finite number > 0, got {self.period_s!r}")
+        if self.colour not in ("blue", "red"):
+            raise GaitError(self.name, f"colour must be 'blue' or 'red', got {self.colour!r}")
+        if self.residual_sign not in (1, -1):
+            raise GaitError(self.name, f"residual_sign must be +1 or -1, got {self.residual_sign!r}")
+        if not (isinstance(self.bias, (int, float)) and math.isfinite(self.bias) and self.bias > 0):
+            raise GaitError(self.name, f"bias must be a finite number > 0, got {self.bias!r}")
+        for name in ("center_rad", "half_width_rad", "radius_rad", "point_rad"):
+            vals = getattr(self.path, name, None)
+            if vals is not None and not all(math.isfinite(float(v)) for v in vals):
+                raise GaitError(self.name, f"path.{name} must be finite, got {vals!r}")
+        for name in ("half_width_rad", "radius_rad"):
+            vals = getattr(self.path, name, None)
+            if vals is not None and any(float(v) < 0 for v in vals):
+                raise GaitError(self.name, f"path.{name} must be >= 0, got {vals!r}")
+
+    def biased(self, factor: float = 0.8) -> "GaitSpec":
+        """The paper's biased gait: alpha3 and alpha4 scaled to ``factor`` (§3.2)."""
+        return dataclasses.replace(self, name=f"{self.name}-biased", bias=factor,
+                                   description=f"{self.name} with alpha3, alpha4 scaled to {factor:g}")
+
+
+# --------------------------------------------------------------------- built-in gaits
+#: The paper's Fig. 4 is not available; its text says a periodic gait is "an enclosed
+#: rectangular (defined with direction)" in the alpha1-alpha2 plane, that Gait 1 is blue
+#: and Gaits 2 and 3 are red.  We therefore use [ours]:
+#:  * Gait 1: the rectangle |alpha1|, |alpha2| <= 0.1 rad, counter-clockwise, 10 s per lap,
+#:    blue, positive residual.  It stays inside the residual-sign curve (max tan a1 - tan a2
+#:    = 0.20 < 0.3373), so it is a valid Two Color Map gait.
+#:  * Gait 2: the same rectangle, red: rotors 3 and 4 are turned over (alpha3 = alpha1 + pi,
+#:    alpha4 = alpha2 + pi keeps the residual positive).
+#:  * Gait 3: a circle of radius 0.1 rad about the origin, red, 10 s per lap: a second red
+#:    path of a different shape.
+#: All are continuous in time and attitude-robust; only Gait 1 can hover with the fixed
+#: spin directions (model-notes §4 worked example).
+BUILTIN_GAITS: dict[str, GaitSpec] = {}
+
+
+def _register(spec: GaitSpec) -> None:
+    BUILTIN_GAITS[spec.name] = spec
+    b = spec.biased(0.8)
+    BUILTIN_GAITS[b.name] = b
+
+
+_register(GaitSpec("gait1", RectanglePath((0.0, 0.0), (0.1, 0.1)), 10.0, "blue", 1,
+                   description="rectangle |a1|,|a2| <= 0.1 rad, ccw, 10 s, blue (a3 = a1, a4 = a2)"))
+_register(GaitSpec("gait2", RectanglePath((0.0, 0.0), (0.1, 0.1)), 10.0, "red", 1,
+                   description="rectangle |a1|,|a2| <= 0.1 rad, ccw, 10 s, red (a3 = a1 + pi, a4 = a2 + pi)"))
+_register(GaitSpec("gait3", CirclePath((0.0, 0.0), (0.1, 0.1)), 10.0, "red", 1,
+                   description="circle of radius 0.1 rad, ccw, 10 s, red (a3 = a1 + pi, a4 = a2 + pi)"))
+BUILTIN_GAITS["hover"] = GaitSpec("hover", ConstantPath((0.0, 0.0)), 1.0, "blue", 1,
+                                  description="alpha = 0: the plain quadrotor")
+
+
+def get_gait(name: str) -> GaitSpec:
+    try:
+        return BUILTIN_GAITS[name]
+    except KeyError:
+        raise GaitError(name, f"unknown gait (built-in: {', '.join(BUILTIN_GAITS)})") from None
+
+
+# --------------------------------------------------------------------- the surfaces
+def residual_sign_factor(alpha1, alpha2, vehicle: VehicleParams):
+    """2 b c1 c2 - a sin(a1 - a2), with a = K_f L, b = K_m: the factor of plane A's residual
+    that changes sign on the curve tan a1 - tan a2 = 2 K_m / (K_f L) (model-notes §4)."""
+    a = vehicle.k_f_N_s2_rad2 * vehicle.arm_length_m
+    b = vehicle.k_m_N_m_s2_rad2
+    a1, a2 = np.asarray(alpha1, float), np.asarray(alpha2, float)
+    return 2.0 * b * np.cos(a1) * np.cos(a2) - a * np.sin(a1 - a2)
+
+
+def residual_curve_slope(vehicle: VehicleParams) -> float:
+    """2 K_m / (K_f L): tan a1 - tan a2 equals this on the residual-sign curve (0.3373)."""
+    return 2.0 * vehicle.k_m_N_m_s2_rad2 / (vehicle.k_f_N_s2_rad2 * vehicle.arm_length_m)
+
+
+@dataclass(frozen=True)
+class RobustTilt:
+    """One robust (alpha3, alpha4) for a given (alpha1, alpha2)."""
+
+    alpha3_rad: float
+    alpha4_rad: float
+    colour: Colour
+    residual_sign: int  # sign of D_z (0 on the residual-sign curve)
+    plane: str  # "A", "A+(pi,0)", "A+(0,pi)", "A+(pi,pi)"
+
+
+def _wrap(a):
+    return (np.asarray(a, float) + np.pi) % (2 * np.pi) - np.pi
+
+
+def robust_tilts(alpha1: float, alpha2: float, vehicle: VehicleParams) -> list[RobustTilt]:
+    """Every robust (alpha3, alpha4) on plane A and its pi-shifted copies, wrapped to
+    [-pi, pi), with colour and residual sign.  For either residual sign there are two:
+    one blue (alpha3 = alpha1) and one red (alpha3 = alpha1 + pi)."""
+    out = []
+    for k in (0, 1):
+        for l in (0, 1):
+            a3 = float(_wrap(alpha1 + k * np.pi))
+            a4 = float(_wrap(alpha2 + l * np.pi))
+            _, _, dz = d_components(np.array([alpha1, alpha2, a3, a4]), vehicle)
+            name = "A" if (k, l) == (0, 0) else f"A+({'pi' if k else 0},{'pi' if l else 0})"
+            out.append(RobustTilt(a3, a4, "red" if k else "blue", int(np.sign(dz)), name))
+    return out
+
+
+def colour_map(alpha1, alpha2, vehicle: VehicleParams, residual_sign: int, colour: Colour):
+    """(alpha3, alpha4) of one colour for one residual sign, over arrays of (alpha1, alpha2):
+    the data of paper Figs. 2 (positive residual) and 3 (negative residual).
+
+    The residual of plane A's shifted copy (k, l) is (-1)^(k+l) times plane A's, so l is
+    picked per point from the sign of plane A's residual; where it must flip, alpha4 jumps
+    by pi: that is the residual-sign curve a continuous gait may not cross."""
+    a1 = np.asarray(alpha1, float)
+    a2 = np.asarray(alpha2, float)
+    base_sign = np.sign(plane_a_residual(a1, a2, vehicle))
+    k = 0 if colour == "blue" else 1
+    # sign((-1)^(k+l) base) = residual_sign  <=>  l = 0 when (-1)^k base == residual_sign
+    l = np.where(((-1) ** k) * base_sign == residual_sign, 0, 1)
+    a3 = _wrap(a1 + k * np.pi)
+    a4 = _wrap(a2 + l * np.pi)
+    return a3, a4
+
+
+def plane_a_residual(alpha1, alpha2, vehicle: VehicleParams):
+    """D_z on plane A (alpha3 = alpha1, alpha4 = alpha2), vectorised; computed from the
+    closed form (a c2 - b s2)(a c1 + b s1)(2 b c1 c2 - a sin(a1 - a2)) times the positive
+    constant K_f^2 L (K_f^2 L^2 + K_m^2) / (I_xx I_yy I_zz) ... up to the positive factor
+    checked against the determinant in the tests."""
+    a = vehicle.k_f_N_s2_rad2 * vehicle.arm_length_m
+    b = vehicle.k_m_N_m_s2_rad2
+    a1, a2 = np.asarray(alpha1, float), np.asarray(alpha2, float)
+    return ((a * np.cos(a2) - b * np.sin(a2)) * (a * np.cos(a1) + b * np.sin(a1))
+            * residual_sign_factor(a1, a2, vehicle))
+
+
+def surface_tilts(plane: str, alpha1: float, alpha2: float, vehicle: VehicleParams,
+                  free_rad: float = 0.0) -> tuple[float, float]:
+    """(alpha3, alpha4) on a named gait surface (model-notes §4).
+
+    * "A": alpha3 = alpha1, alpha4 = alpha2.
+    * "B": alpha2 = alpha4 = -gamma; alpha3 is free (``free_rad``).  Needs alpha2 = -gamma.
+    * "C": alpha1 = alpha3 = +gamma; alpha4 is free (``free_rad``).  Needs alpha1 = +gamma.
+    * "D" is refused: it zeroes D_x and D_y but its residual is identically zero, so
+      Delta is singular at every attitude."""
+    g = vehicle.gamma_rad
+    if plane == "A":
+        return alpha1, alpha2
+    if plane == "B":
+        if not math.isclose(alpha2, -g, abs_tol=1e-9):
+            raise GaitError("plane B", f"needs alpha2 = -gamma = {-g:.5f} rad, got {alpha2:.5f}")
+        return free_rad, -g
+    if plane == "C":
+        if not math.isclose(alpha1, g, abs_tol=1e-9):
+            raise GaitError("plane C", f"needs alpha1 = +gamma = {g:.5f} rad, got {alpha1:.5f}")
+        return g, free_rad
+    if plane == "D":
+        raise GaitError("plane D", "alpha3 = 2 gamma - alpha1, alpha4 = -2 gamma - alpha2 zeroes D_x and D_y "
+                        "but its residual D_z is identically zero: Delta is singular at every attitude")
+    raise GaitError(plane, "unknown plane (known: A, B, C; D is refused)")
+
+
+# --------------------------------------------------------------------- evaluation
+def gait_array(spec: GaitSpec, vehicle: VehicleParams) -> np.ndarray:
+    """Pack a gait into the kernel's G array, choosing l so D_z has the gait's sign at t = 0."""
+    G = np.zeros(kernel.N_G)
+    p = spec.path
+    if isinstance(p, ConstantPath):
+        G[kernel.G_KIND] = kernel.GAIT_CONSTANT
+        G[kernel.G_C1], G[kernel.G_C2] = p.point_rad
+    elif isinstance(p, RectanglePath):
+        G[kernel.G_KIND] = kernel.GAIT_RECTANGLE
+        G[kernel.G_C1], G[kernel.G_C2] = p.center_rad
+        G[kernel.G_H1], G[kernel.G_H2] = p.half_width_rad
+        G[kernel.G_DIR] = -1.0 if p.clockwise else 1.0
+    elif isinstance(p, CirclePath):
+        G[kernel.G_KIND] = kernel.GAIT_CIRCLE
+        G[kernel.G_C1], G[kernel.G_C2] = p.center_rad
+        G[kernel.G_H1], G[kernel.G_H2] = p.radius_rad
+        G[kernel.G_DIR] = -1.0 if p.clockwise else 1.0
+    else:  # pragma: no cover - the type union is closed
+        raise GaitError(spec.name, f"unknown path type {type(p).__name__}")
+    G[kernel.G_PERIOD] = spec.period_s
+    G[kernel.G_K3] = 0.0 if spec.colour == "blue" else 1.0
+    G[kernel.G_BIAS] = 1.0
+    a0, _ = kernel.gait_alpha_many(np.zeros(1), G)
+    base = float(np.sign(plane_a_residual(a0[0, 0], a0[0, 1], vehicle)))
+    k = G[kernel.G_K3]
+    G[kernel.G_L4] = 0.0 if ((-1) ** k) * base == spec.residual_sign else 1.0
+    G[kernel.G_BIAS] = spec.bias
+    return G
+
+
+def alpha_at(spec: GaitSpec, t_s, vehicle: VehicleParams) -> tuple[np.ndarray, np.ndarray]:
+    """alpha(t) (n, 4) and the gait phase (n,) for an array of instants."""
+    t = np.atleast_1d(np.asarray(t_s, dtype=float))
+    return kernel.gait_alpha_many(t, gait_array(spec, vehicle))
+
+
+@dataclass(frozen=True)
+class GaitCheck:
+    gait: str
+    warnings: tuple[str, ...]
+    #: predicted to fail under the sign-fixed saturation (hover unreachable)
+    predicts_saturation: bool
+    on_surface: bool
+
+
+def hover_rotor_speeds(alpha: np.ndarray, vehicle: VehicleParams) -> np.ndarray:
+    """Signed rotor speeds that hover level at tilts alpha (n, 4): solve
+    [tau(alpha) ; F_z(alpha)] w = [0, 0, 0, m g] and take sign(w) sqrt|w|."""
+    a = np.atleast_2d(alpha)
+    A = np.concatenate([torque_matrix(a, vehicle), thrust_matrix(a, vehicle)[:, 2:3, :]], axis=1)
+    rhs = np.zeros((a.shape[0], 4))
+    rhs[:, 3] = vehicle.mass_kg * vehicle.gravity_m_s2
+    w = np.linalg.solve(A, rhs[..., None])[..., 0]
+    return np.sign(w) * np.sqrt(np.abs(w))
+
+
+def check_gait(spec: GaitSpec, config: SimConfig, samples: int = 2000) -> GaitCheck:
+    """Check a gait over one period before it flies.  Raises GaitError for what must not fly;
+    returns the warnings for what flies anyway (each naming its instant)."""
+    vehicle, limits = config.vehicle, config.limits
+    t = np.linspace(0.0, spec.period_s, samples, endpoint=False)
+    alpha, _ = alpha_at(spec, t, vehicle)
+    if not np.all(np.isfinite(alpha)):
+        i = int(np.argmin(np.all(np.isfinite(alpha), axis=1)))
+        raise GaitError(spec.name, "tilts are not finite", float(t[i]))
+
+    # 1. the residual-sign curve: the (alpha1, alpha2) path may not cross it
+    f = residual_sign_factor(alpha[:, 0], alpha[:, 1], vehicle)
+    slope = residual_curve_slope(vehicle)
+    s0 = np.sign(f[0])
+    bad = np.nonzero((np.sign(f) != s0) | (f == 0.0))[0]
+    if s0 == 0.0 or bad.size:
+        i = 0 if s0 == 0.0 else int(bad[0])
+        raise GaitError(
+            spec.name,
+            f"the (alpha1, alpha2) path crosses the residual-sign curve tan a1 - tan a2 = {slope:.4f} "
+            f"(alpha1 = {alpha[i, 0]:.4f}, alpha2 = {alpha[i, 1]:.4f} rad): this breaks the Two Color Map "
+            f"Theorem, and Delta is singular at every attitude there",
+            float(t[i]))
+
+    # 2. tilt limits
+    for j in range(4):
+        lo = np.nonzero(alpha[:, j] < limits.tilt_min_rad)[0]
+        hi = np.nonzero(alpha[:, j] > limits.tilt_max_rad)[0]
+        for idx, bound, name in ((lo, limits.tilt_min_rad, "tilt_min_rad"), (hi, limits.tilt_max_rad, "tilt_max_rad")):
+            if idx.size:
+                i = int(idx[0])
+                raise GaitError(spec.name, f"tilt {j + 1} = {alpha[i, j]:.4f} rad is beyond limits.{name} = "
+                                f"{bound:.4f} rad", float(t[i]))
+
+    # 3. singular at every attitude (D_x = D_y = D_z = 0, e.g. plane D)
+    dx, dy, dz = d_components(alpha, vehicle)
+    scale = hover_det(vehicle) * vehicle.mass_kg
+    allzero = np.nonzero(np.sqrt(dx ** 2 + dy ** 2 + dz ** 2) < 1e-9 * scale)[0]
+    if allzero.size:
+        i = int(allzero[0])
+        raise GaitError(spec.name, "D_x = D_y = D_z = 0 (plane D or equivalent): Delta is singular at every attitude",
+                        float(t[i]))
+
+    warnings: list[str] = []
+    # 4. off the gait surface: attitude-sensitive
+    lateral = np.sqrt(dx ** 2 + dy ** 2)
+    on_surface = bool(np.all(lateral <= 1e-9 * np.abs(dz)))
+    if not on_surface:
+        i = int(np.argmax(lateral / np.maximum(np.abs(dz), 1e-300)))
+        warnings.append(
+            f"off the gait surface (D_x, D_y != 0), so Delta depends on the attitude and some attitudes "
+            f"are singular; worst at t = {t[i]:.3f} s with |(D_x, D_y)|/|D_z| = {lateral[i] / abs(dz[i]):.3g}")
+    elif np.any(np.sign(dz) != np.sign(dz[0])):
+        i = int(np.nonzero(np.sign(dz) != np.sign(dz[0]))[0][0])
+        raise GaitError(spec.name, "the residual D_z changes sign along the gait (a colour change)", float(t[i]))
+
+    # 5. hover feasibility under the saturation
+    predicts = False
+    speeds = hover_rotor_speeds(alpha, vehicle)
+    signs = np.asarray(vehicle.spin_signs)
+    if limits.reversible_motors:
+        over = np.abs(speeds) > limits.rotor_speed_max_rad_s
+        wrong = np.zeros_like(over)
+    else:
+        mag = speeds * signs
+        wrong = mag < 0
+        over = (mag > limits.rotor_speed_max_rad_s) | ((mag >= 0) & (mag < limits.rotor_speed_min_rad_s))
+    bad_rows = np.nonzero(np.any(wrong | over, axis=1))[0]
+    if bad_rows.size:
+        predicts = True
+        i = int(bad_rows[0])
+        j = int(np.nonzero((wrong | over)[i])[0][0])
+        if wrong[i, j]:
+            why = (f"rotor {j + 1} would have to spin at {speeds[i, j]:+.0f} rad/s, against its fixed direction "
+                   f"({'+' if signs[j] > 0 else '-'}); the sign-fixed saturation clips it")
+        else:
+            why = (f"rotor {j + 1} would need |{speeds[i, j]:.0f}| rad/s, outside "
+                   f"[{limits.rotor_speed_min_rad_s:g}, {limits.rotor_speed_max_rad_s:g}]")
+        warnings.append(f"hover is out of the saturation's reach at t = {t[i]:.3f} s: {why}. "
+                        f"Expect the run to end SATURATED_SINGULAR (the paper's result for red gaits); "
+                        f"--reversible-motors lifts this")
+    return GaitCheck(spec.name, tuple(warnings), predicts, on_surface)

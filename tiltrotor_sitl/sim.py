@@ -1,0 +1,400 @@
+"""The simulation: ``Simulation.step(events) -> Snapshot`` on an integer-microsecond clock.
+
+No I/O, no wall clock, no printing.  The only randomness is the seeded sensor-noise
+generator, so the same configuration, seed and events give bit-identical output.
+
+Two ways to drive it:
+* ``step(events)`` / ``advance(n, events)``: apply events (they take effect at the
+  next control step), run one or n physics steps, return a Snapshot.  Adapters (the
+  MAVLink service) use these.
+* ``run(until_us, log_interval_us)``: the batch path for ``simulate``: the compiled
+  kernel runs long stretches and fills the state table itself.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+import math
+from dataclasses import dataclass
+from typing import Callable, Iterable, Sequence
+
+import numpy as np
+
+from . import kernel
+from .gait import GaitCheck, GaitSpec, check_gait, gait_array, get_gait
+from .model import hover_det
+from .params import SimConfig
+
+
+class ExitReason(enum.Enum):
+    """Why a run ended (RotorPy-style readable exits)."""
+
+    RUNNING = "running"
+    COMPLETED = "completed: reached the requested duration"
+    SINGULAR = "decoupling matrix Delta near singular (|det| below the threshold) with no recent saturation"
+    SATURATED_SINGULAR = "decoupling matrix Delta near singular after rotor saturation (the paper's red-gait failure)"
+    DIVERGED = "diverged: position error beyond the limit, or pitch beyond the Euler-angle chart"
+    NONFINITE = "non-finite number in the controller or plant; state kept at the last finite step"
+
+    @property
+    def failed(self) -> bool:
+        return self not in (ExitReason.RUNNING, ExitReason.COMPLETED)
+
+
+_EXIT_BY_CODE = {
+    kernel.EXIT_RUNNING: ExitReason.RUNNING,
+    kernel.EXIT_SINGULAR: ExitReason.SINGULAR,
+    kernel.EXIT_SATURATED_SINGULAR: ExitReason.SATURATED_SINGULAR,
+    kernel.EXIT_DIVERGED: ExitReason.DIVERGED,
+    kernel.EXIT_NONFINITE: ExitReason.NONFINITE,
+}
+
+
+# --------------------------------------------------------------------- references
+@dataclass(frozen=True)
+class CircleReference:
+    """Paper eqs. (5)-(7): x = cx + r cos(w t + ph), y = cy + r sin(w t + ph), z = cz (ENU)."""
+
+    radius_m: float = 5.0
+    omega_rad_s: float = 0.1
+    center_enu_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    phase_rad: float = 0.0
+    yaw_rad: float = 0.0
+
+
+@dataclass(frozen=True)
+class SegmentReference:
+    """A held setpoint that extrapolates along its own feed-forward terms:
+    p(t) = p0 + v0 (t - t0) + a0 (t - t0)^2 / 2, yaw(t) = yaw0 + yaw_rate (t - t0) (ENU).
+
+    A hover is v0 = a0 = 0; a line is a0 = 0."""
+
+    position_enu_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    velocity_enu_m_s: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    acceleration_enu_m_s2: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    yaw_rad: float = 0.0
+    yaw_rate_rad_s: float = 0.0
+    t0_us: int = 0
+
+
+Reference = CircleReference | SegmentReference
+
+
+def reference_array(ref: Reference) -> np.ndarray:
+    R = np.zeros(kernel.N_R)
+    if isinstance(ref, CircleReference):
+        R[kernel.R_KIND] = kernel.REF_CIRCLE
+        R[kernel.R_PX:kernel.R_PX + 3] = ref.center_enu_m
+        R[kernel.R_RADIUS] = ref.radius_m
+        R[kernel.R_OMEGA] = ref.omega_rad_s
+        R[kernel.R_PHASE] = ref.phase_rad
+        R[kernel.R_YAW] = ref.yaw_rad
+    else:
+        R[kernel.R_KIND] = kernel.REF_SEGMENT
+        R[kernel.R_T0] = ref.t0_us * 1e-6
+        R[kernel.R_PX:kernel.R_PX + 3] = ref.position_enu_m
+        R[kernel.R_VX:kernel.R_VX + 3] = ref.velocity_enu_m_s
+        R[kernel.R_AX:kernel.R_AX + 3] = ref.acceleration_enu_m_s2
+        R[kernel.R_YAW] = ref.yaw_rad
+        R[kernel.R_YAW_RATE] = ref.yaw_rate_rad_s
+    if not np.all(np.isfinite(R)):
+        raise ValueError(f"reference has a non-finite field: {ref!r}")
+    return R
+
+
+def pack_params(config: SimConfig, armed: bool) -> np.ndarray:
+    """Flatten the frozen parameter dataclasses into the kernel's P array."""
+    v, pl, lim, c = config.vehicle, config.plant, config.limits, config.controller
+    P = np.zeros(kernel.N_P)
+    P[kernel.P_M] = v.mass_kg
+    P[kernel.P_L] = v.arm_length_m
+    P[kernel.P_G] = v.gravity_m_s2
+    P[kernel.P_IXX:kernel.P_IZZ + 1] = v.inertia_kg_m2
+    P[kernel.P_KF] = v.k_f_N_s2_rad2
+    P[kernel.P_KM] = v.k_m_N_m_s2_rad2
+    P[kernel.P_S1:kernel.P_S4 + 1] = v.spin_signs
+    P[kernel.P_GYRO] = float(pl.gyroscopic)
+    P[kernel.P_TAU_ROTOR] = pl.rotor_time_constant_s
+    P[kernel.P_TAU_TILT] = pl.tilt_time_constant_s
+    P[kernel.P_TILT_RATE] = pl.tilt_rate_max_rad_s if math.isfinite(pl.tilt_rate_max_rad_s) else 1e300
+    P[kernel.P_DRAG] = pl.drag_N_s_m
+    P[kernel.P_WIND_X:kernel.P_WIND_Z + 1] = pl.wind_enu_m_s
+    P[kernel.P_GROUND] = float(pl.ground)
+    P[kernel.P_WMIN] = lim.rotor_speed_min_rad_s
+    P[kernel.P_WMAX] = lim.rotor_speed_max_rad_s
+    P[kernel.P_REVERSIBLE] = float(lim.reversible_motors)
+    P[kernel.P_TILT_MIN] = lim.tilt_min_rad
+    P[kernel.P_TILT_MAX] = lim.tilt_max_rad
+    P[kernel.P_KP_PHI:kernel.P_KP_PSI + 1] = c.kp_attitude_1_s2
+    P[kernel.P_KD_PHI:kernel.P_KD_PSI + 1] = c.kd_attitude_1_s
+    P[kernel.P_KP_XY] = c.kp_xy_1_s2
+    P[kernel.P_KD_XY] = c.kd_xy_1_s
+    P[kernel.P_KP_Z] = c.kp_z_1_s2
+    P[kernel.P_KD_Z] = c.kd_z_1_s
+    P[kernel.P_TILT_REF_MAX] = c.tilt_ref_max_rad
+    P[kernel.P_FF_ACC] = float(c.feedforward_acceleration)
+    P[kernel.P_FF_VEL] = float(c.feedforward_velocity)
+    P[kernel.P_SINGULAR] = c.singular_det_ratio
+    P[kernel.P_DIVERGE] = c.divergence_error_m
+    P[kernel.P_DET_HOVER] = hover_det(v)
+    P[kernel.P_ARMED] = float(armed)
+    return P
+
+
+# --------------------------------------------------------------------- events
+@dataclass(frozen=True)
+class Arm:
+    pass
+
+
+@dataclass(frozen=True)
+class Disarm:
+    pass
+
+
+@dataclass(frozen=True)
+class SetReference:
+    reference: Reference
+
+
+@dataclass(frozen=True)
+class SetConfig:
+    """New parameters (gains, limits, plant options), applied at the next control step.
+    A changed gait name is checked first; the state is kept."""
+
+    config: SimConfig
+
+
+@dataclass(frozen=True)
+class ResetState:
+    """Put the vehicle back at rest at a position (ENU) and yaw, disarmed, rotors stopped,
+    and clear a failed run (used to respawn after a crash)."""
+
+    position_enu_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    yaw_rad: float = 0.0
+
+
+Event = Arm | Disarm | SetReference | SetConfig | ResetState
+
+
+# --------------------------------------------------------------------- snapshot
+@dataclass(frozen=True)
+class Snapshot:
+    """The state an adapter may see.  World ENU (Z up), body FLU, SI units."""
+
+    t_us: int
+    position_enu_m: tuple[float, float, float]
+    velocity_enu_m_s: tuple[float, float, float]
+    quat_enu_flu: tuple[float, float, float, float]  # (w, x, y, z), world <- body
+    euler_rad: tuple[float, float, float]  # (phi, theta, psi), R = Rz Ry Rx
+    omega_flu_rad_s: tuple[float, float, float]
+    rotor_speed_rad_s: tuple[float, float, float, float]  # signed
+    tilt_rad: tuple[float, float, float, float]
+    reference_position_enu_m: tuple[float, float, float]
+    reference_velocity_enu_m_s: tuple[float, float, float]
+    reference_yaw_rad: float
+    error_m: float
+    det_ratio: float  # |det Delta| / |det Delta_hover|
+    clipped: bool  # any rotor clipped at this step
+    reference_clamped: bool  # the decoupler clamped roll/pitch references
+    saturated_steps: int
+    gait_phase: float  # [0, 1)
+    armed: bool
+    on_ground: bool
+    exit_reason: ExitReason
+    #: simulated IMU (body FLU): specific force and rates, with the configured noise
+    imu_accel_flu_m_s2: tuple[float, float, float]
+    imu_gyro_flu_rad_s: tuple[float, float, float]
+    #: simulated GNSS position (ENU, m), with the configured noise
+    gps_position_enu_m: tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class RunResult:
+    table: np.ndarray  # (rows, len(kernel.LOG_COLUMNS))
+    exit_reason: ExitReason
+    t_end_us: int
+    saturated_steps: int
+    clamped_steps: int
+    gait_check: GaitCheck
+
+    @property
+    def columns(self) -> tuple[str, ...]:
+        return kernel.LOG_COLUMNS
+
+
+class Simulation:
+    """One vehicle.  The clock is ``t_us`` (integer microseconds) and advances by ``dt_us``."""
+
+    def __init__(self, config: SimConfig | None = None, *, gait: GaitSpec | None = None,
+                 reference: Reference | None = None, armed: bool = True):
+        self.config = config or SimConfig()
+        self.dt_us = self.config.simulation.dt_us
+        self.t_us = 0
+        self.armed = armed
+        self.exit_reason = ExitReason.RUNNING
+        self._rng = np.random.default_rng(self.config.simulation.seed)
+        self._set_gait(gait or get_gait(self.config.gait))
+        self.reference: Reference = reference or CircleReference()
+        self._R = reference_array(self.reference)
+        self._P = pack_params(self.config, armed)
+        self.X = np.zeros(kernel.N_X)
+        self.D = np.zeros(kernel.N_D)
+        self.C = np.zeros(kernel.N_C)
+        self.C[kernel.C_LAST_CLIP_US] = -1e18
+        sim = self.config.simulation
+        self._reset(sim.initial_position_enu_m, sim.initial_yaw_rad, sim.initial_rotor_speed_rad_s)
+        self._no_log = np.zeros((0, kernel.N_LOG))
+        self._on_ground = False
+
+    # ------------------------------------------------------------ internals
+    def _set_gait(self, spec: GaitSpec) -> None:
+        self.gait_check = check_gait(spec, self.config)  # raises GaitError when refused
+        self.gait = spec
+        self._G = gait_array(spec, self.config.vehicle)
+
+    def _reset(self, position, yaw, rotor_speed) -> None:
+        self.X[:] = 0.0
+        self.X[kernel.X_P:kernel.X_P + 3] = position
+        self.X[kernel.X_Q] = math.cos(0.5 * yaw)
+        self.X[kernel.X_Q + 3] = math.sin(0.5 * yaw)
+        signs = np.asarray(self.config.vehicle.spin_signs, float)
+        self.X[kernel.X_ROT:kernel.X_ROT + 4] = signs * rotor_speed
+        alpha, _ = kernel.gait_alpha_many(np.array([self.t_us * 1e-6]), self._G)
+        self.X[kernel.X_TILT:kernel.X_TILT + 4] = alpha[0]
+        # diagnostics of "no step yet": references at t, margin of the current attitude
+        self.D[:] = 0.0
+        ref = np.empty(11)
+        kernel.reference(self.t_us * 1e-6, self._R, ref)
+        self.D[kernel.D_REF_PX:kernel.D_REF_PX + 3] = ref[0:3]
+        self.D[kernel.D_REF_VX:kernel.D_REF_VX + 3] = ref[3:6]
+        self.D[kernel.D_REF_YAW] = ref[9]
+        self.D[kernel.D_DET_RATIO] = 1.0
+
+    def apply(self, events: Iterable[Event]) -> None:
+        """Apply events; they take effect at the next control step."""
+        for ev in events:
+            if isinstance(ev, Arm):
+                self.armed = True
+            elif isinstance(ev, Disarm):
+                self.armed = False
+            elif isinstance(ev, SetReference):
+                self._R = reference_array(ev.reference)
+                self.reference = ev.reference
+            elif isinstance(ev, SetConfig):
+                if ev.config.gait != self.config.gait:
+                    old = self.config
+                    self.config = ev.config
+                    try:
+                        self._set_gait(get_gait(ev.config.gait))
+                    except Exception:
+                        self.config = old
+                        raise
+                self.config = ev.config
+                if ev.config.simulation.dt_us != self.dt_us:
+                    raise ValueError("the physics rate cannot change while running")
+            elif isinstance(ev, ResetState):
+                self.armed = False
+                self.exit_reason = ExitReason.RUNNING
+                self.C[:] = 0.0
+                self.C[kernel.C_LAST_CLIP_US] = -1e18
+                self._reset(ev.position_enu_m, ev.yaw_rad, 0.0)
+            else:
+                raise TypeError(f"unknown event {ev!r}")
+        self._P = pack_params(self.config, self.armed)
+
+    def _run_kernel(self, n_steps: int, log: np.ndarray, log_interval_us: int) -> int:
+        if self.exit_reason.failed or n_steps <= 0:
+            return 0
+        t_us, code, rows = kernel.advance(self.X, self.t_us, self.dt_us, n_steps, self._P, self._G, self._R,
+                                          self.D, self.C, log, log_interval_us)
+        self.t_us = int(t_us)
+        self.exit_reason = _EXIT_BY_CODE[int(code)]
+        return int(rows)
+
+    # ------------------------------------------------------------ public API
+    def step(self, events: Sequence[Event] = ()) -> Snapshot:
+        """Apply ``events`` and advance one physics step."""
+        return self.advance(1, events)
+
+    def advance(self, n_steps: int, events: Sequence[Event] = ()) -> Snapshot:
+        """Apply ``events`` and advance ``n_steps`` physics steps (stops early on failure)."""
+        if events:
+            self.apply(events)
+        self._run_kernel(n_steps, self._no_log, 0)
+        return self.snapshot()
+
+    def run(self, until_us: int, log_interval_us: int,
+            progress: Callable[[int], None] | None = None, chunk_us: int = 1_000_000) -> RunResult:
+        """Run to ``until_us`` (or a failure), logging a row every ``log_interval_us``.
+
+        The kernel runs ``chunk_us`` at a time so that ``progress(t_us)`` can be called."""
+        if log_interval_us <= 0 or log_interval_us % self.dt_us:
+            raise ValueError(f"log interval {log_interval_us} us must be a positive multiple of the step {self.dt_us} us")
+        n_rows = (until_us - self.t_us) // log_interval_us + 2
+        table = np.empty((max(n_rows, 1), kernel.N_LOG))
+        rows = 0
+        while self.t_us < until_us and not self.exit_reason.failed:
+            n = min(chunk_us, until_us - self.t_us) // self.dt_us
+            if n <= 0:
+                break
+            rows += self._run_kernel(n, table[rows:], log_interval_us)
+            if progress is not None:
+                progress(self.t_us)
+        # the final instant gets its row too, with the diagnostics of the last step
+        if not self.exit_reason.failed and self.t_us % log_interval_us == 0 and rows < table.shape[0]:
+            kernel.write_log_row(table[rows], self.t_us * 1e-6, self.X, self.D, 0.0)
+            rows += 1
+        if self.exit_reason == ExitReason.RUNNING:
+            self.exit_reason = ExitReason.COMPLETED
+        return RunResult(table[:rows].copy(), self.exit_reason, self.t_us, int(self.C[kernel.C_SAT_STEPS]),
+                         int(self.C[kernel.C_CLAMP_STEPS]), self.gait_check)
+
+    def snapshot(self) -> Snapshot:
+        X, D = self.X, self.D
+        q = X[kernel.X_Q:kernel.X_Q + 4]
+        phi, theta, psi = kernel.euler_zyx(q)
+        p = X[kernel.X_P:kernel.X_P + 3]
+        ref_p = D[kernel.D_REF_PX:kernel.D_REF_PX + 3]
+        omega = X[kernel.X_W:kernel.X_W + 3]
+        rot = X[kernel.X_ROT:kernel.X_ROT + 4]
+        alpha = X[kernel.X_TILT:kernel.X_TILT + 4]
+        # specific force in the body frame: f_B / m (plus drag, which acts on the body)
+        w = rot * np.abs(rot)
+        fB = np.empty(3)
+        tB = np.empty(3)
+        kernel.thrust_torque(alpha, w, self._P, fB, tB)
+        acc = fB / self.config.vehicle.mass_kg
+        on_ground = bool(self.config.plant.ground and p[2] <= 0.0 and np.all(X[kernel.X_V:kernel.X_V + 3] == 0.0))
+        if on_ground:
+            acc = np.array([0.0, 0.0, self.config.vehicle.gravity_m_s2])  # the floor pushes up
+        sim = self.config.simulation
+        acc_n = acc + (self._rng.normal(0.0, sim.accel_noise_m_s2, 3) if sim.accel_noise_m_s2 > 0 else 0.0)
+        gyro_n = omega + (self._rng.normal(0.0, sim.gyro_noise_rad_s, 3) if sim.gyro_noise_rad_s > 0 else 0.0)
+        gps_n = p + (self._rng.normal(0.0, sim.gps_noise_m, 3) if sim.gps_noise_m > 0 else 0.0)
+        return Snapshot(
+            t_us=self.t_us,
+            position_enu_m=tuple(p.tolist()),
+            velocity_enu_m_s=tuple(X[kernel.X_V:kernel.X_V + 3].tolist()),
+            quat_enu_flu=tuple(q.tolist()),
+            euler_rad=(phi, theta, psi),
+            omega_flu_rad_s=tuple(omega.tolist()),
+            rotor_speed_rad_s=tuple(rot.tolist()),
+            tilt_rad=tuple(alpha.tolist()),
+            reference_position_enu_m=tuple(ref_p.tolist()),
+            reference_velocity_enu_m_s=tuple(D[kernel.D_REF_VX:kernel.D_REF_VX + 3].tolist()),
+            reference_yaw_rad=float(D[kernel.D_REF_YAW]),
+            error_m=float(np.linalg.norm(ref_p - p)),
+            det_ratio=float(D[kernel.D_DET_RATIO]),
+            clipped=bool(D[kernel.D_CLIPPED]),
+            reference_clamped=bool(D[kernel.D_REF_CLAMPED]),
+            saturated_steps=int(self.C[kernel.C_SAT_STEPS]),
+            gait_phase=float(D[kernel.D_PHASE]),
+            armed=self.armed,
+            on_ground=on_ground,
+            exit_reason=self.exit_reason,
+            imu_accel_flu_m_s2=tuple(np.asarray(acc_n, float).tolist()),
+            imu_gyro_flu_rad_s=tuple(np.asarray(gyro_n, float).tolist()),
+            gps_position_enu_m=tuple(np.asarray(gps_n, float).tolist()),
+        )
