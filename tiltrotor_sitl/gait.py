@@ -146,6 +146,63 @@ BUILTIN_GAITS["hover"] = GaitSpec("hover", ConstantPath((0.0, 0.0)), 1.0, "blue"
                                   description="alpha = 0: the plain quadrotor")
 
 
+_PATHS = {"constant": ConstantPath, "rectangle": RectanglePath, "circle": CirclePath}
+
+
+def gait_from_mapping(table) -> GaitSpec:
+    """A gait from a TOML ``[gait]`` table, e.g.::
+
+        [gait]
+        name = "wide"
+        path = "rectangle"            # constant | rectangle | circle
+        center_rad = [0.0, 0.0]
+        half_width_rad = [0.3, 0.3]   # rectangle; circle: radius_rad; constant: point_rad
+        clockwise = false
+        period_s = 10.0
+        colour = "blue"               # blue | red
+        residual_sign = 1             # +1 | -1
+        bias = 1.0
+
+    Unknown keys and bad values raise ConfigError naming the key."""
+    from .params import ConfigError
+
+    data = dict(table)
+    kind = data.pop("path", "rectangle")
+    if kind not in _PATHS:
+        raise ConfigError("gait.path", f"must be one of {', '.join(_PATHS)}, got {kind!r}")
+    path_cls = _PATHS[kind]
+    path_keys = {f.name for f in dataclasses.fields(path_cls)}
+    spec_keys = {"name", "period_s", "colour", "residual_sign", "bias", "description"}
+    for key in data:
+        if key not in path_keys | spec_keys:
+            raise ConfigError(f"gait.{key}", f"unknown key for a {kind} gait (known: path, "
+                              f"{', '.join(sorted(path_keys | spec_keys))})")
+    path_args = {}
+    for k in path_keys & data.keys():
+        v = data[k]
+        if k == "clockwise":
+            if not isinstance(v, bool):
+                raise ConfigError("gait.clockwise", f"must be true or false, got {v!r}")
+            path_args[k] = v
+        else:
+            if (not isinstance(v, list) or len(v) != 2
+                    or not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in v)):
+                raise ConfigError(f"gait.{k}", f"must be a list of two numbers, got {v!r}")
+            path_args[k] = (float(v[0]), float(v[1]))
+    spec_args = {k: data[k] for k in spec_keys & data.keys()}
+    spec_args.setdefault("name", "custom")
+    spec_args.setdefault("period_s", 10.0)
+    try:
+        return GaitSpec(path=path_cls(**path_args), **spec_args)
+    except GaitError as exc:
+        raise ConfigError("gait", exc.reason) from None
+
+
+def resolve_gait(gait: "str | GaitSpec") -> GaitSpec:
+    """A config's gait: a built-in name or a GaitSpec."""
+    return gait if isinstance(gait, GaitSpec) else get_gait(gait)
+
+
 def get_gait(name: str) -> GaitSpec:
     try:
         return BUILTIN_GAITS[name]

@@ -253,14 +253,15 @@ class SimulationParams:
 
 @dataclass(frozen=True)
 class SimConfig:
-    """Everything the core needs.  ``gait`` is the name of a built-in gait (see gait.py)."""
+    """Everything the core needs.  ``gait`` is the name of a built-in gait, or a
+    ``gait.GaitSpec`` (a TOML ``[gait]`` table builds one; see gait.gait_from_mapping)."""
 
     vehicle: VehicleParams = field(default_factory=VehicleParams)
     plant: PlantOptions = field(default_factory=PlantOptions)
     limits: LimitParams = field(default_factory=LimitParams)
     controller: ControllerGains = field(default_factory=ControllerGains)
     simulation: SimulationParams = field(default_factory=SimulationParams)
-    gait: str = "gait1"
+    gait: Any = "gait1"
 
     def replace(self, **changes: Any) -> "SimConfig":
         return dataclasses.replace(self, **changes)
@@ -295,9 +296,13 @@ def config_from_mapping(data: Mapping[str, Any], base: SimConfig | None = None) 
     changes: dict[str, Any] = {}
     for section, table in data.items():
         if section == "gait":
-            if not isinstance(table, str):
-                raise ConfigError("gait", f"must be a gait name, got {table!r}")
-            changes["gait"] = table
+            if isinstance(table, Mapping):
+                from .gait import gait_from_mapping  # gait.py imports this module
+                changes["gait"] = gait_from_mapping(table)
+            elif isinstance(table, str):
+                changes["gait"] = table
+            else:
+                raise ConfigError("gait", f"must be a gait name or a [gait] table, got {table!r}")
             continue
         cls = _SECTIONS.get(section)
         if cls is None:

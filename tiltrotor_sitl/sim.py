@@ -22,7 +22,7 @@ from typing import Callable, Iterable, Sequence
 import numpy as np
 
 from . import kernel
-from .gait import GaitCheck, GaitSpec, check_gait, gait_array, get_gait
+from .gait import GaitCheck, GaitSpec, check_gait, gait_array, resolve_gait
 from .model import hover_det
 from .params import SimConfig
 
@@ -235,7 +235,7 @@ class Simulation:
         self.armed = armed
         self.exit_reason = ExitReason.RUNNING
         self._rng = np.random.default_rng(self.config.simulation.seed)
-        self._set_gait(gait or get_gait(self.config.gait))
+        self._set_gait(gait or resolve_gait(self.config.gait))
         self.reference: Reference = reference or CircleReference()
         self._R = reference_array(self.reference)
         self._P = pack_params(self.config, armed)
@@ -287,7 +287,7 @@ class Simulation:
                     old = self.config
                     self.config = ev.config
                     try:
-                        self._set_gait(get_gait(ev.config.gait))
+                        self._set_gait(resolve_gait(ev.config.gait))
                     except Exception:
                         self.config = old
                         raise

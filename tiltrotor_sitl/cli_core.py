@@ -1,0 +1,232 @@
+"""``simulate``, ``figures`` and ``warmup``: the headless core on the command line.
+
+``simulate`` runs the paper's scenario by default (model-notes §6): Gait 1, the circle
+of eqs. (5)-(7), start at the origin at rest with |varpi| = 300 rad/s, no ground,
+zero reference acceleration, for two laps (4 pi / 0.1 s).  It writes the state table
+(CSV, and Parquet through pyarrow) with one row per logged step and ends with a
+one-screen summary.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import math
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from .errors import CliError
+from .gait import GaitError, resolve_gait
+from .params import ConfigError, SimConfig, load_config
+
+PAPER_OMEGA_RAD_S = 0.1
+PAPER_RADIUS_M = 5.0
+#: two laps of the paper's circle, so that the last lap is a full lap after the transient
+DEFAULT_DURATION_S = 2 * (2 * math.pi / PAPER_OMEGA_RAD_S)
+#: the "last lap" of a non-periodic reference is its last 2 pi / 0.1 s, like the circle's
+LINE_SPEED_M_S = 0.5
+
+
+def _positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not math.isfinite(value) or value <= 0:
+        raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text!r}")
+    return value
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("simulate", help="run the headless simulation (default: the paper's tracking scenario)",
+                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--gait", default=None, help="built-in gait name (default: the config's, gait1)")
+    p.add_argument("--duration", type=_positive_float, default=DEFAULT_DURATION_S,
+                   help=f"simulated seconds (default: two laps, {DEFAULT_DURATION_S:.2f})")
+    p.add_argument("--reference", choices=("circle", "hover", "line"), default="circle",
+                   help="circle: paper eqs. 5-7; hover: hold the origin; line: +x at 0.5 m/s from the origin")
+    p.add_argument("--feedforward", action="store_true",
+                   help="feed the reference acceleration forward (the paper feeds zero)")
+    p.add_argument("--reversible-motors", action="store_true",
+                   help="let each rotor reverse its spin (beyond the paper)")
+    p.add_argument("--config", type=Path, default=None, help="TOML file overriding the parameters")
+    p.add_argument("--out", type=Path, default=Path("runs/simulate"), help="output folder (default runs/simulate)")
+    p.add_argument("--log-rate", type=_positive_float, default=100.0, metavar="HZ",
+                   help="state-table rows per simulated second (default 100)")
+    p.add_argument("--no-parquet", action="store_true", help="write the CSV table only")
+    p.add_argument("--progress", choices=("auto", "always", "never"), default="auto",
+                   help="progress bar (auto: only on a terminal)")
+    p.set_defaults(func=simulate_main)
+
+    f = sub.add_parser("figures", help="regenerate the paper's figures (PNG) and summary.json")
+    f.add_argument("--out", type=Path, default=Path("runs/figures"), help="output folder (default runs/figures)")
+    f.add_argument("--config", type=Path, default=None, help="TOML file overriding the parameters")
+    f.set_defaults(func=figures_main)
+
+    w = sub.add_parser("warmup", help="compile and cache the numba kernels (run once after installing)")
+    w.set_defaults(func=warmup_main)
+
+
+def _load_config(path: Path | None) -> SimConfig:
+    try:
+        return load_config(path) if path is not None else SimConfig()
+    except ConfigError as exc:
+        raise CliError(f"bad config: {exc}") from None
+
+
+def _prepare_out(path: Path) -> Path:
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        probe = path / ".write-test"
+        probe.write_text("")
+        probe.unlink()
+    except OSError as exc:
+        raise CliError(f"output folder {str(path)!r} is not writable: {exc.strerror or exc}") from None
+    return path
+
+
+def build_run(args: argparse.Namespace):
+    """(config, reference, lap_s) for a simulate invocation."""
+    from .sim import CircleReference, SegmentReference
+
+    config = _load_config(args.config)
+    if args.gait is not None:
+        config = dataclasses.replace(config, gait=args.gait)
+    if args.feedforward:
+        config = dataclasses.replace(config, controller=dataclasses.replace(
+            config.controller, feedforward_acceleration=True))
+    if args.reversible_motors:
+        config = dataclasses.replace(config, limits=dataclasses.replace(config.limits, reversible_motors=True))
+    lap_s = 2 * math.pi / PAPER_OMEGA_RAD_S
+    if args.reference == "circle":
+        reference = CircleReference(PAPER_RADIUS_M, PAPER_OMEGA_RAD_S)
+    elif args.reference == "hover":
+        reference = SegmentReference()
+    else:
+        reference = SegmentReference(velocity_enu_m_s=(LINE_SPEED_M_S, 0.0, 0.0))
+    return config, reference, lap_s
+
+
+def simulate_main(args: argparse.Namespace) -> int:
+    from . import kernel
+    from .analysis import tracking_summary
+    from .sim import Simulation
+
+    config, reference, lap_s = build_run(args)
+    dt_us = config.simulation.dt_us
+    interval_us = 1e6 / args.log_rate
+    if abs(interval_us - round(interval_us)) > 1e-6 or round(interval_us) % dt_us:
+        raise CliError(f"--log-rate {args.log_rate:g} Hz must divide the physics rate "
+                       f"{config.simulation.physics_rate_hz:g} Hz (a whole number of {dt_us} us steps)")
+    interval_us = int(round(interval_us))
+    out = _prepare_out(args.out)
+    try:
+        resolve_gait(config.gait)
+        sim = Simulation(config, reference=reference)
+    except GaitError as exc:
+        raise CliError(str(exc)) from None
+    for w in sim.gait_check.warnings:
+        print(f"warning: gait {sim.gait.name}: {w}", file=sys.stderr)
+
+    until_us = int(round(args.duration * 1e6))
+    until_us -= until_us % dt_us
+    show = args.progress == "always" or (args.progress == "auto" and sys.stderr.isatty())
+    bar = None
+    if show:
+        from tqdm import tqdm
+        bar = tqdm(total=until_us / 1e6, unit="sim s", file=sys.stderr, leave=False,
+                   bar_format="{l_bar}{bar}| {n:.1f}/{total:.1f} sim s [{elapsed}<{remaining}]")
+
+    def progress(t_us: int) -> None:
+        bar.n = t_us / 1e6
+        bar.refresh()
+
+    wall0 = time.perf_counter()
+    result = sim.run(until_us, interval_us, progress if bar else None)
+    wall = time.perf_counter() - wall0
+    if bar:
+        bar.close()
+
+    table = result.table
+    columns = {name: table[:, i] for i, name in enumerate(kernel.LOG_COLUMNS)}
+    csv_path = out / "state.csv"
+    header = ",".join(kernel.LOG_COLUMNS)
+    np.savetxt(csv_path, table, delimiter=",", header=header, comments="", fmt="%.9g")
+    written = [csv_path]
+    if not args.no_parquet:
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+        pq.write_table(pa.table(columns), out / "state.parquet")
+        written.append(out / "state.parquet")
+
+    summary = tracking_summary(columns, lap_s)
+    summary.update({
+        "gait": sim.gait.name,
+        "reference": args.reference,
+        "feedforward_acceleration": config.controller.feedforward_acceleration,
+        "reversible_motors": config.limits.reversible_motors,
+        "exit_reason": result.exit_reason.name,
+        "exit_message": result.exit_reason.value,
+        "t_end_s": result.t_end_us / 1e6,
+        "saturated_steps": result.saturated_steps,
+        "reference_clamped_steps": result.clamped_steps,
+        "rows": int(table.shape[0]),
+        "gait_warnings": list(sim.gait_check.warnings),
+        "wall_s": wall,
+        "real_time_factor": (result.t_end_us / 1e6) / wall if wall > 0 else None,
+    })
+    (out / "summary.json").write_text(json.dumps(summary, indent=2, default=float) + "\n")
+    written.append(out / "summary.json")
+    _print_summary(summary, written)
+    return 0 if not result.exit_reason.failed else 1
+
+
+def _fmt(value, unit: str = "", scale: float = 1.0, digits: int = 4) -> str:
+    if value is None or (isinstance(value, float) and not math.isfinite(value)):
+        return "n/a"
+    return f"{value * scale:.{digits}g}{unit}"
+
+
+def _print_summary(s: dict, written: list[Path]) -> None:
+    lines = [
+        f"gait {s['gait']}, reference {s['reference']}, "
+        f"feed-forward {'full' if s['feedforward_acceleration'] else 'velocity only (paper)'}, "
+        f"motors {'reversible' if s['reversible_motors'] else 'sign-fixed'}",
+        f"exit reason      : {s['exit_reason']} ({s['exit_message']}) at t = {s['t_end_s']:.3f} s",
+        f"final error      : {_fmt(s.get('final_error_m'), ' m')}",
+        f"last-lap RMS     : {_fmt(s.get('last_lap_rms_m'), ' m')}"
+        + ("" if s.get("last_lap_complete", True) else " (run shorter than one lap: no complete lap)"),
+        f"saturated steps  : {s['saturated_steps']}",
+        f"speed            : {_fmt(s['real_time_factor'], 'x real time', digits=4)} ({s['wall_s']:.2f} s wall)",
+        "wrote            : " + ", ".join(str(p) for p in written),
+    ]
+    print("\n".join(lines))
+
+
+def figures_main(args: argparse.Namespace) -> int:
+    from .figures import make_figures
+
+    config = _load_config(args.config)
+    out = _prepare_out(args.out)
+    summary = make_figures(out, config, progress=lambda text: print(text, file=sys.stderr))
+    print(f"wrote figures and summary.json to {out} ({len(list(out.glob('*.png')))} PNG files)")
+    return 0 if summary is not None else 1
+
+
+def warmup_main(args: argparse.Namespace) -> int:
+    """Compile every kernel entry point once; numba caches them next to kernel.py
+    (or in $NUMBA_CACHE_DIR), so later runs start in well under a second."""
+    from .sim import Simulation
+
+    t0 = time.perf_counter()
+    sim = Simulation()
+    sim.run(100_000, 10_000)
+    sim.advance(10)
+    print(f"numba kernels ready ({time.perf_counter() - t0:.1f} s; cache: "
+          f"{os.environ.get('NUMBA_CACHE_DIR', 'next to the package')})")
+    return 0
