@@ -61,3 +61,117 @@ def test_tracking_summary_derives_the_error_from_positions_when_err_is_missing()
     s = analysis.tracking_summary(cols, None)
     assert s["final_error_m"] == pytest.approx(5.0)
     assert s["saturated_rows"] is None and s["last_lap_rms_m"] is None
+
+
+# --------------------------------------------------------------------- the Two Color Map
+from tiltrotor_sitl import gait, model  # noqa: E402
+from tiltrotor_sitl.params import VehicleParams  # noqa: E402
+
+V = VehicleParams()
+
+
+def test_colour_map_grid_gives_robust_tilts_of_the_asked_residual_sign():
+    cm = analysis.colour_map_grid(V, n=61)
+    rng = np.random.default_rng(1)
+    i1, i2 = rng.integers(0, 61, 40), rng.integers(0, 61, 40)
+    for sign in (1, -1):
+        for colour in ("blue", "red"):
+            a = np.stack([cm.alpha1_rad[i1], cm.alpha2_rad[i2],
+                          cm.alpha3_rad[(sign, colour)][i2, i1], cm.alpha4_rad[(sign, colour)][i2, i1]], axis=1)
+            dx, dy, dz = model.d_components(a, V)
+            scale = model.hover_det(V) * V.mass_kg
+            assert np.all(np.abs(dx) < 1e-9 * scale) and np.all(np.abs(dy) < 1e-9 * scale)
+            nz = np.abs(dz) > 1e-6 * scale  # off the residual's zero set
+            assert np.all(np.sign(dz[nz]) == sign)
+
+
+def test_alpha3_of_one_colour_lies_on_a_plane():
+    cm = analysis.colour_map_grid(V, n=101, lim_rad=1.0)
+    a1 = cm.alpha1_rad[None, :]
+    # blue: alpha3 = alpha1 (the plane through the origin); red: alpha3 = alpha1 +- pi
+    assert np.allclose(cm.alpha3_rad[(1, "blue")], np.broadcast_to(a1, (101, 101)))
+    red = cm.alpha3_rad[(1, "red")]
+    assert np.allclose(np.abs(red - a1), np.pi)
+
+
+def test_residual_sign_curve_is_where_the_plane_a_residual_vanishes():
+    cm = analysis.colour_map_grid(V, n=11)
+    x, y = cm.curve_alpha1_rad, cm.curve_alpha2_rad
+    ok = np.isfinite(y)
+    assert ok.sum() > 1000
+    f = gait.residual_sign_factor(x[ok], y[ok], V)
+    assert np.max(np.abs(f)) < 1e-12 * V.k_f_N_s2_rad2 * V.arm_length_m * 1e3
+    far = np.abs(np.cos(x[ok])) > 0.1  # away from tan -> inf, where the difference loses digits
+    assert np.allclose(np.tan(x[ok][far]) - np.tan(y[ok][far]), gait.residual_curve_slope(V), atol=1e-9)
+    # the residual's sign flips across the curve: hover is positive, past the curve negative
+    assert gait.plane_a_residual(0.0, 0.0, V) > 0 > gait.plane_a_residual(0.4, 0.0, V)
+
+
+# --------------------------------------------------------------------- unacceptable attitudes
+def test_on_surface_gaits_have_no_unacceptable_attitude():
+    for name in ("gait1", "gait2", "gait3"):
+        u = analysis.unacceptable_attitudes(gait.get_gait(name), V)
+        assert u.empty, name
+
+
+def test_biased_gait_curves_are_where_det_delta_vanishes():
+    spec = gait.get_gait("gait2-biased")
+    u = analysis.unacceptable_attitudes(spec, V, n_instants=20, n_roll=181)
+    assert u.theta_rad.shape == (20, 181)
+    assert not u.empty
+    i, j = np.nonzero(np.isfinite(u.theta_rad))
+    alpha, _ = gait.alpha_at(spec, u.t_s[i], V)
+    det = model.det_delta(alpha, u.phi_rad[i, j], u.theta_rad[i, j], V)
+    assert np.max(np.abs(det)) < 1e-9 * model.hover_det(V)
+    assert np.all(np.abs(u.theta_rad[i, j]) < np.pi / 2)
+
+
+def test_line_case_when_only_d_x_vanishes():
+    # alpha = (0.3, 0, 0.24, 0): alpha2 = alpha4 makes D_x = 0 while alpha1 != alpha3 keeps D_y != 0,
+    # so the singular set is the line D_y sin(phi) + D_z cos(phi) = 0 (model-notes §5)
+    spec = gait.GaitSpec("line", gait.ConstantPath((0.3, 0.0)), 1.0, "blue", 1, bias=0.8)
+    u = analysis.unacceptable_attitudes(spec, V, n_instants=4, n_roll=11)
+    assert np.all(np.isnan(u.theta_rad)) and np.all(np.isfinite(u.line_phi_rad))
+    phi = u.line_phi_rad[0]
+    assert abs(phi) < np.pi / 2
+    alpha, _ = gait.alpha_at(spec, [0.0], V)
+    for theta in (-1.0, 0.0, 0.7):  # singular at every pitch on that roll
+        assert abs(model.det_delta(alpha[0], phi, theta, V)) < 1e-9 * model.hover_det(V)
+
+
+# --------------------------------------------------------------------- acceptable fraction
+def test_on_surface_gaits_are_acceptable_everywhere_within_80_deg():
+    for name in ("gait1", "gait2", "gait3"):
+        assert analysis.acceptable_fraction(gait.get_gait(name), V, 80.0) == 1.0, name
+
+
+@pytest.mark.parametrize("name", ["gait2-biased", "gait3-biased"])
+def test_biased_red_gaits_have_unacceptable_attitudes_within_80_deg(name):
+    f = analysis.acceptable_fraction(gait.get_gait(name), V, 80.0)
+    assert 0.0 < f < 0.95
+
+
+def test_biased_gait1_has_unacceptable_attitudes_near_the_edge():
+    # gait1's rectangle is |alpha| <= 0.1 rad, so its 0.8 bias moves alpha3/alpha4 by <= 0.02 rad:
+    # D_x, D_y are < 2 % of D_z and det Delta only vanishes beyond |phi| ~ 85 deg.
+    spec = gait.get_gait("gait1-biased")
+    assert analysis.acceptable_fraction(spec, V, 89.0, n_grid=179) < 1.0
+    assert not analysis.unacceptable_attitudes(spec, V).empty
+
+
+@pytest.mark.xfail(strict=True, reason="issue 2 must-hold #3 asks biased gaits to have unacceptable attitudes "
+                   "within 80 deg; with gait1 = rectangle |a| <= 0.1 rad the biased gait1 has none there "
+                   "(reported to the lead)")
+def test_biased_gait1_has_unacceptable_attitudes_within_80_deg():
+    assert analysis.acceptable_fraction(gait.get_gait("gait1-biased"), V, 80.0) < 1.0
+
+
+def test_acceptable_mask_agrees_with_det_delta_at_sampled_attitudes():
+    spec = gait.get_gait("gait3-biased")
+    phi, theta, ok = analysis.acceptable_mask(spec, V, 80.0, n_grid=21, n_instants=50)
+    t = np.linspace(0, spec.period_s, 50, endpoint=False)
+    alpha, _ = gait.alpha_at(spec, t, V)
+    for it, jp in [(0, 0), (10, 10), (20, 3), (5, 17), (15, 15)]:
+        det = np.array([model.det_delta(a, phi[jp], theta[it], V) for a in alpha]) / model.hover_det(V)
+        expected = bool(np.all(det > 1e-3) or np.all(det < -1e-3))
+        assert ok[it, jp] == expected
