@@ -200,7 +200,8 @@ def _print_summary(s: dict, written: list[Path]) -> None:
         f"exit reason      : {s['exit_reason']} ({s['exit_message']}) at t = {s['t_end_s']:.3f} s",
         f"final error      : {_fmt(s.get('final_error_m'), ' m')}",
         f"last-lap RMS     : {_fmt(s.get('last_lap_rms_m'), ' m')}"
-        + ("" if s.get("last_lap_complete", True) else " (run shorter than one lap: no complete lap)"),
+        + (f" (lap {s['laps_complete']} of {s['lap_s']:.2f} s)" if s.get("laps_complete")
+           else " (no complete lap: the run is shorter than one lap)"),
         f"saturated steps  : {s['saturated_steps']}",
         f"speed            : {_fmt(s['real_time_factor'], 'x real time', digits=4)} ({s['wall_s']:.2f} s wall)",
         "wrote            : " + ", ".join(str(p) for p in written),

@@ -1,0 +1,107 @@
+"""`tiltrotor-sitl simulate` as a user runs it (issue 2, what must hold #6 and the table)."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+
+from tiltrotor_sitl import kernel
+
+EXE = [sys.executable, "-m", "tiltrotor_sitl.cli"]
+
+
+def run_cli(*args, cwd=None):
+    return subprocess.run([*EXE, *args], capture_output=True, text=True, timeout=300, cwd=cwd)
+
+
+def test_simulate_writes_the_table_and_a_one_screen_summary(tmp_path):
+    out = tmp_path / "run"
+    res = run_cli("simulate", "--out", str(out), "--log-rate", "50")  # default: two laps
+    assert res.returncode == 0, res.stderr
+    lines = res.stdout.strip().splitlines()
+    assert len(lines) <= 12
+    text = res.stdout
+    assert "exit reason      : COMPLETED" in text and "last-lap RMS" in text and "saturated steps  : 0" in text
+    header = (out / "state.csv").read_text().splitlines()[0].split(",")
+    assert header == list(kernel.LOG_COLUMNS)
+    table = np.loadtxt(out / "state.csv", delimiter=",", skiprows=1)
+    two_laps_s = 4 * np.pi / 0.1
+    assert table.shape[0] == int(two_laps_s * 50) + 1  # one row per 20 ms from t = 0
+    assert np.allclose(np.diff(table[:, 0]), 0.02)
+    pq_table = pq.read_table(out / "state.parquet")
+    assert pq_table.num_rows == table.shape[0] and pq_table.column_names == list(kernel.LOG_COLUMNS)
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["exit_reason"] == "COMPLETED" and summary["last_lap_rms_m"] < 0.03
+    # the summary's number is the table's own last lap
+    t, err = table[:, 0], table[:, kernel.LOG_COLUMNS.index("err_m")]
+    last = (t >= two_laps_s / 2) & (t < two_laps_s)
+    assert summary["laps_complete"] == 2
+    assert summary["last_lap_rms_m"] == pytest.approx(np.sqrt(np.mean(err[last] ** 2)), rel=1e-3)
+
+
+def test_red_gait_failure_is_reported_not_raised(tmp_path):
+    res = run_cli("simulate", "--gait", "gait2", "--duration", "20", "--out", str(tmp_path))
+    assert res.returncode == 1
+    assert "Traceback" not in res.stderr
+    assert "SATURATED_SINGULAR" in res.stdout
+    assert "warning: gait gait2: hover is out of the saturation's reach" in res.stderr
+    table = np.loadtxt(tmp_path / "state.csv", delimiter=",", skiprows=1)
+    assert np.all(np.isfinite(table))
+
+
+def test_reversible_motors_let_gait3_track(tmp_path):
+    res = run_cli("simulate", "--gait", "gait3", "--reversible-motors", "--out", str(tmp_path))
+    assert res.returncode == 0, res.stderr
+    assert json.loads((tmp_path / "summary.json").read_text())["last_lap_rms_m"] < 0.03
+
+
+@pytest.mark.parametrize("config_text, needle", [
+    ("[vehicle]\nmass_kg = -1.0\n", "vehicle.mass_kg: must be > 0"),
+    ("[vehicle]\ninertia_kg_m2 = [1e-3, 0.0, 1e-3]\n", "vehicle.inertia_kg_m2[1]: must be > 0"),
+    ("[controller]\nkp_xy_1_s2 = nan\n", "controller.kp_xy_1_s2: must be finite"),
+    ("[plant]\nwindd = [0, 0, 0]\n", "plant.windd: unknown key"),
+    ("[vehicle\nmass_kg = 1\n", "not valid TOML"),
+    ("[gait]\npath = \"rectangle\"\nhalf_width_rad = [0.3, 0.3]\n", "crosses the residual-sign curve"),
+])
+def test_bad_config_is_refused_with_the_key_and_exit_code_2(tmp_path, config_text, needle):
+    cfg = tmp_path / "bad.toml"
+    cfg.write_text(config_text)
+    res = run_cli("simulate", "--config", str(cfg), "--duration", "1", "--out", str(tmp_path / "o"))
+    assert res.returncode == 2
+    assert needle in res.stderr
+    assert "Traceback" not in res.stderr
+    assert len(res.stderr.strip().splitlines()) == 1
+
+
+def test_gait_that_breaks_the_theorem_names_the_instant(tmp_path):
+    cfg = tmp_path / "wide.toml"
+    cfg.write_text('[gait]\nname = "wide"\npath = "rectangle"\nhalf_width_rad = [0.3, 0.3]\nperiod_s = 8.0\n')
+    res = run_cli("simulate", "--config", str(cfg), "--out", str(tmp_path / "o"))
+    assert res.returncode == 2
+    assert "gait 'wide' refused at t = " in res.stderr
+
+
+@pytest.mark.parametrize("args, needle", [
+    (["--bogus"], "unrecognized arguments: --bogus"),
+    (["--duration", "-3"], "must be a finite number > 0"),
+    (["--reference", "square"], "invalid choice: 'square'"),
+    (["--log-rate", "300"], "must divide the physics rate"),
+    (["--gait", "gait9"], "unknown gait"),
+])
+def test_bad_cli_arguments_exit_2(tmp_path, args, needle):
+    res = run_cli("simulate", "--out", str(tmp_path), *args)
+    assert res.returncode == 2
+    assert needle in res.stderr
+    assert "Traceback" not in res.stderr
+
+
+def test_unwritable_output_folder_exits_2(tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    res = run_cli("simulate", "--duration", "1", "--out", str(blocker / "sub"))
+    assert res.returncode == 2
+    assert "is not writable" in res.stderr
