@@ -204,8 +204,17 @@ def plot_tracking_figures(columns: Mapping[str, Any], out_dir, prefix: str = "",
     if "rotor_speeds" not in missing:
         fig = Figure(figsize=(9, 4.8), layout="constrained")
         ax = fig.add_subplot(1, 1, 1)
-        for i, c in zip(range(1, 5), ROTOR_COLOURS):
-            ax.plot(t, _col(columns, f"rotor{i}_rad_s"), color=c, lw=1.0, label=f"rotor {i}")
+        w = [_col(columns, f"rotor{i}_rad_s") for i in range(1, 5)]
+        # on plane A opposite rotors often run at the same speed: draw 3 and 4 dashed on top of
+        # 1 and 2 and say so, or a reader sees two curves and wonders where the others went
+        styles = (("-", 2.6), ("-", 2.6), ("--", 1.2), ("--", 1.2))
+        for i, (c, (ls, lw)) in enumerate(zip(ROTOR_COLOURS, styles)):
+            ax.plot(t, w[i], color=c, lw=lw, ls=ls, label=f"rotor {i + 1}")
+        scale = max(float(np.max(np.abs(np.stack(w)))), 1.0)
+        same = [f"{a + 1} and {b + 1}" for a, b in ((0, 2), (1, 3)) if np.max(np.abs(w[a] - w[b])) < 0.01 * scale]
+        if same:
+            ax.text(0.01, 0.5, "rotors " + ", ".join(same) + " coincide (within 1 %)", transform=ax.transAxes,
+                    va="center", fontsize=9, color="0.3")
         ax.axhline(0.0, color="k", lw=0.5)
         ax.set_xlabel("time [s]")
         ax.set_ylabel("rotor speed $\\varpi_i$ [rad/s] (signed)")
@@ -323,7 +332,7 @@ def _run(config):
 
 def _colour_map_figure(cm: analysis.ColourMapGrid, sign: int) -> Figure:
     n = cm.alpha1_rad.size
-    step = max(1, n // 26)
+    step = max(1, n // 22)
     a1 = cm.alpha1_rad[::step]
     a2 = cm.alpha2_rad[::step]
     A1, A2 = np.meshgrid(a1, a2)
@@ -341,7 +350,9 @@ def _colour_map_figure(cm: analysis.ColourMapGrid, sign: int) -> Figure:
         ax.set_ylabel("$\\alpha_2$ [rad]")
         ax.set_zlabel(f"$\\alpha_{which}$ [rad]")
         ax.set_title(f"$\\alpha_{which}$: each colour lies on planes" + (" (wrapped to $[-\\pi, \\pi)$)"))
-        ax.view_init(elev=18, azim=-60 if which == "3" else -35)
+        # alpha3 depends on alpha1 only and alpha4 on alpha2 only: look nearly along the other axis,
+        # so each plane is seen almost edge-on as a thin band
+        ax.view_init(elev=14, azim=-75 if which == "3" else -12)
         ax.legend(loc="upper left", markerscale=3)
     ext = [cm.alpha1_rad[0], cm.alpha1_rad[-1], cm.alpha2_rad[0], cm.alpha2_rad[-1]]
     for j, colour in enumerate(analysis.COLOURS):
@@ -386,7 +397,7 @@ def _gaits_figure(specs, vehicle) -> Figure:
         ax = axes[0, k]
         ax.plot(cx, cy, color="k", lw=1.5, label="residual-sign curve")
         ax.plot(alpha[:, 0], alpha[:, 1], color=colour, lw=2.5, label=f"{GAIT_TITLES[spec.name]} ({spec.colour})")
-        for i in range(0, 800, 100):  # direction arrows along the path
+        for i in range(50, 800, 100):  # direction arrows along the path (away from the corners)
             ax.annotate("", xy=(alpha[i + 12, 0], alpha[i + 12, 1]), xytext=(alpha[i, 0], alpha[i, 1]),
                         arrowprops=dict(arrowstyle="-|>", color=colour, lw=1.5, mutation_scale=16))
         ax.plot(alpha[0, 0], alpha[0, 1], "o", color="k", ms=6, label="t = 0")
@@ -420,10 +431,10 @@ def _unacceptable_figure(spec, biased, vehicle, fractions) -> Figure:
     for s, colour in ((biased, "tab:blue"), (spec, "tab:red")):
         u = analysis.unacceptable_attitudes(s, vehicle)
         label = f"{GAIT_TITLES.get(s.name, s.name.replace('-biased', '').replace('gait', 'biased Gait '))}"
-        frac = fractions[s.name]
-        label = f"{label}: acceptable {100 * frac:.1f} % of the dashed square"
+        f80, f89 = fractions[s.name]
+        label = f"{label}: acceptable {100 * f80:.1f} % of the dashed square, {100 * f89:.1f} % of ±89°"
         if u.empty:
-            ax.plot([], [], color=colour, lw=2, label=label + " (no unacceptable attitude)")
+            ax.plot([], [], color=colour, lw=2, label=label)
             continue
         ph = np.degrees(u.phi_rad)
         th = np.degrees(u.theta_rad)
@@ -437,7 +448,7 @@ def _unacceptable_figure(spec, biased, vehicle, fractions) -> Figure:
             label=f"|$\\phi$|, |$\\theta$| ≤ {lim:g}°")
     if analysis.unacceptable_attitudes(spec, vehicle).empty:
         ax.text(0.5, 0.5, f"{GAIT_TITLES[spec.name]} (on the gait surface, $D_x = D_y = 0$):\n"
-                "det Δ ≠ 0 at every attitude — no red curve", ha="center", va="center",
+                "det Δ ≠ 0 at every |φ| < 90° and every θ — no red curve", ha="center", va="center",
                 transform=ax.transAxes, color="tab:red", fontsize=11,
                 bbox=dict(facecolor="white", edgecolor="tab:red", alpha=0.85))
     ax.set_xlim(-90, 90)
@@ -468,6 +479,8 @@ def _outcomes_figure(runs: dict[str, tuple[dict, dict]]) -> Figure:
         if s["failed"]:
             ax.semilogy(t[-1:], e[-1:], "x", color=colours.get(name), ms=12, mew=2.5)
     ax.set_xscale("symlog", linthresh=10.0)
+    ticks = [0, 2, 4, 6, 8, 10, 20, 50, 100]
+    ax.set_xticks(ticks, labels=[str(x) for x in ticks])
     ax.set_xlabel("time [s] (linear to 10 s, then log)")
     ax.set_ylabel("|position error| [m] (log)")
     ax.set_title("Tracking outcomes on the paper's circle (x: the run stopped with the named exit reason)")
@@ -516,13 +529,13 @@ def make_figures(out_dir, config=None, progress: Callable[[str], None] | None = 
     # Figs. 5-7: unacceptable attitudes and acceptable fractions
     say("unacceptable attitudes (Figs. 5-7)")
     gaits_summary: dict[str, Any] = {}
-    fractions: dict[str, float] = {}
+    fractions: dict[str, tuple[float, float]] = {}
     for spec in specs:
         for s in (spec, spec.biased(0.8)):
             u = analysis.unacceptable_attitudes(s, vehicle)
             f80 = analysis.acceptable_fraction(s, vehicle, ACCEPT_LIMIT_DEG)
             f89 = analysis.acceptable_fraction(s, vehicle, ACCEPT_WIDE_LIMIT_DEG, n_grid=179)
-            fractions[s.name] = f80
+            fractions[s.name] = (f80, f89)
             pts = u.points()
             inside = int(np.count_nonzero((np.abs(pts[0]) <= math.radians(ACCEPT_LIMIT_DEG))
                                           & (np.abs(pts[1]) <= math.radians(ACCEPT_LIMIT_DEG))))
