@@ -94,6 +94,6 @@ def test_kernel_solver_matches_numpy():
         A = rng.normal(size=(4, 4))
         b = rng.normal(size=4)
         x = np.zeros(4)
-        det = kernel.solve4(A, b, x)
+        det = kernel.solve4(A, b, x, np.empty((4, 4)), np.empty(4))
         np.testing.assert_allclose(x, np.linalg.solve(A, b), rtol=1e-9, atol=1e-12)
         assert det == pytest.approx(np.linalg.det(A), rel=1e-9)

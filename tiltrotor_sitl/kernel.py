@@ -74,6 +74,10 @@ LOG_COLUMNS = (
 )
 N_LOG = len(LOG_COLUMNS)
 
+# Scratch rows handed down from advance(): control 0-30, derivative 31-38, rk4 39-43,
+# ground_contact 44-49, advance 50-53.
+SCRATCH_ROWS, SCRATCH_COLS = 54, 24
+
 # A clip within this window before a singular Delta names the failure SATURATED_SINGULAR.
 SATURATION_BLAME_WINDOW_US = 1_000_000
 # Beyond this pitch the Euler-rate map T(eta) (1/cos theta) is unusable.
@@ -244,11 +248,11 @@ def wrap(a):
 
 
 @njit(cache=True)
-def solve4(A, b, x):
-    """Gaussian elimination with partial pivoting on a 4x4 copy; returns det A.
-    x is left untouched when A is exactly singular (det 0)."""
-    M = A.copy()
-    r = b.copy()
+def solve4(A, b, x, M, r):
+    """Gaussian elimination with partial pivoting on a 4x4 copy (M, r are scratch);
+    returns det A.  x is left untouched when A is exactly singular (det 0)."""
+    M[:, :] = A
+    r[:] = b
     det = 1.0
     for k in range(4):
         piv = k
@@ -283,11 +287,13 @@ def solve4(A, b, x):
 
 
 @njit(cache=True)
-def control(X, t_s, P, G, Rf, rotor_cmd, D):
+def control(X, t_s, P, G, Rf, rotor_cmd, D, S):
     """One control update: modified decoupler + feedback linearisation + saturation.
 
     Writes the commanded rotor speeds (rad/s, signed) into ``rotor_cmd`` and the
-    diagnostics into D.  Returns the signed det Delta (for the singularity check)."""
+    diagnostics into D.  S is preallocated scratch (see SCRATCH_*): numba would otherwise
+    heap-allocate every small temporary on every step, which costs more than the maths.
+    Returns the signed det Delta (for the singularity check)."""
     m, g = P[P_M], P[P_G]
     ixx, iyy, izz = P[P_IXX], P[P_IYY], P[P_IZZ]
     q = X[X_Q:X_Q + 4]
@@ -303,7 +309,7 @@ def control(X, t_s, P, G, Rf, rotor_cmd, D):
     thed = cf * q_ - sf * r_
     psid = (sf * q_ + cf * r_) / ct
 
-    ref = np.empty(11)
+    ref = S[0, :11]
     reference(t_s, Rf, ref)
     for i in range(3):
         D[D_REF_PX + i] = ref[i]
@@ -313,7 +319,7 @@ def control(X, t_s, P, G, Rf, rotor_cmd, D):
     # ---- outer loop: a_d = a_ff + K_dp (v_r - v) + K_pp (p_r - p)   (model-notes §6)
     ff_v = P[P_FF_VEL]
     ff_a = P[P_FF_ACC]
-    ad = np.empty(3)
+    ad = S[1, :3]
     for i in range(3):
         kp = P[P_KP_XY] if i < 2 else P[P_KP_Z]
         kd = P[P_KD_XY] if i < 2 else P[P_KD_Z]
@@ -322,12 +328,12 @@ def control(X, t_s, P, G, Rf, rotor_cmd, D):
     # ---- modified attitude-position decoupler (model-notes §6).
     # f_B = F(alpha) w with the rotor speeds now applied: it includes the lateral force of
     # the tilted rotors, which a plain quadrotor decoupler would ignore.
-    w_now = np.empty(4)
+    w_now = S[2, :4]
     for i in range(4):
         om = X[X_ROT + i]
         w_now[i] = om * abs(om)
-    fB = np.empty(3)
-    tB = np.empty(3)
+    fB = S[3, :3]
+    tB = S[4, :3]
     thrust_torque(alpha, w_now, P, fB, tB)
     rho = math.sqrt(fB[1] * fB[1] + fB[2] * fB[2])
     if rho < 1e-6 * m * g or fB[2] <= 0.0:
@@ -378,15 +384,15 @@ def control(X, t_s, P, G, Rf, rotor_cmd, D):
 
     # ---- feedback linearisation on y = (phi, theta, psi, Z):  y_ddot = b + Delta w
     # Delta = [ T I^-1 tau(alpha) ; (1/m) [-s_theta, c_theta s_phi, c_theta c_phi] F(alpha) ]
-    F = np.empty((3, 4))
-    TAU = np.empty((3, 4))
+    F = S[5:8, :4]
+    TAU = S[8:11, :4]
     fill_F_tau(alpha, P, F, TAU)
-    T = np.empty((3, 3))
+    T = S[11:14, :3]
     T[0, 0], T[0, 1], T[0, 2] = 1.0, sf * tt, cf * tt
     T[1, 0], T[1, 1], T[1, 2] = 0.0, cf, -sf
     T[2, 0], T[2, 1], T[2, 2] = 0.0, sf / ct, cf / ct
     inv_i = (1.0 / ixx, 1.0 / iyy, 1.0 / izz)
-    Delta = np.empty((4, 4))
+    Delta = S[14:18, :4]
     for i in range(3):
         for j in range(4):
             Delta[i, j] = (T[i, 0] * inv_i[0] * TAU[0, j] + T[i, 1] * inv_i[1] * TAU[1, j]
@@ -398,7 +404,7 @@ def control(X, t_s, P, G, Rf, rotor_cmd, D):
     # b = [ T_dot omega (+ T I^-1 (-omega x I omega) with the gyroscopic option) ; -g (+ drag) ]
     # T_dot = dT/dphi * phi_dot + dT/dtheta * theta_dot
     c2t = ct * ct
-    Td = np.empty((3, 3))
+    Td = S[18:21, :3]
     Td[0, 0] = 0.0
     Td[0, 1] = cf * tt * phid + sf / c2t * thed
     Td[0, 2] = -sf * tt * phid + cf / c2t * thed
@@ -408,8 +414,9 @@ def control(X, t_s, P, G, Rf, rotor_cmd, D):
     Td[2, 0] = 0.0
     Td[2, 1] = cf / ct * phid + sf * st / c2t * thed
     Td[2, 2] = -sf / ct * phid + cf * st / c2t * thed
-    b = np.empty(4)
-    gyro = np.zeros(3)
+    b = S[21, :4]
+    gyro = S[22, :3]
+    gyro[:] = 0.0
     if P[P_GYRO] > 0.0:
         # -I^-1 (omega x I omega); omega x I omega = [(Izz-Iyy) q r, (Ixx-Izz) r p, (Iyy-Ixx) p q]
         gyro[0] = (iyy - izz) * q_ * r_ / ixx
@@ -422,16 +429,17 @@ def control(X, t_s, P, G, Rf, rotor_cmd, D):
     if P[P_DRAG] > 0.0:
         b[3] += -P[P_DRAG] / m * (X[X_V + 2] - P[P_WIND_Z])
 
-    v = np.empty(4)
+    v = S[23, :4]
     v[0] = P[P_KP_PHI] * wrap(phi_d - phi) + P[P_KD_PHI] * (0.0 - phid)
     v[1] = P[P_KP_THETA] * wrap(theta_d - theta) + P[P_KD_THETA] * (0.0 - thed)
     v[2] = P[P_KP_PSI] * wrap(ref[9] - psi) + P[P_KD_PSI] * (ref[10] - psid)
     v[3] = ad[2]
-    rhs = np.empty(4)
+    rhs = S[24, :4]
     for i in range(4):
         rhs[i] = v[i] - b[i]
-    w_cmd = np.zeros(4)
-    det = solve4(Delta, rhs, w_cmd)
+    w_cmd = S[25, :4]
+    w_cmd[:] = 0.0
+    det = solve4(Delta, rhs, w_cmd, S[26:30, :4], S[30, :4])
     D[D_DET_RATIO] = abs(det) / P[P_DET_HOVER]
 
     # ---- rotor speeds varpi_i = sign(w_i) sqrt|w_i|, then the non-zero saturation:
@@ -464,16 +472,16 @@ def control(X, t_s, P, G, Rf, rotor_cmd, D):
 
 
 @njit(cache=True)
-def derivative(X, t_s, rotor_cmd, G, P, dX):
+def derivative(X, t_s, rotor_cmd, G, P, dX, S):
     """Plant derivative, paper eqs. (1) and (3), with the optional effects [ours].
 
     P_ddot = -g e3 + (1/m) R F(alpha) w  (- c/m (v - v_wind) with drag)
     omega_dot = I^-1 (tau(alpha) w  (- omega x I omega with the gyroscopic option))
     q_dot = 1/2 q (x) (0, omega)"""
     m, g = P[P_M], P[P_G]
-    alpha = np.empty(4)
+    alpha = S[31, :4]
     if P[P_TAU_TILT] > 0.0:
-        acmd = np.empty(4)
+        acmd = S[32, :4]
         gait_alpha(t_s, G, acmd)
         for i in range(4):
             alpha[i] = X[X_TILT + i]
@@ -488,7 +496,7 @@ def derivative(X, t_s, rotor_cmd, G, P, dX):
         gait_alpha(t_s, G, alpha)
         for i in range(4):
             dX[X_TILT + i] = 0.0
-    w = np.empty(4)
+    w = S[33, :4]
     for i in range(4):
         if P[P_TAU_ROTOR] > 0.0:
             om = X[X_ROT + i]
@@ -497,11 +505,11 @@ def derivative(X, t_s, rotor_cmd, G, P, dX):
             om = rotor_cmd[i]
             dX[X_ROT + i] = 0.0
         w[i] = om * abs(om)
-    fB = np.empty(3)
-    tB = np.empty(3)
+    fB = S[34, :3]
+    tB = S[35, :3]
     thrust_torque(alpha, w, P, fB, tB)
     q = X[X_Q:X_Q + 4]
-    Rm = np.empty((3, 3))
+    Rm = S[36:39, :3]
     rotation_matrix(q, Rm)
     for i in range(3):
         dX[X_P + i] = X[X_V + i]
@@ -528,29 +536,29 @@ def derivative(X, t_s, rotor_cmd, G, P, dX):
 
 
 @njit(cache=True)
-def rk4(X, t_s, h, rotor_cmd, G, P):
+def rk4(X, t_s, h, rotor_cmd, G, P, S):
     """One classical RK4 step of length h with the rotor command held (zero-order hold)."""
-    k1 = np.empty(N_X)
-    k2 = np.empty(N_X)
-    k3 = np.empty(N_X)
-    k4 = np.empty(N_X)
-    tmp = np.empty(N_X)
-    derivative(X, t_s, rotor_cmd, G, P, k1)
+    k1 = S[39, :N_X]
+    k2 = S[40, :N_X]
+    k3 = S[41, :N_X]
+    k4 = S[42, :N_X]
+    tmp = S[43, :N_X]
+    derivative(X, t_s, rotor_cmd, G, P, k1, S)
     for i in range(N_X):
         tmp[i] = X[i] + 0.5 * h * k1[i]
-    derivative(tmp, t_s + 0.5 * h, rotor_cmd, G, P, k2)
+    derivative(tmp, t_s + 0.5 * h, rotor_cmd, G, P, k2, S)
     for i in range(N_X):
         tmp[i] = X[i] + 0.5 * h * k2[i]
-    derivative(tmp, t_s + 0.5 * h, rotor_cmd, G, P, k3)
+    derivative(tmp, t_s + 0.5 * h, rotor_cmd, G, P, k3, S)
     for i in range(N_X):
         tmp[i] = X[i] + h * k3[i]
-    derivative(tmp, t_s + h, rotor_cmd, G, P, k4)
+    derivative(tmp, t_s + h, rotor_cmd, G, P, k4, S)
     for i in range(N_X):
         X[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
 
 
 @njit(cache=True)
-def ground_contact(X, P):
+def ground_contact(X, P, S):
     """Z = 0 is solid.  Returns 1.0 while the vehicle rests on it.
 
     Resting means level on the ground at rest: a landed multicopter cannot roll or
@@ -558,14 +566,14 @@ def ground_contact(X, P):
     if P[P_GROUND] <= 0.0 or X[X_P + 2] > 0.0:
         return 0.0
     X[X_P + 2] = 0.0
-    w = np.empty(4)
+    w = S[44, :4]
     for i in range(4):
         om = X[X_ROT + i]
         w[i] = om * abs(om)
-    fB = np.empty(3)
-    tB = np.empty(3)
+    fB = S[45, :3]
+    tB = S[46, :3]
     thrust_torque(X[X_TILT:X_TILT + 4], w, P, fB, tB)
-    Rm = np.empty((3, 3))
+    Rm = S[47:50, :3]
     rotation_matrix(X[X_Q:X_Q + 4], Rm)
     lift = (Rm[2, 0] * fB[0] + Rm[2, 1] * fB[1] + Rm[2, 2] * fB[2]) / P[P_M]
     if X[X_V + 2] > 0.0 and lift > P[P_G]:
@@ -623,9 +631,10 @@ def advance(X, t_us, dt_us, n_steps, P, G, Rf, D, C, log, log_interval_us):
     numbers) is not integrated: X keeps the last good state, and nothing non-finite is
     ever logged."""
     h = dt_us * 1e-6
-    rotor_cmd = np.empty(4)
-    alpha = np.empty(4)
-    backup = np.empty(N_X)
+    S = np.empty((SCRATCH_ROWS, SCRATCH_COLS))
+    rotor_cmd = S[50, :4]
+    alpha = S[51, :4]
+    backup = S[52, :N_X]
     rows = 0
     max_rows = log.shape[0]
     for _ in range(n_steps):
@@ -635,7 +644,7 @@ def advance(X, t_us, dt_us, n_steps, P, G, Rf, D, C, log, log_interval_us):
             for i in range(4):
                 X[X_TILT + i] = alpha[i]
         if P[P_ARMED] > 0.0:
-            det = control(X, t_s, P, G, Rf, rotor_cmd, D)
+            det = control(X, t_s, P, G, Rf, rotor_cmd, D, S)
             if D[D_CLIPPED] > 0.0:
                 C[C_SAT_STEPS] += 1.0
                 C[C_LAST_CLIP_US] = t_us
@@ -653,7 +662,7 @@ def advance(X, t_us, dt_us, n_steps, P, G, Rf, D, C, log, log_interval_us):
                 return t_us, EXIT_SINGULAR, rows
         else:
             # disarmed: rotors stopped; the controller is idle but the references still report
-            ref = np.empty(11)
+            ref = S[53, :11]
             reference(t_s, Rf, ref)
             for i in range(3):
                 D[D_REF_PX + i] = ref[i]
@@ -673,7 +682,7 @@ def advance(X, t_us, dt_us, n_steps, P, G, Rf, D, C, log, log_interval_us):
         if P[P_TAU_ROTOR] <= 0.0:
             for i in range(4):
                 X[X_ROT + i] = rotor_cmd[i]
-        rk4(X, t_s, h, rotor_cmd, G, P)
+        rk4(X, t_s, h, rotor_cmd, G, P, S)
         # keep the attitude orthonormal: renormalise the quaternion
         qn = math.sqrt(X[X_Q] ** 2 + X[X_Q + 1] ** 2 + X[X_Q + 2] ** 2 + X[X_Q + 3] ** 2)
         ok = math.isfinite(qn) and qn > 0.0
@@ -686,7 +695,7 @@ def advance(X, t_us, dt_us, n_steps, P, G, Rf, D, C, log, log_interval_us):
             return t_us, EXIT_NONFINITE, rows
         for i in range(4):
             X[X_Q + i] /= qn
-        ground_contact(X, P)
+        ground_contact(X, P, S)
         t_us += dt_us
         if P[P_TAU_TILT] <= 0.0:
             gait_alpha(t_us * 1e-6, G, alpha)
