@@ -211,10 +211,12 @@ def plot_tracking_figures(columns: Mapping[str, Any], out_dir, prefix: str = "",
         for i, (c, (ls, lw)) in enumerate(zip(ROTOR_COLOURS, styles)):
             ax.plot(t, w[i], color=c, lw=lw, ls=ls, label=f"rotor {i + 1}")
         scale = max(float(np.max(np.abs(np.stack(w)))), 1.0)
-        same = [f"{a + 1} and {b + 1}" for a, b in ((0, 2), (1, 3)) if np.max(np.abs(w[a] - w[b])) < 0.01 * scale]
+        late = t >= min(10.0, 0.5 * float(t[-1]))  # after the take-off transient
+        same = [f"{a + 1} and {b + 1}" for a, b in ((0, 2), (1, 3))
+                if np.any(late) and np.max(np.abs(w[a][late] - w[b][late])) < 0.01 * scale]
         if same:
-            ax.text(0.01, 0.5, "rotors " + ", ".join(same) + " coincide (within 1 %)", transform=ax.transAxes,
-                    va="center", fontsize=9, color="0.3")
+            ax.text(0.99, 0.40, "rotors " + ", ".join(same) + " coincide after 10 s (within 1 %)",
+                    transform=ax.transAxes, ha="right", va="center", fontsize=9, color="0.3")
         ax.axhline(0.0, color="k", lw=0.5)
         ax.set_xlabel("time [s]")
         ax.set_ylabel("rotor speed $\\varpi_i$ [rad/s] (signed)")
