@@ -487,7 +487,8 @@ def _outcomes_figure(runs: dict[str, tuple[dict, dict]]) -> Figure:
     ax.set_ylabel("|position error| [m] (log)")
     ax.set_title("Tracking outcomes on the paper's circle (x: the run stopped with the named exit reason)")
     ax.grid(True, which="both", alpha=0.3)
-    ax.legend(loc="lower left", fontsize=9)
+    ax.legend(loc="upper right", fontsize=9,
+              title="the reversible red gaits track like gait1_paper: their curves overlay it", title_fontsize=8)
     return fig
 
 
