@@ -15,9 +15,14 @@ the ``simulate`` / ``analyze`` commands are built on these functions.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from typing import Any, Mapping
 
 import numpy as np
+
+from .gait import GaitSpec, alpha_at, colour_map, plane_a_residual, residual_curve_slope
+from .model import d_components, hover_det
+from .params import VehicleParams
 
 # --------------------------------------------------------------------- tracking metrics
 
@@ -139,11 +144,6 @@ def columns_of(table: np.ndarray, names) -> dict[str, np.ndarray]:
 
 
 # --------------------------------------------------------------------- the Two Color Map (Figs. 2-3)
-from dataclasses import dataclass  # noqa: E402
-
-from .gait import GaitSpec, alpha_at, colour_map, plane_a_residual, residual_curve_slope  # noqa: E402
-from .model import d_components, hover_det  # noqa: E402
-from .params import VehicleParams  # noqa: E402
 
 COLOURS = ("blue", "red")
 RESIDUAL_SIGNS = (1, -1)
