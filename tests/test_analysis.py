@@ -152,17 +152,14 @@ def test_biased_red_gaits_have_unacceptable_attitudes_within_80_deg(name):
 
 
 def test_biased_gait1_has_unacceptable_attitudes_near_the_edge():
-    # gait1's rectangle is |alpha| <= 0.1 rad, so its 0.8 bias moves alpha3/alpha4 by <= 0.02 rad:
-    # D_x, D_y are < 2 % of D_z and det Delta only vanishes beyond |phi| ~ 85 deg.
     spec = gait.get_gait("gait1-biased")
     assert analysis.acceptable_fraction(spec, V, 89.0, n_grid=179) < 1.0
     assert not analysis.unacceptable_attitudes(spec, V).empty
 
 
-@pytest.mark.xfail(strict=True, reason="issue 2 must-hold #3 asks biased gaits to have unacceptable attitudes "
-                   "within 80 deg; with gait1 = rectangle |a| <= 0.1 rad the biased gait1 has none there "
-                   "(reported to the lead)")
 def test_biased_gait1_has_unacceptable_attitudes_within_80_deg():
+    # gait1's tilts reach 0.6 rad, so the 0.8 bias moves alpha3/alpha4 by up to 0.12 rad: D_x, D_y
+    # are no longer zero and det Delta vanishes for some attitudes inside |phi|, |theta| <= 80 deg.
     assert analysis.acceptable_fraction(gait.get_gait("gait1-biased"), V, 80.0) < 1.0
 
 

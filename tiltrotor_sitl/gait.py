@@ -117,16 +117,23 @@ class GaitSpec:
 # --------------------------------------------------------------------- built-in gaits
 #: The paper's Fig. 4 is not available; its text says a periodic gait is "an enclosed
 #: rectangular (defined with direction)" in the alpha1-alpha2 plane, that Gait 1 is blue
-#: and Gaits 2 and 3 are red.  We therefore use [ours]:
-#:  * Gait 1: the rectangle |alpha1|, |alpha2| <= 0.1 rad, counter-clockwise, 10 s per lap,
-#:    blue, positive residual.  It stays inside the residual-sign curve (max tan a1 - tan a2
-#:    = 0.20 < 0.3373), so it is a valid Two Color Map gait.
+#: and Gaits 2 and 3 are red, and Figs. 5-7 show unacceptable attitudes for every biased
+#: gait.  We therefore use [ours]:
+#:  * Gait 1: the rectangle alpha1 in [-0.6, 0], alpha2 in [0, 0.6] rad (centre (-0.3, 0.3),
+#:    half-width 0.3), counter-clockwise from the (0, 0.6) corner, 10 s per lap, blue,
+#:    positive residual.  It lies on the side of the residual-sign curve that holds hover
+#:    (tan a1 - tan a2 <= 0 < 0.3373), near the anti-diagonal a1 = -a2 where the yaw drag
+#:    of the tilted pairs balances, so its hover needs 229-467 rad/s: inside the saturation.
+#:    Tilts of up to 0.6 rad make its biased version leave the surface far enough to show
+#:    unacceptable attitudes inside |phi|, |theta| <= 80 deg (a +-0.1 rad gait would not).
 #:  * Gait 2: the same rectangle, red: rotors 3 and 4 are turned over (alpha3 = alpha1 + pi,
 #:    alpha4 = alpha2 + pi keeps the residual positive).
-#:  * Gait 3: a circle of radius 0.1 rad about the origin, red, 10 s per lap: a second red
-#:    path of a different shape.
+#:  * Gait 3: a circle of radius 0.3 rad about the same centre, red, 10 s per lap: a second
+#:    red path of a different shape.
 #: All are continuous in time and attitude-robust; only Gait 1 can hover with the fixed
 #: spin directions (model-notes §4 worked example).
+GAIT_CENTER_RAD = (-0.3, 0.3)
+GAIT_HALF_WIDTH_RAD = 0.3
 BUILTIN_GAITS: dict[str, GaitSpec] = {}
 
 
@@ -136,12 +143,14 @@ def _register(spec: GaitSpec) -> None:
     BUILTIN_GAITS[b.name] = b
 
 
-_register(GaitSpec("gait1", RectanglePath((0.0, 0.0), (0.1, 0.1)), 10.0, "blue", 1,
-                   description="rectangle |a1|,|a2| <= 0.1 rad, ccw, 10 s, blue (a3 = a1, a4 = a2)"))
-_register(GaitSpec("gait2", RectanglePath((0.0, 0.0), (0.1, 0.1)), 10.0, "red", 1,
-                   description="rectangle |a1|,|a2| <= 0.1 rad, ccw, 10 s, red (a3 = a1 + pi, a4 = a2 + pi)"))
-_register(GaitSpec("gait3", CirclePath((0.0, 0.0), (0.1, 0.1)), 10.0, "red", 1,
-                   description="circle of radius 0.1 rad, ccw, 10 s, red (a3 = a1 + pi, a4 = a2 + pi)"))
+_RECT = RectanglePath(GAIT_CENTER_RAD, (GAIT_HALF_WIDTH_RAD, GAIT_HALF_WIDTH_RAD))
+_register(GaitSpec("gait1", _RECT, 10.0, "blue", 1,
+                   description="rectangle a1 in [-0.6, 0], a2 in [0, 0.6] rad, ccw, 10 s, blue (a3 = a1, a4 = a2)"))
+_register(GaitSpec("gait2", _RECT, 10.0, "red", 1,
+                   description="rectangle a1 in [-0.6, 0], a2 in [0, 0.6] rad, ccw, 10 s, red "
+                               "(a3 = a1 + pi, a4 = a2 + pi)"))
+_register(GaitSpec("gait3", CirclePath(GAIT_CENTER_RAD, (GAIT_HALF_WIDTH_RAD, GAIT_HALF_WIDTH_RAD)), 10.0, "red", 1,
+                   description="circle of radius 0.3 rad about (-0.3, 0.3), ccw, 10 s, red (a3 = a1 + pi, a4 = a2 + pi)"))
 BUILTIN_GAITS["hover"] = GaitSpec("hover", ConstantPath((0.0, 0.0)), 1.0, "blue", 1,
                                   description="alpha = 0: the plain quadrotor")
 
