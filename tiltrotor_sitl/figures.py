@@ -387,7 +387,10 @@ def _colour_map_figure(cm: analysis.ColourMapGrid, sign: int) -> Figure:
 def _gaits_figure(specs, vehicle) -> Figure:
     from .gait import alpha_at
 
-    cx, cy = analysis.residual_sign_curve(vehicle, lim_rad=0.5)
+    # a square view around every path, with room for the residual-sign curve nearby
+    paths = [alpha_at(spec, np.linspace(0.0, spec.period_s, 801), vehicle)[0] for spec in specs]
+    lim = max(0.3, max(float(np.abs(a[:, :2]).max()) for a in paths) + 0.15)
+    cx, cy = analysis.residual_sign_curve(vehicle, lim_rad=lim + 0.2)
     fig = Figure(figsize=(13, 8), layout="constrained")
     fig.suptitle("The three gaits: $(\\alpha_1, \\alpha_2)$ paths (top) and their $(\\alpha_3, \\alpha_4)$ "
                  "over one period (bottom)", fontsize=13)
@@ -403,8 +406,8 @@ def _gaits_figure(specs, vehicle) -> Figure:
             ax.annotate("", xy=(alpha[i + 12, 0], alpha[i + 12, 1]), xytext=(alpha[i, 0], alpha[i, 1]),
                         arrowprops=dict(arrowstyle="-|>", color=colour, lw=1.5, mutation_scale=16))
         ax.plot(alpha[0, 0], alpha[0, 1], "o", color="k", ms=6, label="t = 0")
-        ax.set_xlim(-0.3, 0.3)
-        ax.set_ylim(-0.3, 0.3)
+        ax.set_xlim(-lim, lim)
+        ax.set_ylim(-lim, lim)
         ax.set_aspect("equal")
         ax.set_xlabel("$\\alpha_1$ [rad]")
         ax.set_ylabel("$\\alpha_2$ [rad]")
