@@ -142,3 +142,25 @@ def test_tilts_beyond_the_limits_are_refused():
     with pytest.raises(GaitError, match="tilt 3 = .* beyond limits.tilt_max_rad") as exc:
         check_gait(spec, tight)
     assert exc.value.t_s is not None
+
+
+def test_path_crossing_a_residual_zero_line_is_refused_too():
+    # a2 from 1.2 to 1.6 rad crosses tan a2 = K_f L / K_m (a2 = 1.403 rad)
+    spec = GaitSpec("steep", RectanglePath((0.0, 1.4), (0.05, 0.2)), 8.0, "blue")
+    with pytest.raises(GaitError, match="residual-zero line tan a2") as exc:
+        check_gait(spec, CFG)
+    a, _ = gait.alpha_at(spec, [exc.value.t_s], V)
+    assert a[0, 1] == pytest.approx(math.atan(V.k_f_N_s2_rad2 * V.arm_length_m / V.k_m_N_m_s2_rad2), abs=0.01)
+
+
+def test_plane_B_and_C_families_appear_where_they_pass_and_are_robust():
+    g = V.gamma_rad
+    assert gait.robust_families(0.2, 0.3, V) == []
+    fams = gait.robust_families(g, -g, V)
+    assert [f.plane for f in fams] == ["B", "C"]
+    for fam in fams:
+        for free in (-1.0, 0.3, 2.0):
+            a3, a4 = fam.tilts(free)
+            dx, dy, dz = model.d_components(np.array([g, -g, a3, a4]), V)
+            assert abs(dx) < 1e-12 * abs(dz) and abs(dy) < 1e-12 * abs(dz)
+            assert fam.residual_sign(free) == int(np.sign(dz))

@@ -264,6 +264,42 @@ def robust_tilts(alpha1: float, alpha2: float, vehicle: VehicleParams) -> list[R
     return out
 
 
+@dataclass(frozen=True)
+class RobustFamily:
+    """A one-parameter family of robust (alpha3, alpha4) on plane B or C (model-notes §4).
+
+    Plane B (alpha2 = alpha4 = -gamma) leaves alpha3 free; plane C (alpha1 = alpha3 = +gamma)
+    leaves alpha4 free.  The residual is proportional to sin(a1 + a3 - 2 gamma), resp.
+    sin(a2 + a4 + 2 gamma), so it vanishes (and the family is unusable) at isolated values."""
+
+    plane: str
+    free: str  # "alpha3" or "alpha4"
+    alpha1_rad: float
+    alpha2_rad: float
+    vehicle: VehicleParams
+
+    def tilts(self, free_rad: float) -> tuple[float, float]:
+        return surface_tilts(self.plane, self.alpha1_rad, self.alpha2_rad, self.vehicle, free_rad)
+
+    def residual_sign(self, free_rad: float) -> int:
+        a3, a4 = self.tilts(free_rad)
+        _, _, dz = d_components(np.array([self.alpha1_rad, self.alpha2_rad, a3, a4]), self.vehicle)
+        return int(np.sign(dz))
+
+
+def robust_families(alpha1: float, alpha2: float, vehicle: VehicleParams, tol_rad: float = 1e-9) -> list[RobustFamily]:
+    """The plane-B/C families through (alpha1, alpha2): B when alpha2 = -gamma, C when
+    alpha1 = +gamma (each modulo nothing: the planes are as model-notes §4 states them).
+    Plane D is never returned: its residual is identically zero (see surface_tilts)."""
+    g = vehicle.gamma_rad
+    out = []
+    if abs(alpha2 + g) <= tol_rad:
+        out.append(RobustFamily("B", "alpha3", alpha1, -g, vehicle))
+    if abs(alpha1 - g) <= tol_rad:
+        out.append(RobustFamily("C", "alpha4", g, alpha2, vehicle))
+    return out
+
+
 def colour_map(alpha1, alpha2, vehicle: VehicleParams, residual_sign: int, colour: Colour):
     """(alpha3, alpha4) of one colour for one residual sign, over arrays of (alpha1, alpha2):
     the data of paper Figs. 2 (positive residual) and 3 (negative residual).
@@ -387,19 +423,31 @@ def check_gait(spec: GaitSpec, config: SimConfig, samples: int = 2000) -> GaitCh
         i = int(np.argmin(np.all(np.isfinite(alpha), axis=1)))
         raise GaitError(spec.name, "tilts are not finite", float(t[i]))
 
-    # 1. the residual-sign curve: the (alpha1, alpha2) path may not cross it
-    f = residual_sign_factor(alpha[:, 0], alpha[:, 1], vehicle)
-    slope = residual_curve_slope(vehicle)
-    s0 = np.sign(f[0])
-    bad = np.nonzero((np.sign(f) != s0) | (f == 0.0))[0]
-    if s0 == 0.0 or bad.size:
-        i = 0 if s0 == 0.0 else int(bad[0])
-        raise GaitError(
-            spec.name,
-            f"the (alpha1, alpha2) path crosses the residual-sign curve tan a1 - tan a2 = {slope:.4f} "
-            f"(alpha1 = {alpha[i, 0]:.4f}, alpha2 = {alpha[i, 1]:.4f} rad): this breaks the Two Color Map "
-            f"Theorem, and Delta is singular at every attitude there",
-            float(t[i]))
+    # 1. the residual-sign boundaries: the (alpha1, alpha2) path may cross none of them.
+    # Plane A's residual is (a c2 - b s2)(a c1 + b s1)(2 b c1 c2 - a sin(a1 - a2)) (model-notes §4):
+    # besides the curve tan a1 - tan a2 = 2 K_m / (K_f L), its first two factors vanish on the
+    # lines tan a2 = K_f L / K_m and tan a1 = -K_f L / K_m.  Across any of them a colour's alpha4
+    # would have to jump by pi.
+    a = vehicle.k_f_N_s2_rad2 * vehicle.arm_length_m
+    b = vehicle.k_m_N_m_s2_rad2
+    a1, a2 = alpha[:, 0], alpha[:, 1]
+    boundaries = (
+        (residual_sign_factor(a1, a2, vehicle),
+         f"the residual-sign curve tan a1 - tan a2 = {residual_curve_slope(vehicle):.4f}"),
+        (a * np.cos(a2) - b * np.sin(a2), f"the residual-zero line tan a2 = K_f L / K_m = {a / b:.4f}"),
+        (a * np.cos(a1) + b * np.sin(a1), f"the residual-zero line tan a1 = -K_f L / K_m = {-a / b:.4f}"),
+    )
+    for f, what in boundaries:
+        s0 = np.sign(f[0])
+        bad = np.nonzero((np.sign(f) != s0) | (f == 0.0))[0]
+        if s0 == 0.0 or bad.size:
+            i = 0 if s0 == 0.0 else int(bad[0])
+            raise GaitError(
+                spec.name,
+                f"the (alpha1, alpha2) path crosses {what} (alpha1 = {alpha[i, 0]:.4f}, alpha2 = "
+                f"{alpha[i, 1]:.4f} rad): this breaks the Two Color Map Theorem, and Delta is singular at "
+                f"every attitude there",
+                float(t[i]))
 
     # 2. tilt limits
     for j in range(4):
