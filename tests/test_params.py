@@ -57,3 +57,18 @@ def test_dataclasses_are_frozen():
     assert ControllerGains().feedforward_acceleration is False  # the paper feeds zero
     assert LimitParams().rotor_speed_min_rad_s == 100.0 and LimitParams().rotor_speed_max_rad_s == 600.0
     assert SimConfig().gait == "gait1"
+
+
+def test_a_refused_value_in_a_file_names_its_line(tmp_path):
+    f = tmp_path / "c.toml"
+    f.write_text('gait = "gait1"\n\n[vehicle]\narm_length_m = 0.2\nmass_kg = -1.0  # oops\n\n[plant]\nground = true\n')
+    with pytest.raises(ConfigError) as exc:
+        load_config(f)
+    assert exc.value.key == "vehicle.mass_kg"
+    assert "line 5" in str(exc.value) and str(f) in str(exc.value)
+    f.write_text('[plant]\nground = true\n[controller]\nkp_attitude_1_s2 = [100, -1, 25]\n')
+    with pytest.raises(ConfigError, match=r"kp_attitude_1_s2\[1\]: must be > 0, got -1.0 \(line 4\)"):
+        load_config(f)
+    f.write_text('[vehicle]\nmass_kg = 1.0\nmass_kg = 2.0\n')
+    with pytest.raises(ConfigError, match="not valid TOML.*line 3"):
+        load_config(f)

@@ -322,4 +322,36 @@ def load_config(path: str | Path, base: SimConfig | None = None) -> SimConfig:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(str(p), f"not valid TOML: {exc}") from None
-    return config_from_mapping(data, base)
+    try:
+        return config_from_mapping(data, base)
+    except ConfigError as exc:
+        line = key_line(text, exc.key)
+        where = f" (line {line})" if line else ""
+        raise ConfigError(exc.key, f"{exc.reason}{where} in {p}") from None
+
+
+def key_line(text: str, dotted_key: str) -> int | None:
+    """1-based line of ``section.key`` (or of ``[section]``) in a TOML text, for error messages.
+
+    tomllib reports positions only for syntax errors; a refused *value* is located here by
+    scanning the tables in order.  Array indices (``key[2]``) point at the key's line."""
+    parts = dotted_key.split("[")[0].split(".")
+    section, key = (parts[0], parts[1]) if len(parts) > 1 else (None, parts[0])
+    current = None
+    for n, raw in enumerate(text.splitlines(), start=1):
+        line = raw.strip()
+        if line.startswith("[") and not line.startswith("[["):
+            current = line.strip("[] \t").split("#")[0].strip()
+            if section is None and current == key:
+                return n
+            continue
+        name = line.split("=", 1)[0].strip().strip('"') if "=" in line else None
+        if name is None:
+            continue
+        if section is None and current is None and name == key:
+            return n
+        if current == section and name == key:
+            return n
+        if current is None and section is not None and name == f"{section}.{key}":
+            return n
+    return None
