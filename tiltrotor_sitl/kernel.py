@@ -243,6 +243,16 @@ def euler_zyx(q):
 
 
 @njit(cache=True)
+def clamp(x, limit):
+    """(x clipped to [-limit, limit], 1.0 if it was clipped else 0.0)."""
+    if x > limit:
+        return limit, 1.0
+    if x < -limit:
+        return -limit, 1.0
+    return x, 0.0
+
+
+@njit(cache=True)
 def wrap(a):
     return (a + math.pi) % (2.0 * math.pi) - math.pi
 
@@ -346,38 +356,17 @@ def control(X, t_s, P, G, Rf, rotor_cmd, D, S):
     cps, sps = math.cos(psi), math.sin(psi)
     hx = m * (cps * ad[0] + sps * ad[1])
     hy = m * (-sps * ad[0] + cps * ad[1])
-    clamped = 0.0
-    arg = hy / rho
-    if arg > 1.0:
-        arg = 1.0
-        clamped = 1.0
-    elif arg < -1.0:
-        arg = -1.0
-        clamped = 1.0
+    # asin arguments beyond +-1 ask for more lateral force than the thrust can give
+    arg, c1 = clamp(hy / rho, 1.0)
     phi_d = math.atan2(fB[1], fB[2]) - math.asin(arg)
     vv = math.sin(phi_d) * fB[1] + math.cos(phi_d) * fB[2]
     mu = math.sqrt(fB[0] * fB[0] + vv * vv)
-    arg = hx / mu
-    if arg > 1.0:
-        arg = 1.0
-        clamped = 1.0
-    elif arg < -1.0:
-        arg = -1.0
-        clamped = 1.0
+    arg, c2 = clamp(hx / mu, 1.0)
     theta_d = math.asin(arg) - math.atan2(fB[0], vv)
     lim = P[P_TILT_REF_MAX]
-    if phi_d > lim:
-        phi_d = lim
-        clamped = 1.0
-    elif phi_d < -lim:
-        phi_d = -lim
-        clamped = 1.0
-    if theta_d > lim:
-        theta_d = lim
-        clamped = 1.0
-    elif theta_d < -lim:
-        theta_d = -lim
-        clamped = 1.0
+    phi_d, c3 = clamp(phi_d, lim)
+    theta_d, c4 = clamp(theta_d, lim)
+    clamped = max(c1, c2, c3, c4)
     D[D_PHI_REF] = phi_d
     D[D_THETA_REF] = theta_d
     D[D_REF_CLAMPED] = clamped
