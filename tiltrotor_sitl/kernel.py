@@ -610,6 +610,45 @@ def write_log_row(row, t_s, X, D, err_limit):
 
 
 @njit(cache=True)
+def snapshot_values(X, D, P):
+    """Every number of a sim.Snapshot in one array: p(3) v(3) q(4) euler(3) omega(3) rotors(4)
+    tilts(4) ref_p(3) ref_v(3) ref_yaw error det_ratio clipped clamped phase, pad(5),
+    specific force f_B / m in FLU (3) at [41:44]."""
+    out = np.zeros(44)
+    for i in range(10):
+        out[i] = X[i]
+    phi, theta, psi = euler_zyx(X[X_Q:X_Q + 4])
+    out[10] = phi
+    out[11] = theta
+    out[12] = psi
+    for i in range(3):
+        out[13 + i] = X[X_W + i]
+    w = np.empty(4)
+    for i in range(4):
+        out[16 + i] = X[X_ROT + i]
+        out[20 + i] = X[X_TILT + i]
+        w[i] = X[X_ROT + i] * abs(X[X_ROT + i])
+    e2 = 0.0
+    for i in range(3):
+        out[24 + i] = D[D_REF_PX + i]
+        out[27 + i] = D[D_REF_VX + i]
+        e = D[D_REF_PX + i] - X[X_P + i]
+        e2 += e * e
+    out[30] = D[D_REF_YAW]
+    out[31] = math.sqrt(e2)
+    out[32] = D[D_DET_RATIO]
+    out[33] = D[D_CLIPPED]
+    out[34] = D[D_REF_CLAMPED]
+    out[35] = D[D_PHASE]
+    fB = np.empty(3)
+    tB = np.empty(3)
+    thrust_torque(X[X_TILT:X_TILT + 4], w, P, fB, tB)
+    for i in range(3):
+        out[41 + i] = fB[i] / P[P_M]
+    return out
+
+
+@njit(cache=True)
 def advance(X, t_us, dt_us, n_steps, P, G, Rf, D, C, log, log_interval_us):
     """Run up to n_steps physics steps from t_us.  Returns (t_us, exit_code, rows_logged).
 

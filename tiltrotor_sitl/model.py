@@ -9,6 +9,8 @@ Pure: no I/O, no clocks.
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 from .params import VehicleParams
@@ -88,6 +90,7 @@ def decoupling_matrix(alpha: np.ndarray, phi: float, theta: float, vehicle: Vehi
     return np.vstack([top, bottom[None, :]])
 
 
+@functools.lru_cache(maxsize=32)
 def hover_det(vehicle: VehicleParams) -> float:
     """|det Delta| at alpha = 0, level attitude: the reference for the decoupling margin."""
     return float(abs(det_delta(np.zeros(4), 0.0, 0.0, vehicle)))

@@ -274,14 +274,17 @@ class Simulation:
 
     def apply(self, events: Iterable[Event]) -> None:
         """Apply events; they take effect at the next control step."""
+        repack = False
         for ev in events:
+            if isinstance(ev, SetReference):  # the common case (setpoint streams): no repack
+                self._R = reference_array(ev.reference)
+                self.reference = ev.reference
+                continue
+            repack = True
             if isinstance(ev, Arm):
                 self.armed = True
             elif isinstance(ev, Disarm):
                 self.armed = False
-            elif isinstance(ev, SetReference):
-                self._R = reference_array(ev.reference)
-                self.reference = ev.reference
             elif isinstance(ev, SetConfig):
                 if ev.config.gait != self.config.gait:
                     old = self.config
@@ -302,7 +305,8 @@ class Simulation:
                 self._reset(ev.position_enu_m, ev.yaw_rad, 0.0)
             else:
                 raise TypeError(f"unknown event {ev!r}")
-        self._P = pack_params(self.config, self.armed)
+        if repack:
+            self._P = pack_params(self.config, self.armed)
 
     def _run_kernel(self, n_steps: int, log: np.ndarray, log_interval_us: int) -> int:
         if self.exit_reason.failed or n_steps <= 0:
@@ -352,49 +356,42 @@ class Simulation:
                          int(self.C[kernel.C_CLAMP_STEPS]), self.gait_check)
 
     def snapshot(self) -> Snapshot:
-        X, D = self.X, self.D
-        q = X[kernel.X_Q:kernel.X_Q + 4]
-        phi, theta, psi = kernel.euler_zyx(q)
-        p = X[kernel.X_P:kernel.X_P + 3]
-        ref_p = D[kernel.D_REF_PX:kernel.D_REF_PX + 3]
-        omega = X[kernel.X_W:kernel.X_W + 3]
-        rot = X[kernel.X_ROT:kernel.X_ROT + 4]
-        alpha = X[kernel.X_TILT:kernel.X_TILT + 4]
-        # specific force in the body frame: f_B / m (plus drag, which acts on the body)
-        w = rot * np.abs(rot)
-        fB = np.empty(3)
-        tB = np.empty(3)
-        kernel.thrust_torque(alpha, w, self._P, fB, tB)
-        acc = fB / self.config.vehicle.mass_kg
-        on_ground = bool(self.config.plant.ground and p[2] <= 0.0 and np.all(X[kernel.X_V:kernel.X_V + 3] == 0.0))
-        if on_ground:
-            acc = np.array([0.0, 0.0, self.config.vehicle.gravity_m_s2])  # the floor pushes up
+        # One compiled call gathers every number (adapters snapshot thousands of times per
+        # wall second at high speed-up), then one tolist() and slicing build the tuples.
+        v = kernel.snapshot_values(self.X, self.D, self._P).tolist()
+        on_ground = bool(self.config.plant.ground and v[2] <= 0.0 and v[3] == v[4] == v[5] == 0.0)
+        acc = (0.0, 0.0, self.config.vehicle.gravity_m_s2) if on_ground else tuple(v[41:44])  # the floor pushes up
+        gyro = tuple(v[13:16])
+        gps = tuple(v[0:3])
         sim = self.config.simulation
-        acc_n = acc + (self._rng.normal(0.0, sim.accel_noise_m_s2, 3) if sim.accel_noise_m_s2 > 0 else 0.0)
-        gyro_n = omega + (self._rng.normal(0.0, sim.gyro_noise_rad_s, 3) if sim.gyro_noise_rad_s > 0 else 0.0)
-        gps_n = p + (self._rng.normal(0.0, sim.gps_noise_m, 3) if sim.gps_noise_m > 0 else 0.0)
+        if sim.accel_noise_m_s2 > 0:
+            acc = tuple((np.asarray(acc) + self._rng.normal(0.0, sim.accel_noise_m_s2, 3)).tolist())
+        if sim.gyro_noise_rad_s > 0:
+            gyro = tuple((np.asarray(gyro) + self._rng.normal(0.0, sim.gyro_noise_rad_s, 3)).tolist())
+        if sim.gps_noise_m > 0:
+            gps = tuple((np.asarray(gps) + self._rng.normal(0.0, sim.gps_noise_m, 3)).tolist())
         return Snapshot(
             t_us=self.t_us,
-            position_enu_m=tuple(p.tolist()),
-            velocity_enu_m_s=tuple(X[kernel.X_V:kernel.X_V + 3].tolist()),
-            quat_enu_flu=tuple(q.tolist()),
-            euler_rad=(phi, theta, psi),
-            omega_flu_rad_s=tuple(omega.tolist()),
-            rotor_speed_rad_s=tuple(rot.tolist()),
-            tilt_rad=tuple(alpha.tolist()),
-            reference_position_enu_m=tuple(ref_p.tolist()),
-            reference_velocity_enu_m_s=tuple(D[kernel.D_REF_VX:kernel.D_REF_VX + 3].tolist()),
-            reference_yaw_rad=float(D[kernel.D_REF_YAW]),
-            error_m=float(np.linalg.norm(ref_p - p)),
-            det_ratio=float(D[kernel.D_DET_RATIO]),
-            clipped=bool(D[kernel.D_CLIPPED]),
-            reference_clamped=bool(D[kernel.D_REF_CLAMPED]),
+            position_enu_m=tuple(v[0:3]),
+            velocity_enu_m_s=tuple(v[3:6]),
+            quat_enu_flu=tuple(v[6:10]),
+            euler_rad=tuple(v[10:13]),
+            omega_flu_rad_s=tuple(v[13:16]),
+            rotor_speed_rad_s=tuple(v[16:20]),
+            tilt_rad=tuple(v[20:24]),
+            reference_position_enu_m=tuple(v[24:27]),
+            reference_velocity_enu_m_s=tuple(v[27:30]),
+            reference_yaw_rad=v[30],
+            error_m=v[31],
+            det_ratio=v[32],
+            clipped=v[33] > 0.0,
+            reference_clamped=v[34] > 0.0,
             saturated_steps=int(self.C[kernel.C_SAT_STEPS]),
-            gait_phase=float(D[kernel.D_PHASE]),
+            gait_phase=v[35],
             armed=self.armed,
             on_ground=on_ground,
             exit_reason=self.exit_reason,
-            imu_accel_flu_m_s2=tuple(np.asarray(acc_n, float).tolist()),
-            imu_gyro_flu_rad_s=tuple(np.asarray(gyro_n, float).tolist()),
-            gps_position_enu_m=tuple(np.asarray(gps_n, float).tolist()),
+            imu_accel_flu_m_s2=acc,
+            imu_gyro_flu_rad_s=gyro,
+            gps_position_enu_m=gps,
         )
