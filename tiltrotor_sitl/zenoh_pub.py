@@ -1,0 +1,503 @@
+"""Zenoh telemetry: a :class:`~tiltrotor_sitl.adapters.TelemetrySink` that publishes the
+vehicle's state over eclipse-zenoh.
+
+Key expressions (``<prefix>`` defaults to ``tiltrotor``, ``<sysid>`` is the MAVLink system id):
+
+* ``<prefix>/<sysid>/state``  : the full state, at ``--zenoh-state-hz`` (default 50 Hz) of
+  *simulation* time (``snapshot.t_us``), so the rate holds at any ``--speedup``;
+* ``<prefix>/<sysid>/status`` : events: mode / arming / landed-state / failsafe changes,
+  STATUSTEXT, and a failed run;
+* ``<prefix>/<sysid>/gait``   : tilt angles alpha, gait phase, gait name and colour, at
+  ``--zenoh-gait-hz`` (default 10 Hz);
+* ``<prefix>/<sysid>/params/<NAME>`` : queryable, one reply per parameter (``params/**`` = all);
+* ``<prefix>/<sysid>/state`` is also queryable: the latest state sample;
+* ``<prefix>/<sysid>/alive``  : a liveliness token, present while the service runs.
+
+Every payload is one JSON object (encoding ``application/json;<schema>``, e.g.
+``application/json;tiltrotor.state/1``) carrying ``schema`` (name/version), ``seq`` (a
+per-topic counter from 0, so a subscriber can count gaps) and ``t_us`` (simulation time).
+Field names carry frame and unit; state fields use the names of the core's state table
+(``kernel.LOG_COLUMNS``: world ENU, body FLU) where the quantity is the same, so a log of
+the stream is analysed like a headless run.  The schema is documented in the README
+(section zenoh-missions-logs); :data:`STATE_FIELDS` is its machine-readable form.
+
+Session defaults follow the project rule "loopback unless told otherwise": peer mode,
+listening on ``tcp/127.0.0.1:(7447 + instance)``, multicast scouting off.
+``--zenoh-connect ENDPOINT`` joins a router instead (client mode: all traffic goes through
+the router, which works across machines and containers); ``--zenoh-config FILE`` uses
+Zenoh's own JSON5 configuration as given.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import re
+import sys
+import threading
+from pathlib import Path
+from typing import Any, Iterable, Mapping
+
+import zenoh
+
+from .adapters import TelemetrySink, VehicleStatus
+from .errors import CliError
+from .sim import Snapshot
+
+SCHEMA_VERSION = 1
+STATE_SCHEMA = f"tiltrotor.state/{SCHEMA_VERSION}"
+STATUS_SCHEMA = f"tiltrotor.status/{SCHEMA_VERSION}"
+GAIT_SCHEMA = f"tiltrotor.gait/{SCHEMA_VERSION}"
+PARAM_SCHEMA = f"tiltrotor.param/{SCHEMA_VERSION}"
+
+DEFAULT_PREFIX = "tiltrotor"
+DEFAULT_PORT = 7447
+DEFAULT_STATE_HZ = 50.0
+DEFAULT_GAIT_HZ = 10.0
+#: how long a client session (``--zenoh-connect``) keeps trying to reach its router
+CONNECT_TIMEOUT_MS = 5000
+
+#: numeric fields of a state sample, in order (names as in kernel.LOG_COLUMNS where the
+#: quantity is the same; world frame ENU, body frame FLU, SI units)
+STATE_FIELDS = (
+    "t_s",
+    "x_m", "y_m", "z_m", "vx_m_s", "vy_m_s", "vz_m_s",
+    "roll_rad", "pitch_rad", "yaw_rad",
+    "qw", "qx", "qy", "qz",
+    "p_rad_s", "q_rad_s", "r_rad_s",
+    "rotor1_rad_s", "rotor2_rad_s", "rotor3_rad_s", "rotor4_rad_s",
+    "tilt1_rad", "tilt2_rad", "tilt3_rad", "tilt4_rad",
+    "ref_x_m", "ref_y_m", "ref_z_m", "ref_vx_m_s", "ref_vy_m_s", "ref_vz_m_s", "ref_yaw_rad",
+    "err_x_m", "err_y_m", "err_z_m", "err_m",
+    "det_ratio", "saturated", "saturated_steps", "gait_phase",
+)
+#: non-numeric fields of a state sample
+STATE_META_FIELDS = ("schema", "seq", "t_us", "sysid", "mode", "armed", "landed_state",
+                     "on_ground", "failsafe", "exit_reason")
+
+SEVERITY_NAMES = ("EMERGENCY", "ALERT", "CRITICAL", "ERROR", "WARNING", "NOTICE", "INFO", "DEBUG")
+
+
+# ------------------------------------------------------------------ payloads (pure)
+def state_sample(seq: int, snap: Snapshot, status: VehicleStatus) -> dict[str, Any]:
+    """The ``state`` payload for one snapshot (before JSON encoding)."""
+    p, v, q = snap.position_enu_m, snap.velocity_enu_m_s, snap.quat_enu_flu
+    e, w = snap.euler_rad, snap.omega_flu_rad_s
+    rot, tilt = snap.rotor_speed_rad_s, snap.tilt_rad
+    rp, rv = snap.reference_position_enu_m, snap.reference_velocity_enu_m_s
+    return {
+        "schema": STATE_SCHEMA, "seq": seq, "t_us": snap.t_us, "sysid": status.system_id,
+        "mode": status.mode, "armed": status.armed, "landed_state": status.landed_state,
+        "on_ground": snap.on_ground, "failsafe": status.failsafe, "exit_reason": snap.exit_reason.name,
+        "t_s": snap.t_us * 1e-6,
+        "x_m": p[0], "y_m": p[1], "z_m": p[2], "vx_m_s": v[0], "vy_m_s": v[1], "vz_m_s": v[2],
+        "roll_rad": e[0], "pitch_rad": e[1], "yaw_rad": e[2],
+        "qw": q[0], "qx": q[1], "qy": q[2], "qz": q[3],
+        "p_rad_s": w[0], "q_rad_s": w[1], "r_rad_s": w[2],
+        "rotor1_rad_s": rot[0], "rotor2_rad_s": rot[1], "rotor3_rad_s": rot[2], "rotor4_rad_s": rot[3],
+        "tilt1_rad": tilt[0], "tilt2_rad": tilt[1], "tilt3_rad": tilt[2], "tilt4_rad": tilt[3],
+        "ref_x_m": rp[0], "ref_y_m": rp[1], "ref_z_m": rp[2],
+        "ref_vx_m_s": rv[0], "ref_vy_m_s": rv[1], "ref_vz_m_s": rv[2], "ref_yaw_rad": snap.reference_yaw_rad,
+        # error = reference - position, as in the core's state table
+        "err_x_m": rp[0] - p[0], "err_y_m": rp[1] - p[1], "err_z_m": rp[2] - p[2], "err_m": snap.error_m,
+        "det_ratio": snap.det_ratio, "saturated": 1.0 if snap.clipped else 0.0,
+        "saturated_steps": snap.saturated_steps, "gait_phase": snap.gait_phase,
+    }
+
+
+def gait_sample(seq: int, snap: Snapshot, status: VehicleStatus, colour: str) -> dict[str, Any]:
+    a = snap.tilt_rad
+    return {"schema": GAIT_SCHEMA, "seq": seq, "t_us": snap.t_us, "sysid": status.system_id,
+            "gait": status.gait, "colour": colour, "gait_phase": snap.gait_phase,
+            "alpha1_rad": a[0], "alpha2_rad": a[1], "alpha3_rad": a[2], "alpha4_rad": a[3],
+            "det_ratio": snap.det_ratio}
+
+
+def encode_json(obj: Mapping[str, Any]) -> bytes:
+    """Strict JSON (RFC 8259 has no NaN/Infinity): non-finite numbers become null."""
+    try:
+        return json.dumps(obj, allow_nan=False, separators=(",", ":")).encode()
+    except ValueError:
+        clean = {k: (None if isinstance(x, float) and not math.isfinite(x) else x) for k, x in obj.items()}
+        return json.dumps(clean, separators=(",", ":")).encode()
+
+
+def encoding_for(schema: str) -> zenoh.Encoding:
+    """``application/json`` with the payload's schema id, so a subscriber can check the version."""
+    return zenoh.Encoding.APPLICATION_JSON.with_schema(schema)
+
+
+def _gait_colour(name: str) -> str:
+    from .gait import get_gait  # the core; imported lazily so the CLI starts quickly
+    try:
+        return get_gait(name).colour
+    except Exception:
+        return ""
+
+
+# ------------------------------------------------------------------ configuration
+_RUST_LOCATION = re.compile(r"\s+at /\S+\.rs:\d+\.?")
+_ARROW_POS = re.compile(r"-->\s*(\d+):(\d+)")
+_SERDE_POS = re.compile(r"line:\s*(\d+),\s*column:\s*(\d+)")
+_SERDE_MSG = re.compile(r'msg:\s*"((?:[^"\\]|\\.)*)"')
+_BACKTICK = re.compile(r"`([^`]+)`")
+_ENDPOINT = re.compile(r"^(?P<proto>[a-z0-9-]+)/(?P<addr>.+):(?P<port>\d{1,5})(?P<rest>[?#].*)?$")
+_KNOWN_PROTOCOLS = {"tcp", "udp", "tls", "quic", "ws", "unixsock-stream", "unixpipe", "vsock", "serial"}
+
+
+def _clean_zenoh_error(text: str) -> str:
+    text = _RUST_LOCATION.sub("", str(text)).strip()
+    return " ".join(text.split())
+
+
+def _position_in(text: str, token: str) -> tuple[int, int] | None:
+    i = text.find(token)
+    if i < 0:
+        return None
+    line = text.count("\n", 0, i) + 1
+    col = i - (text.rfind("\n", 0, i) + 1) + 1
+    return line, col
+
+
+def describe_config_error(path: str, text: str, exc: Exception) -> str:
+    """One line naming the problem in a Zenoh config file and where it is (line, column)."""
+    raw = str(exc)
+    m = _SERDE_POS.search(raw)
+    if m:
+        msg = _SERDE_MSG.search(raw)
+        reason = msg.group(1) if msg else _clean_zenoh_error(raw)
+        return f"{path}:{m.group(1)}:{m.group(2)}: {reason}"
+    m = _ARROW_POS.search(raw)
+    if m:
+        reason = raw.split("= ", 1)[1] if "= " in raw else raw
+        return f"{path}:{m.group(1)}:{m.group(2)}: JSON5 syntax error: {_clean_zenoh_error(reason)}"
+    reason = _clean_zenoh_error(raw)
+    # semantic errors (unknown field or variant) carry no position: find the named token
+    for token in _BACKTICK.findall(reason):
+        pos = _position_in(text, token)
+        if pos:
+            return f"{path}:{pos[0]}:{pos[1]}: {reason}"
+    return f"{path}: {reason}"
+
+
+def check_endpoint(endpoint: str) -> str | None:
+    """Why a Zenoh endpoint (``proto/host:port``) is malformed, or None."""
+    m = _ENDPOINT.match(endpoint)
+    if not m:
+        return f"endpoint {endpoint!r} is not of the form PROTOCOL/HOST:PORT (e.g. tcp/127.0.0.1:7447)"
+    if m.group("proto") not in _KNOWN_PROTOCOLS:
+        return f"endpoint {endpoint!r}: unknown protocol {m.group('proto')!r}"
+    if not 0 <= int(m.group("port")) <= 65535:
+        return f"endpoint {endpoint!r}: port out of range"
+    return None
+
+
+def _endpoints_of(config: zenoh.Config, key: str) -> list[str]:
+    """The endpoints under ``listen``/``connect`` (a list, or a per-mode mapping)."""
+    try:
+        value = json.loads(config.get_json(f"{key}/endpoints"))
+    except Exception:
+        return []
+    if isinstance(value, dict):
+        return [e for v in value.values() if isinstance(v, list) for e in v]
+    return list(value) if isinstance(value, list) else []
+
+
+def load_config_file(path: str | Path) -> zenoh.Config:
+    """Zenoh's own JSON5 config, refused with ``file:line:column: reason`` when bad."""
+    path = str(path)
+    try:
+        text = Path(path).read_text(encoding="utf-8")
+    except OSError as exc:
+        raise CliError(f"--zenoh-config {path}: cannot read: {exc.strerror or exc}") from None
+    except UnicodeDecodeError as exc:
+        raise CliError(f"--zenoh-config {path}: not UTF-8 text (byte {exc.start})") from None
+    try:
+        config = zenoh.Config.from_json5(text)
+    except Exception as exc:  # zenoh.ZError
+        raise CliError(f"--zenoh-config {describe_config_error(path, text, exc)}") from None
+    # endpoints are only parsed when the session opens; check them now, with a position
+    for key in ("listen", "connect"):
+        for endpoint in _endpoints_of(config, key):
+            problem = check_endpoint(str(endpoint))
+            if problem:
+                pos = _position_in(text, str(endpoint))
+                where = f"{path}:{pos[0]}:{pos[1]}" if pos else path
+                raise CliError(f"--zenoh-config {where}: {key}: {problem}")
+    return config
+
+
+def build_config(*, mode: str = "peer", listen: Iterable[str] = (), connect: Iterable[str] = (),
+                 config_file: str | None = None) -> zenoh.Config:
+    """A session config.  Without a file: ``mode``, the given endpoints, multicast scouting off.
+
+    With ``config_file``: that file as given; ``connect`` endpoints (if any) replace its own."""
+    listen, connect = list(listen), list(connect)
+    for endpoint in listen + connect:
+        problem = check_endpoint(endpoint)
+        if problem:
+            raise CliError(problem)
+    if config_file is not None:
+        config = load_config_file(config_file)
+        if connect:
+            config.insert_json5("connect/endpoints", json.dumps(connect))
+        if listen:
+            config.insert_json5("listen/endpoints", json.dumps(listen))
+        return config
+    config = zenoh.Config()
+    config.insert_json5("mode", json.dumps(mode))
+    config.insert_json5("scouting/multicast/enabled", "false")
+    config.insert_json5("listen/endpoints", json.dumps(listen))
+    config.insert_json5("connect/endpoints", json.dumps(connect))
+    if mode == "client":
+        config.insert_json5("connect/timeout_ms", json.dumps({"router": -1, "peer": -1, "client": CONNECT_TIMEOUT_MS}))
+    return config
+
+
+def open_session(config: zenoh.Config, what: str) -> zenoh.Session:
+    """``zenoh.open`` with its failure (port in use, nobody to connect to) as one CLI line."""
+    try:
+        return zenoh.open(config)
+    except Exception as exc:  # zenoh.ZError
+        listen = ", ".join(_endpoints_of(config, "listen")) or "-"
+        connect = ", ".join(_endpoints_of(config, "connect")) or "-"
+        raise CliError(f"zenoh: cannot open the {what} session (listen {listen}; connect {connect}): "
+                       f"{_clean_zenoh_error(str(exc))}") from None
+
+
+def check_prefix(prefix: str) -> str:
+    """A key-expression prefix: non-empty chunks, no wildcards or selector characters."""
+    if (not prefix or prefix.startswith("/") or prefix.endswith("/") or "//" in prefix
+            or any(c in prefix for c in "*$?#")):
+        raise CliError(f"--zenoh-prefix {prefix!r}: must be a key expression without wildcards, "
+                       "e.g. 'tiltrotor' or 'fleet/a'")
+    try:
+        zenoh.KeyExpr(prefix)
+    except Exception as exc:
+        raise CliError(f"--zenoh-prefix {prefix!r}: {_clean_zenoh_error(str(exc))}") from None
+    return prefix
+
+
+def _rate_hz(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not math.isfinite(value) or value <= 0.0:
+        raise argparse.ArgumentTypeError(f"must be a rate > 0 Hz, got {text!r}")
+    return value
+
+
+# ------------------------------------------------------------------ CLI hooks
+def add_zenoh_arguments(parser: argparse.ArgumentParser) -> None:
+    """The Zenoh options of ``tiltrotor-sitl run``."""
+    g = parser.add_argument_group(
+        "Zenoh telemetry",
+        "Publishes <prefix>/<sysid>/{state,status,gait}, answers <prefix>/<sysid>/params/** and "
+        "state queries, and holds the liveliness token <prefix>/<sysid>/alive. Default: peer mode "
+        "listening on tcp/127.0.0.1:(7447+instance), multicast scouting off.")
+    g.add_argument("--no-zenoh", action="store_true", help="do not publish over Zenoh")
+    g.add_argument("--zenoh-config", metavar="FILE",
+                   help="Zenoh's own JSON5 session configuration, used as given")
+    g.add_argument("--zenoh-connect", metavar="ENDPOINT", action="append", default=[],
+                   help="join a Zenoh router, e.g. tcp/10.0.0.2:7447 (client mode; repeatable)")
+    g.add_argument("--zenoh-listen", metavar="ENDPOINT", action="append", default=[],
+                   help="listen here instead of tcp/127.0.0.1:(7447+instance) (repeatable)")
+    g.add_argument("--zenoh-prefix", metavar="PREFIX", default=DEFAULT_PREFIX,
+                   help=f"key-expression prefix (default: {DEFAULT_PREFIX})")
+    g.add_argument("--zenoh-state-hz", metavar="HZ", type=_rate_hz, default=DEFAULT_STATE_HZ,
+                   help=f"state rate in simulation time (default: {DEFAULT_STATE_HZ:g})")
+    g.add_argument("--zenoh-gait-hz", metavar="HZ", type=_rate_hz, default=DEFAULT_GAIT_HZ,
+                   help=f"gait rate in simulation time (default: {DEFAULT_GAIT_HZ:g})")
+
+
+def service_config(args: argparse.Namespace, instance: int) -> zenoh.Config:
+    """The service's session config from the ``run`` options."""
+    connect = list(getattr(args, "zenoh_connect", []) or [])
+    listen = list(getattr(args, "zenoh_listen", []) or [])
+    config_file = getattr(args, "zenoh_config", None)
+    if config_file is not None:
+        return build_config(config_file=config_file, connect=connect, listen=listen)
+    if connect and not listen:
+        return build_config(mode="client", connect=connect)
+    if not listen:
+        listen = [f"tcp/127.0.0.1:{DEFAULT_PORT + int(instance)}"]
+    return build_config(mode="peer", listen=listen, connect=connect)
+
+
+def sink_from_args(args: argparse.Namespace, system_id: int, instance: int) -> TelemetrySink | None:
+    """The Zenoh sink the ``run`` options ask for (None with ``--no-zenoh``)."""
+    if getattr(args, "no_zenoh", False):
+        return None
+    prefix = check_prefix(getattr(args, "zenoh_prefix", DEFAULT_PREFIX))
+    config = service_config(args, instance)
+    sink = ZenohTelemetrySink(config, system_id, prefix=prefix,
+                              state_hz=getattr(args, "zenoh_state_hz", DEFAULT_STATE_HZ),
+                              gait_hz=getattr(args, "zenoh_gait_hz", DEFAULT_GAIT_HZ))
+    print(f"zenoh: {sink.describe()}", flush=True)
+    return sink
+
+
+# ------------------------------------------------------------------ the sink
+def _period_us(rate_hz: float) -> int:
+    return max(1, int(round(1e6 / rate_hz)))
+
+
+class ZenohTelemetrySink:
+    """Publishes snapshots over one Zenoh session (see the module docstring for the keys).
+
+    Rates are counted in simulation time: a topic is due when ``snapshot.t_us`` reaches the
+    next multiple of its period, so a 50 Hz topic gives 50 samples per simulated second at
+    any speed-up (fewer only if the service loop itself runs coarser than the period).
+    Nothing here raises into the service loop: a failure is reported once on stderr and
+    counted in :attr:`errors`."""
+
+    def __init__(self, config: zenoh.Config, system_id: int, *, prefix: str = DEFAULT_PREFIX,
+                 state_hz: float = DEFAULT_STATE_HZ, gait_hz: float = DEFAULT_GAIT_HZ):
+        self.system_id = int(system_id)
+        self.prefix = prefix
+        self.base = f"{prefix}/{self.system_id}"
+        self.state_period_us = _period_us(state_hz)
+        self.gait_period_us = _period_us(gait_hz)
+        self.errors = 0
+        self._closed = False
+        self._lock = threading.Lock()
+        self._next_state_us = 0
+        self._next_gait_us = 0
+        self._seq = {"state": 0, "status": 0, "gait": 0}
+        self._last_status: tuple | None = None
+        self._last_failed = False
+        self._colour_cache: dict[str, str] = {}
+        self._latest_state: bytes | None = None
+        self._params: Mapping[str, float] = {}
+        self._config = config
+        self.session = open_session(config, "telemetry")
+        try:
+            s = self.session
+            self._pub_state = s.declare_publisher(f"{self.base}/state", encoding=encoding_for(STATE_SCHEMA))
+            self._pub_status = s.declare_publisher(f"{self.base}/status", encoding=encoding_for(STATUS_SCHEMA))
+            self._pub_gait = s.declare_publisher(f"{self.base}/gait", encoding=encoding_for(GAIT_SCHEMA))
+            self._q_params = s.declare_queryable(f"{self.base}/params/**", self._answer_params)
+            self._q_state = s.declare_queryable(f"{self.base}/state", self._answer_state)
+            self._token = s.liveliness().declare_token(f"{self.base}/alive")
+        except Exception:
+            self.session.close()
+            raise
+
+    def describe(self) -> str:
+        listen = ", ".join(_endpoints_of(self._config, "listen")) or "no listener"
+        connect = ", ".join(_endpoints_of(self._config, "connect"))
+        where = f"listening on {listen}" + (f", connecting to {connect}" if connect else "")
+        return (f"{where}; publishing {self.base}/{{state,status,gait}} "
+                f"(state {1e6 / self.state_period_us:g} Hz, gait {1e6 / self.gait_period_us:g} Hz of simulation time)")
+
+    # -------------------------------------------------------------- TelemetrySink
+    def publish(self, snapshot: Snapshot, status: VehicleStatus) -> None:
+        if self._closed:
+            return
+        try:
+            self._params = status.params
+            t_us = snapshot.t_us
+            key = (status.mode, status.armed, status.landed_state, status.failsafe)
+            if key != self._last_status:
+                self._status_change(t_us, key)
+            if snapshot.exit_reason.failed != self._last_failed:
+                self._last_failed = snapshot.exit_reason.failed
+                self._put_status({"event": "exit_reason", "t_us": t_us, "exit_reason": snapshot.exit_reason.name,
+                                  "text": snapshot.exit_reason.value})
+            if t_us >= self._next_state_us:
+                self._next_state_us = (t_us // self.state_period_us + 1) * self.state_period_us
+                payload = encode_json(state_sample(self._seq["state"], snapshot, status))
+                self._seq["state"] += 1
+                self._latest_state = payload
+                self._pub_state.put(payload)
+            if t_us >= self._next_gait_us:
+                self._next_gait_us = (t_us // self.gait_period_us + 1) * self.gait_period_us
+                colour = self._colour_cache.get(status.gait)
+                if colour is None:
+                    colour = self._colour_cache[status.gait] = _gait_colour(status.gait)
+                payload = encode_json(gait_sample(self._seq["gait"], snapshot, status, colour))
+                self._seq["gait"] += 1
+                self._pub_gait.put(payload)
+        except Exception as exc:  # never into the service loop
+            self._report(exc)
+
+    def status_text(self, t_us: int, severity: int, text: str) -> None:
+        if self._closed:
+            return
+        try:
+            sev = int(severity)
+            self._put_status({"event": "statustext", "t_us": int(t_us), "severity": sev,
+                              "severity_name": SEVERITY_NAMES[sev] if 0 <= sev < 8 else str(sev),
+                              "text": str(text)})
+        except Exception as exc:
+            self._report(exc)
+
+    def close(self) -> None:
+        with self._lock:
+            if self._closed:
+                return
+            self._closed = True
+        for entity in ("_token", "_q_params", "_q_state", "_pub_state", "_pub_status", "_pub_gait"):
+            try:
+                getattr(self, entity).undeclare()
+            except Exception:
+                pass
+        try:
+            self.session.close()
+        except Exception:
+            pass
+
+    # -------------------------------------------------------------- internals
+    def _status_change(self, t_us: int, key: tuple) -> None:
+        mode, armed, landed, failsafe = key
+        old = self._last_status
+        self._last_status = key
+        changes = [name for name, i in (("mode", 0), ("armed", 1), ("landed_state", 2), ("failsafe", 3))
+                   if old is None or old[i] != key[i]]
+        self._put_status({"event": "state_change" if old is not None else "initial", "t_us": t_us,
+                          "changed": changes, "mode": mode, "armed": armed, "landed_state": landed,
+                          "failsafe": failsafe,
+                          "previous": None if old is None else {"mode": old[0], "armed": old[1],
+                                                                 "landed_state": old[2], "failsafe": old[3]}})
+
+    def _put_status(self, body: dict[str, Any]) -> None:
+        with self._lock:
+            seq = self._seq["status"]
+            self._seq["status"] += 1
+        sample = {"schema": STATUS_SCHEMA, "seq": seq, "sysid": self.system_id, **body}
+        self._pub_status.put(encode_json(sample))
+
+    def _answer_params(self, query: zenoh.Query) -> None:
+        try:
+            wanted = query.key_expr
+            params = dict(self._params)
+            for name, value in params.items():
+                key = f"{self.base}/params/{name}"
+                try:
+                    if not zenoh.KeyExpr(key).intersects(wanted):
+                        continue
+                except Exception:
+                    continue  # a name that is not a valid key chunk cannot be asked for
+                query.reply(key, encode_json({"schema": PARAM_SCHEMA, "name": name, "value": value,
+                                              "sysid": self.system_id}),
+                            encoding=encoding_for(PARAM_SCHEMA))
+        except Exception as exc:
+            self._report(exc)
+
+    def _answer_state(self, query: zenoh.Query) -> None:
+        try:
+            latest = self._latest_state
+            if latest is None:
+                query.reply_err(b"no state published yet")
+            else:
+                query.reply(f"{self.base}/state", latest, encoding=encoding_for(STATE_SCHEMA))
+        except Exception as exc:
+            self._report(exc)
+
+    def _report(self, exc: Exception) -> None:
+        self.errors += 1
+        if self.errors == 1:
+            print(f"zenoh: telemetry error (further ones are counted, not printed): {exc}",
+                  file=sys.stderr, flush=True)
