@@ -1,0 +1,238 @@
+"""``tiltrotor-sitl analyze LOG``: plots and ``summary.json`` of a logged flight.
+
+LOG is a Parquet or CSV table with the core's state-table column names: a log written by
+``tiltrotor-sitl log`` or the state table of ``tiltrotor-sitl simulate``.  The plots are the
+core's own (``figures.plot_tracking_figures``: trajectory against reference, error over
+time, rotor speeds, tilts, decoupling margin, per-lap RMS) and the numbers come from
+``analysis.tracking_summary``, so a logged SITL flight compares directly with the headless
+simulation's paper figures.
+
+Which stretch is analysed (``--window``):
+
+* ``auto`` (default): if the log has a ``mode`` column, the longest stretch in OFFBOARD
+  (a scripted mission's flight), else the whole log; within it, time 0 is the first row
+  where the reference moves (a circle starts there, so laps are counted from there);
+* ``all``: every row, time as logged;
+* ``T0:T1``: the rows with T0 <= t_s <= T1 (seconds as logged; either side may be empty).
+
+The lap length is ``--lap-s``, or, for a circular reference, 2 pi / omega with omega fitted
+to the reference's angle about its centre.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
+
+from .errors import CliError
+
+
+# ------------------------------------------------------------------ reading
+def read_log(path: Path) -> dict[str, np.ndarray]:
+    """A Parquet or CSV table as ``{column: array}`` (strings stay object arrays)."""
+    if not path.is_file():
+        raise CliError(f"{path}: no such file")
+    try:
+        if path.suffix.lower() == ".csv":
+            import pyarrow.csv as pcsv
+            table = pcsv.read_csv(str(path))
+        else:
+            import pyarrow.parquet as pq
+            table = pq.read_table(str(path))
+    except Exception as exc:  # pyarrow.ArrowInvalid and friends
+        raise CliError(f"{path}: not a readable {'CSV' if path.suffix.lower() == '.csv' else 'Parquet'} "
+                       f"table: {exc}") from None
+    cols: dict[str, np.ndarray] = {}
+    for name in table.column_names:
+        col = table.column(name)
+        try:
+            cols[name] = col.to_numpy()
+        except Exception:
+            cols[name] = np.asarray(col.to_pylist(), dtype=object)
+        if cols[name].dtype.kind in "iub" and name not in ("t_us", "seq", "sysid", "armed"):
+            cols[name] = cols[name].astype(float)
+    if "t_s" not in cols and "t_us" in cols:
+        cols["t_s"] = cols["t_us"].astype(float) * 1e-6
+    if "t_s" not in cols:
+        raise CliError(f"{path}: no time column (t_s or t_us)")
+    return cols
+
+
+def read_sidecar(path: Path) -> dict[str, Any] | None:
+    meta = path.with_name(path.name + ".meta.json")
+    if not meta.is_file():
+        return None
+    try:
+        return json.loads(meta.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+
+
+# ------------------------------------------------------------------ windows and laps
+def _longest_run(mask: np.ndarray) -> tuple[int, int] | None:
+    """[start, stop) of the longest run of True in a boolean array."""
+    if not np.any(mask):
+        return None
+    m = np.concatenate(([False], mask, [False])).astype(np.int8)
+    d = np.diff(m)
+    starts, stops = np.flatnonzero(d == 1), np.flatnonzero(d == -1)
+    i = int(np.argmax(stops - starts))
+    return int(starts[i]), int(stops[i])
+
+
+def motion_start(cols: Mapping[str, np.ndarray]) -> int:
+    """Index of the first row whose reference speed reaches half its median moving speed."""
+    if not all(f"ref_v{a}_m_s" in cols for a in "xyz"):
+        return 0
+    speed = np.sqrt(sum(np.asarray(cols[f"ref_v{a}_m_s"], float) ** 2 for a in "xyz"))
+    moving = speed[speed > 1e-6]
+    if moving.size == 0:
+        return 0
+    idx = np.flatnonzero(speed >= 0.5 * float(np.median(moving)))
+    return int(idx[0]) if idx.size else 0
+
+
+def select_window(cols: Mapping[str, np.ndarray], window: str) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+    """The analysed rows, with t_s rebased as the module docstring says, and a description."""
+    t = np.asarray(cols["t_s"], float)
+    n = t.size
+    info: dict[str, Any] = {"request": window}
+    if window == "all":
+        lo, hi, t0 = 0, n, 0.0
+        info["kind"] = "all rows"
+    elif window == "auto":
+        lo, hi = 0, n
+        info["kind"] = "whole log"
+        if "mode" in cols:
+            run = _longest_run(np.asarray([str(m) == "OFFBOARD" for m in cols["mode"]]))
+            if run:
+                lo, hi = run
+                info["kind"] = "longest OFFBOARD stretch"
+        sub = {k: np.asarray(v)[lo:hi] for k, v in cols.items()}
+        lo += motion_start(sub)
+        t0 = float(t[lo]) if lo < n else 0.0
+    else:
+        try:
+            a, b = window.split(":")
+            t_lo = float(a) if a.strip() else -math.inf
+            t_hi = float(b) if b.strip() else math.inf
+        except ValueError:
+            raise CliError(f"--window {window!r}: expected auto, all or T0:T1 (seconds)") from None
+        idx = np.flatnonzero((t >= t_lo) & (t <= t_hi))
+        if idx.size == 0:
+            raise CliError(f"--window {window}: no rows in that time range (log spans {t[0]:.3f}..{t[-1]:.3f} s)")
+        lo, hi = int(idx[0]), int(idx[-1]) + 1
+        t0 = float(t[lo]) if math.isfinite(t_lo) else 0.0
+        info["kind"] = "time range"
+    if hi - lo < 2:
+        raise CliError(f"the analysed window has {hi - lo} row(s); nothing to analyse")
+    out = {k: np.asarray(v)[lo:hi] for k, v in cols.items()}
+    out["t_s"] = np.asarray(out["t_s"], float) - t0
+    info.update(first_row=lo, rows=hi - lo, t_start_logged_s=float(t[lo]), t_end_logged_s=float(t[hi - 1]),
+                time_origin_logged_s=t0)
+    return out, info
+
+
+def infer_lap_s(cols: Mapping[str, np.ndarray]) -> float | None:
+    """2 pi / omega of a circular reference (omega: least-squares slope of its unwrapped angle
+    about the centre of its extent), or None if the reference is not a circle."""
+    if not all(k in cols for k in ("ref_x_m", "ref_y_m", "t_s")):
+        return None
+    x, y, t = (np.asarray(cols[k], float) for k in ("ref_x_m", "ref_y_m", "t_s"))
+    ok = np.isfinite(x) & np.isfinite(y) & np.isfinite(t)
+    x, y, t = x[ok], y[ok], t[ok]
+    if t.size < 10:
+        return None
+    cx, cy = 0.5 * (x.max() + x.min()), 0.5 * (y.max() + y.min())
+    r = np.hypot(x - cx, y - cy)
+    r_med = float(np.median(r))
+    if r_med < 0.1 or float(np.percentile(np.abs(r - r_med), 90)) > 0.05 * r_med:
+        return None  # not a circle about one centre
+    ang = np.unwrap(np.arctan2(y - cy, x - cx))
+    if abs(ang[-1] - ang[0]) < math.pi:
+        return None  # less than half a lap: no honest period
+    omega = float(np.polyfit(t, ang, 1)[0])
+    return 2.0 * math.pi / abs(omega) if omega else None
+
+
+# ------------------------------------------------------------------ the command
+def analyze(log: Path, out_dir: Path, *, lap_s: float | None = None, window: str = "auto",
+            prefix: str = "") -> dict[str, Any]:
+    """Plots into ``out_dir`` and the summary (also written as ``out_dir/summary.json``)."""
+    from . import analysis, figures
+    cols = read_log(log)
+    sel, info = select_window(cols, window)
+    lap_source = "given (--lap-s)"
+    if lap_s is None:
+        lap_s = infer_lap_s(sel)
+        lap_source = "inferred from the circular reference" if lap_s else "none (no circular reference; use --lap-s)"
+    numeric = {k: v for k, v in sel.items() if v.dtype.kind in "fiub"}
+    skipped: dict[str, str] = {}
+    paths = figures.plot_tracking_figures(numeric, out_dir, prefix=prefix, lap_s=lap_s, skipped=skipped,
+                                          title=log.stem)
+    summary = {
+        "log": str(log), "rows_in_log": int(np.asarray(cols["t_s"]).size), "window": info,
+        "lap_s": lap_s, "lap_source": lap_source,
+        "tracking": analysis.tracking_summary(numeric, lap_s),
+        "plots": [p.name for p in paths], "skipped_plots": skipped,
+        "log_meta": read_sidecar(log),
+    }
+    out_dir.mkdir(parents=True, exist_ok=True)
+    (out_dir / f"{prefix}summary.json").write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
+    return summary
+
+
+def _positive(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not math.isfinite(v) or v <= 0:
+        raise argparse.ArgumentTypeError(f"must be > 0, got {text!r}")
+    return v
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("analyze", help="plots and summary.json of a logged flight (or a simulate table)",
+                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("log", type=Path, metavar="LOG", help="a .parquet or .csv log")
+    p.add_argument("--out", type=Path, default=None, help="output folder (default: <LOG without suffix>-analysis)")
+    p.add_argument("--lap-s", type=_positive, default=None, metavar="S",
+                   help="lap length in seconds (default: inferred from a circular reference)")
+    p.add_argument("--window", default="auto", metavar="auto|all|T0:T1",
+                   help="which rows to analyse (default auto: the longest OFFBOARD stretch)")
+    p.add_argument("--prefix", default="", help="prefix of the output file names")
+    p.set_defaults(func=analyze_main)
+
+
+def _cm(v: float | None) -> str:
+    return "-" if v is None else f"{v * 100:.2f} cm"
+
+
+def analyze_main(args: argparse.Namespace) -> int:
+    out = args.out or args.log.with_name(args.log.stem + "-analysis")
+    s = analyze(args.log, out, lap_s=args.lap_s, window=args.window, prefix=args.prefix)
+    tr, w = s["tracking"], s["window"]
+    print(f"analyze: {args.log}: {w['rows']} of {s['rows_in_log']} rows ({w['kind']}, "
+          f"{w['t_start_logged_s']:.2f}..{w['t_end_logged_s']:.2f} s as logged)")
+    if s["lap_s"]:
+        laps = ", ".join(_cm(v) for v in tr["lap_rms_m"]) or "no complete lap"
+        print(f"analyze: lap {s['lap_s']:.2f} s ({s['lap_source']}); RMS per lap: {laps}; "
+              f"last lap {_cm(tr['last_lap_rms_m'])}")
+    else:
+        print(f"analyze: no lap metrics: {s['lap_source']}")
+    print(f"analyze: max error {_cm(tr['max_error_m'])}, min decoupling margin "
+          f"{'-' if tr['min_det_ratio'] is None else format(tr['min_det_ratio'], '.3g')}")
+    meta = s["log_meta"]
+    if meta:
+        print(f"analyze: log received {meta.get('samples_received')} samples, "
+              f"{meta.get('missing_by_sequence')} missing by sequence ({meta.get('status')})")
+    for name, why in s["skipped_plots"].items():
+        print(f"analyze: skipped plot {name}: {why}")
+    print(f"analyze: wrote {len(s['plots'])} plots and summary.json to {out}")
+    return 0
