@@ -1,0 +1,468 @@
+"""Snapshot -> MAVLink payloads, and setpoint messages -> flight setpoints.
+
+:class:`Telemetry` builds each message's payload at most once per loop iteration (all links
+share it) and computes what several messages need (NED attitude, position, geodetic fix)
+lazily, once.  Frames through frames.py only: LOCAL_POSITION_NED x = north = ENU y,
+y = east = ENU x, z = down = -Z; body FLU -> FRD.  Every time field is simulation time.
+
+Mapping choices (documented in the README's mavlink section):
+* SERVO_OUTPUT_RAW: channels 1-4 are the rotors as PWM 1000 + 1000 |w| / TR_W_MAX,
+  channels 5-8 the tilts as PWM 1500 + 500 alpha / max(|TR_TILT_MIN|, |TR_TILT_MAX|).
+* ACTUATOR_OUTPUT_STATUS: the same eight outputs in SI: signed rotor speeds (rad/s), then
+  tilts (rad).
+* NAMED_VALUE_FLOAT ``DET_RATIO`` (|det Delta|/|det Delta_hover|) and ``GAIT_PHASE``
+  ([0, 1)); NAMED_VALUE_INT ``SAT_COUNT`` (control steps with a clipped rotor).
+* BATTERY_STATUS: a 3S 5000 mAh LiPo drained by the rotors' shaft power
+  sum K_m |w|^3 / 0.7 (an efficiency assumption of ours); it never triggers a failsafe.
+* HIGHRES_IMU: the core's simulated accelerometer and gyro (FRD); the magnetometer is the
+  body-frame image of a constant earth field, the barometer the ISA pressure of the altitude.
+"""
+
+from __future__ import annotations
+
+import math
+import struct
+
+from pymavlink.dialects.v20 import common as mav
+
+from .. import frames
+from ..flight import Setpoint
+from ..geodesy import LocalGeodetic
+from ..sim import Snapshot
+from . import px4
+from .wire import packer
+
+P = {cls.id: packer(cls) for cls in (
+    mav.MAVLink_heartbeat_message, mav.MAVLink_sys_status_message, mav.MAVLink_extended_sys_state_message,
+    mav.MAVLink_attitude_message, mav.MAVLink_attitude_quaternion_message, mav.MAVLink_local_position_ned_message,
+    mav.MAVLink_global_position_int_message, mav.MAVLink_gps_raw_int_message, mav.MAVLink_home_position_message,
+    mav.MAVLink_position_target_local_ned_message, mav.MAVLink_servo_output_raw_message,
+    mav.MAVLink_actuator_output_status_message, mav.MAVLink_highres_imu_message, mav.MAVLink_vfr_hud_message,
+    mav.MAVLink_battery_status_message, mav.MAVLink_timesync_message, mav.MAVLink_system_time_message,
+    mav.MAVLink_odometry_message, mav.MAVLink_named_value_float_message, mav.MAVLink_named_value_int_message,
+    mav.MAVLink_mission_current_message, mav.MAVLink_mission_item_reached_message, mav.MAVLink_statustext_message,
+    mav.MAVLink_command_ack_message, mav.MAVLink_autopilot_version_message, mav.MAVLink_param_value_message,
+    mav.MAVLink_mission_count_message, mav.MAVLink_mission_request_int_message, mav.MAVLink_mission_item_int_message,
+    mav.MAVLink_mission_item_message, mav.MAVLink_mission_ack_message, mav.MAVLink_message_interval_message,
+)}
+
+LANDED = {"UNDEFINED": 0, "ON_GROUND": 1, "IN_AIR": 2, "TAKEOFF": 3, "LANDING": 4}
+
+_SENSORS = (mav.MAV_SYS_STATUS_SENSOR_3D_GYRO | mav.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+            | mav.MAV_SYS_STATUS_SENSOR_3D_MAG | mav.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
+            | mav.MAV_SYS_STATUS_SENSOR_GPS | mav.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL
+            | mav.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION | mav.MAV_SYS_STATUS_SENSOR_YAW_POSITION
+            | mav.MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL | mav.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL
+            | mav.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS | mav.MAV_SYS_STATUS_AHRS | mav.MAV_SYS_STATUS_SENSOR_BATTERY)
+_PREARM = mav.MAV_SYS_STATUS_PREARM_CHECK
+
+#: earth magnetic field at a mid-latitude home, NED, gauss (only its direction matters here)
+MAG_NED_GAUSS = (0.21, 0.015, 0.43)
+UINT16_MAX = 65535
+INT16_MAX = 32767
+
+# battery model (see the module doc)
+BATTERY_CELLS = 3
+BATTERY_CAPACITY_MAH = 5000.0
+BATTERY_EFFICIENCY = 0.7
+CELL_FULL_V, CELL_EMPTY_V = 4.2, 3.5
+
+
+def _clamp_i(v: float, lo: int, hi: int) -> int:
+    if v != v:  # NaN
+        return 0
+    return int(max(lo, min(hi, v)))
+
+
+class Battery:
+    """Energy drawn by the rotors, integrated at each loop iteration (simulation time)."""
+
+    def __init__(self) -> None:
+        self.energy_j = 0.0
+        self.power_w = 0.0
+        self._t_us: int | None = None
+
+    def update(self, t_us: int, snap: Snapshot, k_m: float) -> None:
+        w = snap.rotor_speed_rad_s
+        self.power_w = (k_m * (abs(w[0]) ** 3 + abs(w[1]) ** 3 + abs(w[2]) ** 3 + abs(w[3]) ** 3)
+                        / BATTERY_EFFICIENCY) if snap.armed else 0.0
+        if self._t_us is not None and t_us > self._t_us:
+            self.energy_j += self.power_w * (t_us - self._t_us) * 1e-6
+        self._t_us = t_us
+
+    @property
+    def remaining(self) -> float:
+        # capacity in joules at the mean cell voltage
+        cap_j = BATTERY_CAPACITY_MAH * 3.6 * BATTERY_CELLS * 0.5 * (CELL_FULL_V + CELL_EMPTY_V)
+        return max(0.0, 1.0 - self.energy_j / cap_j)
+
+    @property
+    def cell_voltage(self) -> float:
+        return CELL_EMPTY_V + (CELL_FULL_V - CELL_EMPTY_V) * self.remaining
+
+    @property
+    def current_a(self) -> float:
+        return self.power_w / (self.cell_voltage * BATTERY_CELLS)
+
+    @property
+    def consumed_mah(self) -> float:
+        return (1.0 - self.remaining) * BATTERY_CAPACITY_MAH
+
+
+class Telemetry:
+    """Payload builders over the current snapshot; ``vehicle`` supplies what the snapshot lacks
+    (mode, home, limits, mission progress, pre-arm state)."""
+
+    def __init__(self, vehicle, geo: LocalGeodetic, epoch_us: int):
+        self.vehicle = vehicle
+        self.geo = geo
+        self.epoch_us = epoch_us
+        self.battery = Battery()
+        self.snap: Snapshot | None = None
+        self.status = None
+        self._cache: dict[int, list[bytes]] = {}
+        self._att = None
+        self._pos = None
+        self._geo = None
+        self.builders = {
+            mav.MAVLINK_MSG_ID_HEARTBEAT: self._heartbeat,
+            mav.MAVLINK_MSG_ID_SYS_STATUS: self._sys_status,
+            mav.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: self._extended_sys_state,
+            mav.MAVLINK_MSG_ID_ATTITUDE: self._attitude,
+            mav.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: self._attitude_quaternion,
+            mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED: self._local_position_ned,
+            mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: self._global_position_int,
+            mav.MAVLINK_MSG_ID_GPS_RAW_INT: self._gps_raw_int,
+            mav.MAVLINK_MSG_ID_HOME_POSITION: self._home_position,
+            mav.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED: self._position_target,
+            mav.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW: self._servo_output_raw,
+            mav.MAVLINK_MSG_ID_ACTUATOR_OUTPUT_STATUS: self._actuator_output_status,
+            mav.MAVLINK_MSG_ID_HIGHRES_IMU: self._highres_imu,
+            mav.MAVLINK_MSG_ID_VFR_HUD: self._vfr_hud,
+            mav.MAVLINK_MSG_ID_BATTERY_STATUS: self._battery_status,
+            mav.MAVLINK_MSG_ID_TIMESYNC: self._timesync,
+            mav.MAVLINK_MSG_ID_SYSTEM_TIME: self._system_time,
+            mav.MAVLINK_MSG_ID_ODOMETRY: self._odometry,
+            mav.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT: self._named_value_float,
+            mav.MAVLINK_MSG_ID_NAMED_VALUE_INT: self._named_value_int,
+            mav.MAVLINK_MSG_ID_MISSION_CURRENT: self._mission_current,
+            mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION: self._autopilot_version,
+        }
+        self.streamable = frozenset(self.builders) - {mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION}
+
+    # ------------------------------------------------------------------ per iteration
+    def begin(self, snap: Snapshot, status) -> None:
+        self.snap = snap
+        self.status = status
+        self._cache.clear()
+        self._att = self._pos = self._geo = None
+        self.battery.update(snap.t_us, snap, self.vehicle.config.vehicle.k_m_N_m_s2_rad2)
+
+    def payloads(self, msgid: int) -> list[bytes]:
+        out = self._cache.get(msgid)
+        if out is None:
+            out = self.builders[msgid]()
+            if isinstance(out, bytes):
+                out = [out]
+            self._cache[msgid] = out
+        return out
+
+    # ------------------------------------------------------------------ shared values
+    def att(self):
+        """(q_ned_frd (w,x,y,z), (roll, pitch, yaw) NED/FRD, body rates FRD)."""
+        if self._att is None:
+            s = self.snap
+            q = frames.quat_enu_flu_to_ned_frd(s.quat_enu_flu)
+            rpy = frames.euler_ned_frd_from_quat_enu_flu(s.quat_enu_flu)
+            rates = frames.flu_to_frd(s.omega_flu_rad_s)
+            self._att = (tuple(q.tolist()), rpy, tuple(rates.tolist()))
+        return self._att
+
+    def pos(self):
+        """(position NED, velocity NED)."""
+        if self._pos is None:
+            s = self.snap
+            self._pos = (tuple(frames.enu_to_ned(s.position_enu_m).tolist()),
+                         tuple(frames.enu_to_ned(s.velocity_enu_m_s).tolist()))
+        return self._pos
+
+    def geo_fix(self):
+        if self._geo is None:
+            p = self.snap.position_enu_m
+            self._geo = self.geo.enu_to_geodetic(p[0], p[1], p[2])
+        return self._geo
+
+    @property
+    def time_boot_ms(self) -> int:
+        return (self.snap.t_us // 1000) & 0xFFFFFFFF
+
+    # ------------------------------------------------------------------ builders
+    def _heartbeat(self) -> bytes:
+        st = self.status
+        system_status = (mav.MAV_STATE_CRITICAL if st.failsafe else
+                         mav.MAV_STATE_ACTIVE if st.armed else mav.MAV_STATE_STANDBY)
+        return P[0].payload(mav.MAV_TYPE_QUADROTOR, mav.MAV_AUTOPILOT_PX4, px4.base_mode(st.mode, st.armed),
+                            px4.custom_mode(st.mode), system_status, 3)
+
+    def _sys_status(self) -> bytes:
+        health = _SENSORS | (_PREARM if self.vehicle.prearm_ok else 0)
+        b = self.battery
+        v = self.vehicle
+        return P[1].payload(_SENSORS | _PREARM, _SENSORS | _PREARM, health, int(v.load_permille),
+                            int(b.cell_voltage * BATTERY_CELLS * 1000), _clamp_i(b.current_a * 100, -1, 32767),
+                            int(round(b.remaining * 100)), 0, min(v.errors_comm, UINT16_MAX), 0, 0, 0, 0, 0, 0, 0)
+
+    def _extended_sys_state(self) -> bytes:
+        return P[245].payload(mav.MAV_VTOL_STATE_UNDEFINED, LANDED.get(self.status.landed_state, 0))
+
+    def _attitude(self) -> bytes:
+        _, (r, p, y), (wr, wp, wy) = self.att()
+        return P[30].payload(self.time_boot_ms, r, p, y, wr, wp, wy)
+
+    def _attitude_quaternion(self) -> bytes:
+        q, _, (wr, wp, wy) = self.att()
+        return P[31].payload(self.time_boot_ms, q[0], q[1], q[2], q[3], wr, wp, wy, (0.0, 0.0, 0.0, 0.0))
+
+    def _local_position_ned(self) -> bytes:
+        (x, y, z), (vx, vy, vz) = self.pos()
+        return P[32].payload(self.time_boot_ms, x, y, z, vx, vy, vz)
+
+    def _global_position_int(self) -> bytes:
+        lat, lon, alt = self.geo_fix()
+        _, (vn, ve, vd) = self.pos()
+        _, (_, _, yaw), _ = self.att()
+        hdg = int(round(math.degrees(yaw) * 100.0)) % 36000
+        rel = self.snap.position_enu_m[2]
+        return P[33].payload(self.time_boot_ms, int(round(lat * 1e7)), int(round(lon * 1e7)),
+                             int(round(alt * 1000)), int(round(rel * 1000)),
+                             _clamp_i(vn * 100, -32768, 32767), _clamp_i(ve * 100, -32768, 32767),
+                             _clamp_i(vd * 100, -32768, 32767), hdg)
+
+    def _gps_raw_int(self) -> bytes:
+        g = self.snap.gps_position_enu_m
+        lat, lon, alt = self.geo.enu_to_geodetic(g[0], g[1], g[2])
+        _, (vn, ve, vd) = self.pos()
+        speed = math.hypot(vn, ve)
+        cog = int(round(math.degrees(math.atan2(ve, vn)) * 100)) % 36000 if speed > 0.2 else UINT16_MAX
+        noise = self.vehicle.config.simulation.gps_noise_m
+        acc_mm = max(1, int(noise * 1000))
+        return P[24].payload(self.snap.t_us, mav.GPS_FIX_TYPE_3D_FIX, int(round(lat * 1e7)), int(round(lon * 1e7)),
+                             int(round(alt * 1000)), 80, 120, _clamp_i(speed * 100, 0, 65534), cog, 12,
+                             int(round(alt * 1000)), acc_mm, acc_mm, 10, 0, 0)
+
+    def _home_position(self) -> bytes:
+        h = self.vehicle.home
+        return P[242].payload(int(round(h.lat_deg * 1e7)), int(round(h.lon_deg * 1e7)), int(round(h.alt_m * 1000)),
+                              0.0, 0.0, 0.0, (1.0, 0.0, 0.0, 0.0), 0.0, 0.0, 0.0, self.snap.t_us)
+
+    def _position_target(self) -> bytes:
+        s = self.snap
+        p = frames.enu_to_ned(s.reference_position_enu_m)
+        v = frames.enu_to_ned(s.reference_velocity_enu_m_s)
+        yaw = frames.yaw_enu_to_ned(s.reference_yaw_rad)
+        mask = 0b0000_1001_1100_0000  # acceleration and yaw rate ignored
+        return P[85].payload(self.time_boot_ms, mav.MAV_FRAME_LOCAL_NED, mask, float(p[0]), float(p[1]), float(p[2]),
+                             float(v[0]), float(v[1]), float(v[2]), 0.0, 0.0, 0.0, yaw, 0.0)
+
+    def _servo_output_raw(self) -> bytes:
+        s = self.snap
+        lim = self.vehicle.config.limits
+        wmax = lim.rotor_speed_max_rad_s
+        tmax = max(abs(lim.tilt_min_rad), abs(lim.tilt_max_rad))
+        w = s.rotor_speed_rad_s
+        a = s.tilt_rad
+        rot = [_clamp_i(1000 + 1000 * abs(x) / wmax, 1000, 2000) for x in w]
+        tilt = [_clamp_i(1500 + 500 * x / tmax, 1000, 2000) for x in a]
+        return P[36].payload(s.t_us & 0xFFFFFFFF, 0, *rot, *tilt, 0, 0, 0, 0, 0, 0, 0, 0)
+
+    def _actuator_output_status(self) -> bytes:
+        s = self.snap
+        return P[375].payload(s.t_us, 8, (*s.rotor_speed_rad_s, *s.tilt_rad) + (0.0,) * 24)
+
+    def _highres_imu(self) -> bytes:
+        s = self.snap
+        acc = frames.flu_to_frd(s.imu_accel_flu_m_s2)
+        gyr = frames.flu_to_frd(s.imu_gyro_flu_rad_s)
+        q, _, _ = self.att()
+        mag = frames.quat_to_matrix(q).T @ MAG_NED_GAUSS  # world NED -> body FRD
+        alt = self.vehicle.home.alt_m + s.position_enu_m[2]
+        pressure_hpa = 1013.25 * (1.0 - 2.25577e-5 * alt) ** 5.25588  # ISA troposphere
+        return P[105].payload(s.t_us, float(acc[0]), float(acc[1]), float(acc[2]), float(gyr[0]), float(gyr[1]),
+                              float(gyr[2]), float(mag[0]), float(mag[1]), float(mag[2]), pressure_hpa, 0.0, alt,
+                              25.0, 0x1FFF, 0)
+
+    def _vfr_hud(self) -> bytes:
+        s = self.snap
+        _, (vn, ve, vd) = self.pos()
+        _, (_, _, yaw), _ = self.att()
+        wind = self.vehicle.config.plant.wind_enu_m_s
+        v = s.velocity_enu_m_s
+        air = math.sqrt(sum((v[k] - wind[k]) ** 2 for k in range(3)))
+        wmax = self.vehicle.config.limits.rotor_speed_max_rad_s
+        thr = sum(abs(x) for x in s.rotor_speed_rad_s) / (4 * wmax) * 100
+        heading = int(round(math.degrees(yaw))) % 360
+        return P[74].payload(air, math.hypot(vn, ve), heading, _clamp_i(thr, 0, 100),
+                             self.vehicle.home.alt_m + s.position_enu_m[2], -vd)
+
+    def _battery_status(self) -> bytes:
+        b = self.battery
+        cells = [int(b.cell_voltage * 1000)] * BATTERY_CELLS + [UINT16_MAX] * (10 - BATTERY_CELLS)
+        t_rem = int(b.remaining * BATTERY_CAPACITY_MAH * 3.6 / max(b.current_a, 1e-3)) if b.current_a > 0.1 else 0
+        return P[147].payload(0, mav.MAV_BATTERY_FUNCTION_ALL, mav.MAV_BATTERY_TYPE_LIPO, INT16_MAX, cells,
+                              _clamp_i(b.current_a * 100, -1, 32767), int(b.consumed_mah),
+                              int(b.energy_j / 100), int(round(b.remaining * 100)), min(t_rem, 2 ** 31 - 1),
+                              mav.MAV_BATTERY_CHARGE_STATE_OK, (0, 0, 0, 0), 0, 0)
+
+    def _timesync(self) -> bytes:
+        # a request (tc1 = 0) stamped with our clock in ns; PX4 sends these on its API link
+        return P[111].payload(0, self.snap.t_us * 1000)
+
+    def _system_time(self) -> bytes:
+        return P[2].payload(self.epoch_us + self.snap.t_us, self.time_boot_ms)
+
+    def _odometry(self) -> bytes:
+        (x, y, z), v_ned = self.pos()
+        q, _, (wr, wp, wy) = self.att()
+        v_frd = frames.quat_to_matrix(q).T @ v_ned  # PX4 reports the velocity in the body frame
+        nan_cov = (math.nan,) + (0.0,) * 20
+        return P[331].payload(self.snap.t_us, mav.MAV_FRAME_LOCAL_NED, mav.MAV_FRAME_BODY_FRD, x, y, z, q,
+                              float(v_frd[0]), float(v_frd[1]), float(v_frd[2]), wr, wp, wy, nan_cov, nan_cov,
+                              0, mav.MAV_ESTIMATOR_TYPE_AUTOPILOT, 100)
+
+    def _named_value_float(self) -> list[bytes]:
+        s = self.snap
+        t = self.time_boot_ms
+        return [P[251].payload(t, b"DET_RATIO", s.det_ratio), P[251].payload(t, b"GAIT_PHASE", s.gait_phase)]
+
+    def _named_value_int(self) -> bytes:
+        return P[252].payload(self.time_boot_ms, b"SAT_COUNT", min(self.snap.saturated_steps, 2 ** 31 - 1))
+
+    def _mission_current(self) -> bytes:
+        v = self.vehicle
+        return P[42].payload(v.mission_seq, v.mission_total, v.mission_state, 1 if self.status.mode == "AUTO.MISSION"
+                             else 0)
+
+    def _autopilot_version(self) -> bytes:
+        caps = (mav.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | mav.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
+                | mav.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT | mav.MAV_PROTOCOL_CAPABILITY_MISSION_INT
+                | mav.MAV_PROTOCOL_CAPABILITY_COMMAND_INT | mav.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE)
+        # flight_sw_version: PX4 packs major.minor.patch.type; we report our package version 0.1.0, type 0xFF (release)
+        sw = (0 << 24) | (1 << 16) | (0 << 8) | 0xFF
+        uid = self.vehicle.system_id
+        return P[148].payload(caps, sw, 0, 0, 0, b"\0" * 8, b"\0" * 8, b"\0" * 8, 0, 0, uid, b"\0" * 18)
+
+
+# ====================================================================== setpoints
+# SET_POSITION_TARGET_*: a set type_mask bit means "ignore this field"
+_POS_BITS, _VEL_BITS, _ACC_BITS = (1, 2, 4), (8, 16, 32), (64, 128, 256)
+FORCE_SET_BIT, YAW_BIT, YAW_RATE_BIT = 512, 1024, 2048
+LOCAL_FRAMES = {mav.MAV_FRAME_LOCAL_NED: "LOCAL_NED", mav.MAV_FRAME_LOCAL_OFFSET_NED: "LOCAL_OFFSET_NED",
+                mav.MAV_FRAME_BODY_NED: "BODY_NED", mav.MAV_FRAME_BODY_OFFSET_NED: "BODY_OFFSET_NED"}
+GLOBAL_FRAMES = {mav.MAV_FRAME_GLOBAL_INT: "GLOBAL_INT", mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT: "GLOBAL_RELATIVE_ALT_INT",
+                 mav.MAV_FRAME_GLOBAL: "GLOBAL", mav.MAV_FRAME_GLOBAL_RELATIVE_ALT: "GLOBAL_RELATIVE_ALT"}
+
+
+class SetpointError(ValueError):
+    pass
+
+
+def _fields(mask: int, bits, values) -> tuple[float, float, float]:
+    out = []
+    for b, v in zip(bits, values):
+        if mask & b:
+            out.append(math.nan)
+        else:
+            if not math.isfinite(v):
+                raise SetpointError(f"a used field is {v!r} (NaN/Inf; type_mask {mask})")
+            out.append(float(v))
+    return tuple(out)
+
+
+def _yaw_fields(mask: int, yaw: float, yaw_rate: float) -> tuple[float, float]:
+    y = math.nan if mask & YAW_BIT else yaw
+    r = math.nan if mask & YAW_RATE_BIT else yaw_rate
+    for name, v in (("yaw", y), ("yaw_rate", r)):
+        if not (mask & (YAW_BIT if name == "yaw" else YAW_RATE_BIT)) and not math.isfinite(v):
+            raise SetpointError(f"used field {name} is {v!r} (NaN/Inf)")
+    return y, r
+
+
+def _rotate_yaw(vec_frd, yaw_ned: float) -> tuple[float, float, float]:
+    """A body-frame (heading-aligned, level) vector into NED: rotate x/y by the heading."""
+    c, s = math.cos(yaw_ned), math.sin(yaw_ned)
+    x, y, z = vec_frd
+    return (c * x - s * y, s * x + c * y, z)
+
+
+def setpoint_from_local(msg, snap: Snapshot, yaw_ned_now: float) -> Setpoint:
+    """SET_POSITION_TARGET_LOCAL_NED -> Setpoint in LOCAL_NED.
+
+    Frames (MAVLink's definitions): LOCAL_NED absolute; LOCAL_OFFSET_NED positions relative
+    to the vehicle; BODY_NED positions absolute, velocity/acceleration in the heading frame;
+    BODY_OFFSET_NED positions relative to the vehicle in the heading frame, velocity and
+    acceleration in the heading frame.  Yaw is always absolute (NED)."""
+    frame = msg.coordinate_frame
+    if frame not in LOCAL_FRAMES:
+        raise SetpointError(f"frame {frame} is not supported (use LOCAL_NED, LOCAL_OFFSET_NED, BODY_NED or "
+                            f"BODY_OFFSET_NED)")
+    mask = msg.type_mask
+    if mask & FORCE_SET_BIT and not all(mask & b for b in _ACC_BITS):
+        raise SetpointError("force setpoints (FORCE_SET) are not supported")
+    pos = _fields(mask, _POS_BITS, (msg.x, msg.y, msg.z))
+    vel = _fields(mask, _VEL_BITS, (msg.vx, msg.vy, msg.vz))
+    acc = _fields(mask, _ACC_BITS, (msg.afx, msg.afy, msg.afz))
+    yaw, rate = _yaw_fields(mask, msg.yaw, msg.yaw_rate)
+    if frame in (mav.MAV_FRAME_BODY_NED, mav.MAV_FRAME_BODY_OFFSET_NED):
+        vel = _rotate_yaw(vel, yaw_ned_now)
+        acc = _rotate_yaw(acc, yaw_ned_now)
+    if frame == mav.MAV_FRAME_BODY_OFFSET_NED and not (math.isnan(pos[0]) and math.isnan(pos[1])):
+        # a horizontal offset in the heading frame: an ignored component counts as 0
+        n, e, _ = _rotate_yaw((0.0 if math.isnan(pos[0]) else pos[0], 0.0 if math.isnan(pos[1]) else pos[1], 0.0),
+                              yaw_ned_now)
+        pos = (n, e, pos[2])
+    if frame in (mav.MAV_FRAME_LOCAL_OFFSET_NED, mav.MAV_FRAME_BODY_OFFSET_NED):
+        here = frames.enu_to_ned(snap.position_enu_m)
+        pos = tuple(c if math.isnan(c) else float(here[k]) + c for k, c in enumerate(pos))
+    return Setpoint(pos, vel, acc, yaw, rate)
+
+
+def setpoint_from_global(msg, geo: LocalGeodetic, home_alt_m: float) -> Setpoint:
+    """SET_POSITION_TARGET_GLOBAL_INT -> Setpoint in LOCAL_NED (velocities are NED)."""
+    frame = msg.coordinate_frame
+    if frame not in GLOBAL_FRAMES:
+        raise SetpointError(f"frame {frame} is not supported (use GLOBAL_INT or GLOBAL_RELATIVE_ALT_INT)")
+    mask = msg.type_mask
+    if mask & FORCE_SET_BIT and not all(mask & b for b in _ACC_BITS):
+        raise SetpointError("force setpoints (FORCE_SET) are not supported")
+    lat = msg.lat_int * 1e-7
+    lon = msg.lon_int * 1e-7
+    alt = msg.alt
+    vel = _fields(mask, _VEL_BITS, (msg.vx, msg.vy, msg.vz))
+    acc = _fields(mask, _ACC_BITS, (msg.afx, msg.afy, msg.afz))
+    yaw, rate = _yaw_fields(mask, msg.yaw, msg.yaw_rate)
+    pos = (math.nan,) * 3
+    if not all(mask & b for b in _POS_BITS):
+        if not math.isfinite(alt):
+            raise SetpointError(f"altitude is {alt!r}")
+        if frame in (mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, mav.MAV_FRAME_GLOBAL_RELATIVE_ALT):
+            alt += home_alt_m
+        n, e, d = geo.geodetic_to_ned(lat, lon, alt)
+        pos = tuple(math.nan if mask & b else c for b, c in zip(_POS_BITS, (n, e, d)))
+    return Setpoint(pos, vel, acc, yaw, rate)
+
+
+def statustext_payloads(severity: int, text: str, text_id: int) -> list[bytes]:
+    """STATUSTEXT, split into 50-byte chunks (MAVLink 2 id/chunk_seq) when longer."""
+    raw = text.encode("utf-8", "replace")
+    if len(raw) <= 50:
+        return [P[253].payload(severity, raw, 0, 0)]
+    chunks = [raw[i:i + 50] for i in range(0, len(raw), 50)]
+    return [P[253].payload(severity, c, text_id, k) for k, c in enumerate(chunks)]
+
+
+def param_value_payload(name: str, wire_value: float, mav_type: int, count: int, index: int) -> bytes:
+    return P[22].payload(name.encode("ascii"), wire_value, mav_type, count, index)
+
+
+def pack_float_bits(value: float) -> float:
+    return struct.unpack("<f", struct.pack("<f", value))[0]

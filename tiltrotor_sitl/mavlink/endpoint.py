@@ -1,0 +1,451 @@
+"""The vehicle's MAVLink endpoint: links + framing + streams + the protocols.
+
+It is the service's MAVLink :class:`~tiltrotor_sitl.adapters.TelemetrySink`
+(``publish`` sends what is due, ``status_text`` sends STATUSTEXT, ``close``), and it
+turns incoming messages into calls on the service's vehicle (``vehicle.flight``,
+``vehicle.set_param`` ...).  Every handler runs under the loop's exception guard, and a
+message that cannot be understood is answered or counted, never raised.
+
+Incoming messages addressed to another system (target_system not 0 and not ours) or to
+another component (not 0 and not 1) are ignored, as PX4 does.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Callable
+
+from pymavlink.dialects.v20 import common as mav
+
+from .. import frames
+from ..vehicle_params import decode_wire, encode_wire
+from ..flight import ACCEPTED, DENIED, FORCE_MAGIC, UNSUPPORTED, CommandResult
+from . import codec, px4
+from .codec import P, SetpointError, Telemetry
+from .links import MAX_DATAGRAM, FrameSplitter, Link
+from .missions import MissionProtocol
+from .streams import DATA_STREAM_GROUPS, StreamSchedule
+from .wire import Framer
+
+GLOBAL_REL = (mav.MAV_FRAME_GLOBAL_RELATIVE_ALT, mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)
+
+
+class LinkState:
+    """A link with its framer, schedule, splitters and decoder."""
+
+    def __init__(self, link: Link, system_id: int, t0_us: int, streamable: frozenset[int]):
+        self.link = link
+        self.framer = Framer(system_id)
+        self.schedule = StreamSchedule(link.profile, t0_us, streamable)
+        self.decoder = mav.MAVLink(None, srcSystem=system_id, srcComponent=1)
+        self.decoder.robust_parsing = True
+        self.splitters: dict[object, FrameSplitter] = {}
+        self.out: list[bytes] = []
+
+    def splitter(self, peer) -> FrameSplitter:
+        sp = self.splitters.get(peer)
+        if sp is None:
+            if len(self.splitters) > 64:
+                self.splitters.clear()
+            sp = self.splitters[peer] = FrameSplitter(stream=self.link.spec.scheme == "tcpin")
+        return sp
+
+
+class MavlinkEndpoint:
+    def __init__(self, vehicle, links: list[Link], t0_us: int, epoch_us: int,
+                 record: Callable[[int, list[bytes]], None] | None = None):
+        self.vehicle = vehicle
+        self.system_id = vehicle.system_id
+        self.telemetry = Telemetry(vehicle, vehicle.geo, epoch_us)
+        self.links = [LinkState(l, self.system_id, t0_us, self.telemetry.streamable) for l in links]
+        self._by_socket = {s: ls for ls in self.links for s in ls.link.sockets}
+        self.record = record or (lambda t, frames_: None)
+        self.missions = MissionProtocol(self)
+        self.t_us = t0_us
+        self.wall_s = 0.0
+        self.bad_frames = 0
+        self.unknown_messages = 0
+        self._text_id = 0
+        self._published = False
+        self.handlers = {
+            "COMMAND_LONG": lambda ls, m: self._command(ls, m, False),
+            "COMMAND_INT": lambda ls, m: self._command(ls, m, True),
+            "SET_MODE": self._set_mode_msg,
+            "PARAM_REQUEST_LIST": self._param_list,
+            "PARAM_REQUEST_READ": self._param_read,
+            "PARAM_SET": self._param_set,
+            "SET_POSITION_TARGET_LOCAL_NED": self._setpoint_local,
+            "SET_POSITION_TARGET_GLOBAL_INT": self._setpoint_global,
+            "REQUEST_DATA_STREAM": self._request_data_stream,
+            "TIMESYNC": self._timesync,
+        }
+        for name in ("MISSION_REQUEST_LIST", "MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_COUNT",
+                     "MISSION_ITEM_INT", "MISSION_ITEM", "MISSION_CLEAR_ALL", "MISSION_ACK", "MISSION_SET_CURRENT"):
+            self.handlers[name] = lambda ls, m: self.missions.handle(ls, m, self.wall_s)
+
+    # ================================================================ sockets
+    @property
+    def sockets(self):
+        socks = []
+        for ls in self.links:
+            socks.extend(ls.link.sockets)
+        return socks
+
+    def _refresh_sockets(self) -> None:
+        self._by_socket = {s: ls for ls in self.links for s in ls.link.sockets}
+
+    def next_due_us(self) -> int | None:
+        dues = [d for d in (ls.schedule.next_due_us() for ls in self.links) if d is not None]
+        return min(dues) if dues else None
+
+    # ================================================================ output
+    def _queue(self, ls: LinkState, msgid: int, payload: bytes) -> None:
+        ls.out.append(ls.framer.frame(msgid, P[msgid].crc_extra, payload))
+
+    def reply(self, ls: LinkState, msgid: int, *values) -> None:
+        """Queue one message (values in pymavlink's declared order) on one link."""
+        self._queue(ls, msgid, P[msgid].payload(*values))
+
+    def broadcast(self, msgid: int, *values) -> None:
+        payload = P[msgid].payload(*values)
+        for ls in self.links:
+            self._queue(ls, msgid, payload)
+
+    def flush(self) -> None:
+        t = self.t_us
+        for ls in self.links:
+            out = ls.out
+            if not out:
+                continue
+            ls.out = []
+            self.record(t, out)
+            if not ls.link.has_peers():
+                continue
+            # several frames per datagram, as PX4 sends them (fewer syscalls, same bytes)
+            chunk: list[bytes] = []
+            size = 0
+            for f in out:
+                if size + len(f) > MAX_DATAGRAM and chunk:
+                    ls.link.send(b"".join(chunk))
+                    chunk, size = [], 0
+                chunk.append(f)
+                size += len(f)
+            if chunk:
+                ls.link.send(b"".join(chunk))
+
+    # ================================================================ TelemetrySink
+    def publish(self, snapshot, status) -> None:
+        t = snapshot.t_us
+        self.t_us = t
+        tel = self.telemetry
+        tel.begin(snapshot, status)
+        for ls in self.links:
+            due = ls.schedule.due(t)
+            if not due:
+                continue
+            frame = ls.framer.frame
+            out = ls.out
+            for msgid in due:
+                crc = P[msgid].crc_extra
+                for payload in tel.payloads(msgid):
+                    out.append(frame(msgid, crc, payload))
+        self.flush()
+
+    def status_text(self, t_us: int, severity: int, text: str) -> None:
+        self._text_id = (self._text_id % 65535) + 1
+        for payload in codec.statustext_payloads(int(severity), text, self._text_id):
+            for ls in self.links:
+                self._queue(ls, 253, payload)
+
+    def close(self) -> None:
+        try:
+            self.flush()
+        finally:
+            for ls in self.links:
+                ls.link.close()
+
+    def mission_item_reached(self, seq: int) -> None:
+        self.broadcast(46, seq)
+
+    def mission_current_changed(self) -> None:
+        if self.telemetry.status is None:
+            return
+        v = self.vehicle
+        self.broadcast(42, v.mission_seq, v.mission_total, v.mission_state,
+                       1 if self.telemetry.status.mode == "AUTO.MISSION" else 0)
+
+    def param_value_broadcast(self, name: str) -> None:
+        store = self.vehicle.params
+        d = store.definition(name)
+        payload = codec.param_value_payload(name, _encode(d, store.value(name)), d.mav_type, len(store),
+                                            store.index(name))
+        for ls in self.links:
+            self._queue(ls, 22, payload)
+
+    # ================================================================ input
+    def poll(self, readable, t_us: int, wall_s: float) -> None:
+        """Read every readable socket and handle its messages (at simulation time ``t_us``)."""
+        self.t_us = t_us
+        self.wall_s = wall_s
+        for sock in readable:
+            ls = self._by_socket.get(sock)
+            if ls is None:
+                continue
+            for peer, data in ls.link.poll(sock):
+                self._datagram(ls, peer, data)
+        self._refresh_sockets()  # TCP accepts and drops change the socket set
+        self.missions.tick(wall_s)
+        self.flush()
+
+    def _datagram(self, ls: LinkState, peer, data: bytes) -> None:
+        sp = ls.splitter(peer)
+        before = sp.garbage_bytes
+        frames_in = sp.feed(data)
+        if sp.garbage_bytes > before:
+            self.bad_frames += 1
+        for fr in frames_in:
+            try:
+                msg = ls.decoder.decode(bytearray(fr))
+            except Exception:  # CRC error, unknown id, short payload: pymavlink raises MAVError
+                self.bad_frames += 1
+                continue
+            if msg is None or msg.get_type() == "BAD_DATA":
+                self.bad_frames += 1
+                continue
+            self.record(self.t_us, [fr])
+            self.handle(ls, msg)
+
+    def handle(self, ls: LinkState, msg) -> None:
+        name = msg.get_type()
+        h = self.handlers.get(name)
+        if h is None:
+            self.unknown_messages += 1
+            return
+        ts = getattr(msg, "target_system", 0)
+        tc = getattr(msg, "target_component", 0)
+        if ts not in (0, self.system_id) or tc not in (0, mav.MAV_COMP_ID_AUTOPILOT1):
+            return
+        if name == "TIMESYNC" and ts == 0 and msg.tc1 != 0:
+            return
+        h(ls, msg)
+
+    @property
+    def errors_comm(self) -> int:
+        return self.bad_frames
+
+    # ================================================================ commands
+    def _ack(self, ls: LinkState, msg, command: int, res: CommandResult) -> None:
+        self.reply(ls, 77, command, res.result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent())
+        if res.text:
+            self.vehicle.say(res.severity, res.text)
+
+    def _command(self, ls: LinkState, msg, is_int: bool) -> None:
+        cmd = msg.command
+        p = (msg.param1, msg.param2, msg.param3, msg.param4)
+        if is_int:
+            frame = msg.frame
+            lat, lon, alt = (msg.x * 1e-7 if msg.x != 0 else math.nan), (msg.y * 1e-7 if msg.y != 0 else math.nan), \
+                msg.z
+        else:
+            frame = mav.MAV_FRAME_GLOBAL
+            lat, lon, alt = msg.param5, msg.param6, msg.param7
+        v = self.vehicle
+        t, snap, fl = v.t_us, v.snapshot, v.flight
+        try:
+            if cmd == mav.MAV_CMD_COMPONENT_ARM_DISARM:
+                force = abs(p[1] - FORCE_MAGIC) < 0.5
+                if p[0] == 1.0:
+                    res = fl.arm(t, snap, force)
+                elif p[0] == 0.0:
+                    res = fl.disarm(t, snap, force)
+                else:
+                    res = CommandResult(DENIED, f"ARM_DISARM: param1 must be 0 or 1, got {p[0]}", 4)
+            elif cmd == mav.MAV_CMD_NAV_TAKEOFF:
+                res = self._takeoff(alt, frame)
+            elif cmd == mav.MAV_CMD_NAV_LAND:
+                res = fl.land(t, snap)
+            elif cmd == mav.MAV_CMD_NAV_RETURN_TO_LAUNCH:
+                res = fl.rtl(t, snap)
+            elif cmd == mav.MAV_CMD_DO_SET_MODE:
+                res = self._set_mode(int(p[0]), int(p[1]), int(p[2]))
+            elif cmd == mav.MAV_CMD_DO_REPOSITION:
+                res = self._reposition(p, lat, lon, alt, frame)
+            elif cmd == mav.MAV_CMD_DO_CHANGE_SPEED:
+                res = fl.change_speed(p[1])
+            elif cmd == mav.MAV_CMD_MISSION_START:
+                res = fl.set_mission_current(int(p[0])) if fl.mission.items else CommandResult(
+                    DENIED, "Mission start denied: no mission loaded", 4)
+                if res.ok:
+                    res = fl.set_mode(t, snap, "AUTO.MISSION")
+            elif cmd == mav.MAV_CMD_DO_SET_MISSION_CURRENT:
+                res = fl.set_mission_current(int(p[0]))
+            elif cmd == mav.MAV_CMD_SET_MESSAGE_INTERVAL:
+                res = self._set_interval(ls, p[0], p[1])
+            elif cmd == mav.MAV_CMD_GET_MESSAGE_INTERVAL:
+                mid = int(p[0])
+                self._ack(ls, msg, cmd, CommandResult(ACCEPTED))
+                self.reply(ls, 244, mid, ls.schedule.interval(mid) if mid in self.telemetry.streamable else 0)
+                return
+            elif cmd in (mav.MAV_CMD_REQUEST_MESSAGE, mav.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES,
+                         mav.MAV_CMD_GET_HOME_POSITION):
+                mid = {mav.MAV_CMD_REQUEST_MESSAGE: int(p[0]) if math.isfinite(p[0]) else -1,
+                       mav.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION,
+                       mav.MAV_CMD_GET_HOME_POSITION: mav.MAVLINK_MSG_ID_HOME_POSITION}[cmd]
+                if mid not in self.telemetry.builders or self.telemetry.snap is None:
+                    self._ack(ls, msg, cmd, CommandResult(UNSUPPORTED))
+                    return
+                self._ack(ls, msg, cmd, CommandResult(ACCEPTED))
+                for payload in self.telemetry.payloads(mid):
+                    self._queue(ls, mid, payload)
+                return
+            elif cmd == mav.MAV_CMD_DO_SET_HOME:
+                res = CommandResult(DENIED, "Home is fixed for the run (set it with --home)", 4)
+            else:
+                res = CommandResult(UNSUPPORTED, "")
+        except Exception as exc:  # never let a handler take the loop down; the client gets FAILED
+            res = CommandResult(mav.MAV_RESULT_FAILED, f"Command {cmd} failed: {type(exc).__name__}: {exc}", 3)
+        self._ack(ls, msg, cmd, res)
+
+    def _takeoff(self, alt: float, frame: int) -> CommandResult:
+        v = self.vehicle
+        if not math.isfinite(alt):
+            rel = None
+        else:
+            rel = alt if frame in GLOBAL_REL else alt - v.home.alt_m
+            if rel < 0.5:
+                return CommandResult(DENIED, f"Takeoff denied: altitude {alt:g} m {'above home' if frame in GLOBAL_REL else 'AMSL'} "
+                                             f"is {rel:.1f} m relative to home (param7 is AMSL as in PX4; "
+                                             f"home is at {v.home.alt_m:g} m)", 4)
+        return v.flight.takeoff(v.t_us, v.snapshot, rel)
+
+    def _set_mode(self, base: int, main: int, sub: int) -> CommandResult:
+        v = self.vehicle
+        if not base & mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+            return CommandResult(DENIED, "Mode change denied: only PX4 custom modes are supported "
+                                         "(base_mode needs MAV_MODE_FLAG_CUSTOM_MODE_ENABLED)", 4)
+        name = px4.decode(main, sub)
+        if name is None:
+            return CommandResult(DENIED, f"Mode {px4.describe(main, sub)} is not supported by this vehicle "
+                                         f"(it flies {', '.join(px4.MODES)})", 4)
+        return v.flight.set_mode(v.t_us, v.snapshot, name)
+
+    def _set_mode_msg(self, ls: LinkState, msg) -> None:
+        main, sub = px4.decode_custom_mode(msg.custom_mode)
+        res = self._set_mode(msg.base_mode, main, sub)
+        if res.text:
+            self.vehicle.say(res.severity, res.text)
+
+    def _reposition(self, p, lat, lon, alt, frame) -> CommandResult:
+        v = self.vehicle
+        if frame not in (mav.MAV_FRAME_GLOBAL, mav.MAV_FRAME_GLOBAL_INT, *GLOBAL_REL):
+            return CommandResult(DENIED, f"Reposition denied: frame {frame} is not supported", 4)
+        here = v.snapshot.position_enu_m
+        if math.isfinite(alt):
+            alt_amsl = alt + v.home.alt_m if frame in GLOBAL_REL else alt
+        else:
+            alt_amsl = v.home.alt_m + here[2]
+        if math.isfinite(lat) and math.isfinite(lon):
+            target = v.geo.geodetic_to_enu(lat, lon, alt_amsl)
+        else:
+            target = (math.nan, math.nan, alt_amsl - v.home.alt_m)
+        speed = p[0] if math.isfinite(p[0]) and p[0] > 0 else None
+        yaw = frames.yaw_ned_to_enu(math.radians(p[3])) if math.isfinite(p[3]) else None
+        return v.flight.reposition(v.t_us, v.snapshot, target, speed, yaw)
+
+    def _set_interval(self, ls: LinkState, msg_id: float, interval: float) -> CommandResult:
+        mid = int(msg_id) if math.isfinite(msg_id) else -1
+        if mid not in self.telemetry.streamable:
+            return CommandResult(DENIED, f"SET_MESSAGE_INTERVAL: message {mid} cannot be streamed", 4)
+        if not math.isfinite(interval) or (interval < 0 and interval != -1):
+            return CommandResult(DENIED, f"SET_MESSAGE_INTERVAL: interval {interval} is not valid "
+                                         f"(µs > 0, -1 stops, 0 restores the default)", 4)
+        ls.schedule.set_interval(mid, int(interval), self.t_us)
+        return CommandResult(ACCEPTED)
+
+    def _request_data_stream(self, ls: LinkState, msg) -> None:
+        group = DATA_STREAM_GROUPS.get(msg.req_stream_id)
+        if group is None:
+            return
+        for mid in group:
+            if mid in self.telemetry.streamable:
+                ls.schedule.set_rate(mid, msg.req_message_rate if msg.start_stop else 0, self.t_us)
+
+    # ================================================================ parameters
+    def _send_param(self, ls: LinkState, name: str) -> None:
+        store = self.vehicle.params
+        d = store.definition(name)
+        self._queue(ls, 22, codec.param_value_payload(name, _encode(d, store.value(name)), d.mav_type, len(store),
+                                                      store.index(name)))
+
+    def _param_list(self, ls: LinkState, msg) -> None:
+        for name in self.vehicle.params.names:
+            self._send_param(ls, name)
+            if len(ls.out) >= 32:
+                self.flush()
+
+    def _param_read(self, ls: LinkState, msg) -> None:
+        store = self.vehicle.params
+        if msg.param_index >= 0:
+            d = store.by_index(msg.param_index)
+            if d is None:
+                self.vehicle.say(4, f"PARAM_REQUEST_READ: no parameter at index {msg.param_index}")
+                return
+            name = d.name
+        else:
+            name = _param_name(msg.param_id)
+            if store.definition(name) is None:
+                self.vehicle.say(4, f"PARAM_REQUEST_READ: unknown parameter {name!r}")
+                return
+        self._send_param(ls, name)
+
+    def _param_set(self, ls: LinkState, msg) -> None:
+        store = self.vehicle.params
+        name = _param_name(msg.param_id)
+        d = store.definition(name)
+        if d is None:
+            self.vehicle.say(4, f"PARAM_SET refused: unknown parameter {name!r}")
+            return
+        value = decode_wire(d, msg.param_value, msg.param_type)
+        ok = self.vehicle.set_param(name, value)
+        if ok:
+            self.param_value_broadcast(name)  # PX4 announces a change on every link
+        else:
+            self._send_param(ls, name)  # the unchanged value
+
+    # ================================================================ setpoints
+    def _setpoint_local(self, ls: LinkState, msg) -> None:
+        v = self.vehicle
+        try:
+            yaw_now = frames.yaw_enu_to_ned(v.snapshot.euler_rad[2])
+            sp = codec.setpoint_from_local(msg, v.snapshot, yaw_now)
+        except SetpointError as exc:
+            v.say(4, f"Offboard setpoint rejected: {exc}; keeping the last good target")
+            return
+        res = v.flight.offboard_setpoint(v.t_us, v.snapshot, sp)
+        if res.text:
+            v.say(res.severity, res.text)
+
+    def _setpoint_global(self, ls: LinkState, msg) -> None:
+        v = self.vehicle
+        try:
+            sp = codec.setpoint_from_global(msg, v.geo, v.home.alt_m)
+        except SetpointError as exc:
+            v.say(4, f"Offboard setpoint rejected: {exc}; keeping the last good target")
+            return
+        res = v.flight.offboard_setpoint(v.t_us, v.snapshot, sp)
+        if res.text:
+            v.say(res.severity, res.text)
+
+    def _timesync(self, ls: LinkState, msg) -> None:
+        if msg.tc1 == 0:  # a request: answer with our clock (simulation time, ns)
+            self.reply(ls, 111, self.t_us * 1000, msg.ts1)
+
+
+def _encode(defn, value: float) -> float:
+    return encode_wire(defn, value)
+
+
+def _param_name(raw) -> str:
+    if isinstance(raw, bytes):
+        raw = raw.decode("ascii", "replace")
+    return raw.split("\x00", 1)[0].strip()

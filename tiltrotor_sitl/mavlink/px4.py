@@ -1,0 +1,68 @@
+"""PX4's custom-mode encoding (mavlink-surface.md "Identity").
+
+custom_mode = (main_mode << 16) | (sub_mode << 24); base_mode carries
+MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, plus SAFETY_ARMED while armed.  The flag sets per
+mode are PX4's (commander's get_mavlink_navigation_mode), so pymavlink's
+``interpret_px4_mode``, QGC and MAVSDK all name our modes as they name PX4's.
+"""
+
+from __future__ import annotations
+
+from pymavlink.dialects.v20 import common as mav
+
+MAIN_MANUAL, MAIN_ALTCTL, MAIN_POSCTL, MAIN_AUTO, MAIN_ACRO, MAIN_OFFBOARD, MAIN_STABILIZED = 1, 2, 3, 4, 5, 6, 7
+SUB_READY, SUB_TAKEOFF, SUB_LOITER, SUB_MISSION, SUB_RTL, SUB_LAND = 1, 2, 3, 4, 5, 6
+
+#: the modes this vehicle flies: name -> (main, sub)
+MODES: dict[str, tuple[int, int]] = {
+    "POSCTL": (MAIN_POSCTL, 0),
+    "OFFBOARD": (MAIN_OFFBOARD, 0),
+    "AUTO.TAKEOFF": (MAIN_AUTO, SUB_TAKEOFF),
+    "AUTO.LOITER": (MAIN_AUTO, SUB_LOITER),
+    "AUTO.MISSION": (MAIN_AUTO, SUB_MISSION),
+    "AUTO.RTL": (MAIN_AUTO, SUB_RTL),
+    "AUTO.LAND": (MAIN_AUTO, SUB_LAND),
+}
+_BY_NUMBERS = {v: k for k, v in MODES.items()}
+
+#: PX4 modes that exist but that this vehicle does not fly (no RC sticks, no attitude-only modes)
+KNOWN_UNSUPPORTED: dict[tuple[int, int], str] = {
+    (MAIN_MANUAL, 0): "MANUAL", (MAIN_ALTCTL, 0): "ALTCTL", (MAIN_ACRO, 0): "ACRO",
+    (MAIN_STABILIZED, 0): "STABILIZED", (MAIN_AUTO, SUB_READY): "AUTO.READY",
+    (MAIN_AUTO, 7): "AUTO.RTGS", (MAIN_AUTO, 8): "AUTO.FOLLOW_TARGET", (MAIN_AUTO, 9): "AUTO.PRECLAND",
+}
+
+_AUTO_FLAGS = (mav.MAV_MODE_FLAG_AUTO_ENABLED | mav.MAV_MODE_FLAG_STABILIZE_ENABLED
+               | mav.MAV_MODE_FLAG_GUIDED_ENABLED)
+_POSCTL_FLAGS = (mav.MAV_MODE_FLAG_MANUAL_INPUT_ENABLED | mav.MAV_MODE_FLAG_STABILIZE_ENABLED
+                 | mav.MAV_MODE_FLAG_GUIDED_ENABLED)
+
+
+def custom_mode(mode: str) -> int:
+    main, sub = MODES[mode]
+    return (main << 16) | (sub << 24)
+
+
+def base_mode(mode: str, armed: bool) -> int:
+    flags = mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+    flags |= _POSCTL_FLAGS if mode == "POSCTL" else _AUTO_FLAGS
+    if armed:
+        flags |= mav.MAV_MODE_FLAG_SAFETY_ARMED
+    return flags
+
+
+def decode(main: int, sub: int) -> str | None:
+    """(main, sub) -> one of MODES, or None.  PX4 ignores the sub mode outside AUTO."""
+    if main != MAIN_AUTO:
+        sub = 0
+    return _BY_NUMBERS.get((main, sub))
+
+
+def describe(main: int, sub: int) -> str:
+    if main != MAIN_AUTO:
+        sub = 0
+    return _BY_NUMBERS.get((main, sub)) or KNOWN_UNSUPPORTED.get((main, sub)) or f"main {main} sub {sub}"
+
+
+def decode_custom_mode(value: int) -> tuple[int, int]:
+    return (value >> 16) & 0xFF, (value >> 24) & 0xFF

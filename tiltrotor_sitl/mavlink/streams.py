@@ -1,0 +1,118 @@
+"""Telemetry streams: PX4 SITL's default rates per link profile, scheduled in simulation time.
+
+A :class:`StreamSchedule` belongs to one link.  Each stream has an interval (µs of
+simulation time) and the time it is next due; a due stream is sent once and its next
+time advances by whole intervals from where it was (never from "now"), so the average
+rate is exact however the loop's chunks fall: 1800 LOCAL_POSITION_NED in 60 s at 30 Hz.
+The service advances the simulation to :meth:`StreamSchedule.next_due_us`.
+"""
+
+from __future__ import annotations
+
+from pymavlink.dialects.v20 import common as mav
+
+M = mav  # short alias for the ids below
+
+#: PX4 SITL's defaults (mavlink-surface.md), plus this vehicle's own named values and MISSION_CURRENT
+PROFILE_RATES_HZ: dict[str, dict[int, float]] = {
+    "gcs": {
+        M.MAVLINK_MSG_ID_HEARTBEAT: 1, M.MAVLINK_MSG_ID_SYS_STATUS: 1, M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 1,
+        M.MAVLINK_MSG_ID_ATTITUDE: 50, M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: 50,
+        M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 50, M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 50,
+        M.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED: 50, M.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW: 50,
+        M.MAVLINK_MSG_ID_GPS_RAW_INT: 1, M.MAVLINK_MSG_ID_HOME_POSITION: 0.5, M.MAVLINK_MSG_ID_BATTERY_STATUS: 0.5,
+        M.MAVLINK_MSG_ID_VFR_HUD: 4,
+        M.MAVLINK_MSG_ID_ACTUATOR_OUTPUT_STATUS: 10, M.MAVLINK_MSG_ID_MISSION_CURRENT: 1,
+        M.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT: 10, M.MAVLINK_MSG_ID_NAMED_VALUE_INT: 10,
+    },
+    "api": {
+        M.MAVLINK_MSG_ID_HEARTBEAT: 1, M.MAVLINK_MSG_ID_TIMESYNC: 10, M.MAVLINK_MSG_ID_HIGHRES_IMU: 50,
+        M.MAVLINK_MSG_ID_ATTITUDE: 100, M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: 50,
+        M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 30, M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 50,
+        M.MAVLINK_MSG_ID_ODOMETRY: 30, M.MAVLINK_MSG_ID_SYS_STATUS: 5, M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 5,
+        M.MAVLINK_MSG_ID_HOME_POSITION: 0.5, M.MAVLINK_MSG_ID_SYSTEM_TIME: 1,
+        M.MAVLINK_MSG_ID_MISSION_CURRENT: 1,
+        M.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT: 10, M.MAVLINK_MSG_ID_NAMED_VALUE_INT: 10,
+    },
+    # PX4's "minimal" mode: a heartbeat; everything else on request (SET_MESSAGE_INTERVAL)
+    "minimal": {M.MAVLINK_MSG_ID_HEARTBEAT: 1},
+}
+
+#: REQUEST_DATA_STREAM groups (ArduPilot's grouping, which MAVProxy expects)
+DATA_STREAM_GROUPS: dict[int, tuple[int, ...]] = {
+    M.MAV_DATA_STREAM_RAW_SENSORS: (M.MAVLINK_MSG_ID_HIGHRES_IMU, M.MAVLINK_MSG_ID_GPS_RAW_INT),
+    M.MAV_DATA_STREAM_EXTENDED_STATUS: (M.MAVLINK_MSG_ID_SYS_STATUS, M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE,
+                                        M.MAVLINK_MSG_ID_BATTERY_STATUS, M.MAVLINK_MSG_ID_MISSION_CURRENT,
+                                        M.MAVLINK_MSG_ID_GPS_RAW_INT),
+    M.MAV_DATA_STREAM_RC_CHANNELS: (M.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW, M.MAVLINK_MSG_ID_ACTUATOR_OUTPUT_STATUS),
+    M.MAV_DATA_STREAM_RAW_CONTROLLER: (M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION,),
+    M.MAV_DATA_STREAM_POSITION: (M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT),
+    M.MAV_DATA_STREAM_EXTRA1: (M.MAVLINK_MSG_ID_ATTITUDE,),
+    M.MAV_DATA_STREAM_EXTRA2: (M.MAVLINK_MSG_ID_VFR_HUD,),
+    M.MAV_DATA_STREAM_EXTRA3: (M.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT, M.MAVLINK_MSG_ID_NAMED_VALUE_INT,
+                               M.MAVLINK_MSG_ID_HOME_POSITION, M.MAVLINK_MSG_ID_SYSTEM_TIME,
+                               M.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED, M.MAVLINK_MSG_ID_ODOMETRY),
+}
+DATA_STREAM_GROUPS[M.MAV_DATA_STREAM_ALL] = tuple(sorted({m for g in DATA_STREAM_GROUPS.values() for m in g}))
+
+#: the fastest stream allowed (one message per physics step at 1 kHz)
+MIN_INTERVAL_US = 1000
+
+
+def interval_us(rate_hz: float) -> int:
+    return max(MIN_INTERVAL_US, int(round(1e6 / rate_hz)))
+
+
+class StreamSchedule:
+    """One link's streams: msgid -> [interval_us, next_due_us]."""
+
+    def __init__(self, profile: str, t0_us: int = 0, streamable: frozenset[int] | None = None):
+        self.profile = profile
+        self.defaults = {m: interval_us(hz) for m, hz in PROFILE_RATES_HZ[profile].items()}
+        self.streamable = streamable
+        self.streams: dict[int, list[int]] = {m: [iv, t0_us] for m, iv in self.defaults.items()}
+        self._next = t0_us
+
+    def next_due_us(self) -> int | None:
+        return self._next if self.streams else None
+
+    def due(self, t_us: int) -> list[int]:
+        """The streams due at ``t_us`` (each once), in a stable order; advances their schedules."""
+        if not self.streams or t_us < self._next:
+            return []
+        out = []
+        nxt = None
+        for msgid, slot in self.streams.items():
+            iv, due = slot
+            if due <= t_us:
+                out.append(msgid)
+                due += iv
+                if due <= t_us:  # we were late by more than an interval: skip, do not burst
+                    due += ((t_us - due) // iv + 1) * iv
+                slot[1] = due
+            if nxt is None or due < nxt:
+                nxt = due
+        self._next = nxt if nxt is not None else t_us
+        return out
+
+    def interval(self, msgid: int) -> int:
+        """MESSAGE_INTERVAL semantics: µs, -1 when off."""
+        slot = self.streams.get(msgid)
+        return slot[0] if slot else -1
+
+    def set_interval(self, msgid: int, interval: int, t_us: int) -> None:
+        """``interval`` µs > 0 sets, -1 stops, 0 restores the profile default (SET_MESSAGE_INTERVAL)."""
+        if interval == 0:
+            interval = self.defaults.get(msgid, -1)
+        if interval < 0:
+            self.streams.pop(msgid, None)
+        else:
+            iv = max(MIN_INTERVAL_US, int(interval))
+            self.streams[msgid] = [iv, t_us]
+        self._recompute()
+
+    def set_rate(self, msgid: int, rate_hz: float, t_us: int) -> None:
+        self.set_interval(msgid, interval_us(rate_hz) if rate_hz > 0 else -1, t_us)
+
+    def _recompute(self) -> None:
+        self._next = min((s[1] for s in self.streams.values()), default=0)

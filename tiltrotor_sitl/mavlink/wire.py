@@ -1,0 +1,116 @@
+"""MAVLink 2 framing without per-message objects.
+
+pymavlink's ``msg.pack(mav)`` costs 4-6 µs a message (object construction, a header
+object, two CRC calls).  The service sends ~650 messages per simulated second on its two
+default links and must run >= 100x real time, so telemetry is built here instead:
+
+* a :class:`Packer` per message type packs a payload straight from the field values with
+  pymavlink's own ``struct.Struct`` (wire order, array lengths and CRC_EXTRA all come
+  from the generated dialect, nothing is re-declared);
+* a payload is packed once per loop iteration and shared by every link;
+* a :class:`Framer` per link adds the header with that link's sequence number and the
+  CRC (fastcrc).  MAVLink 2 signing (issue 5) belongs in :meth:`Framer.frame`:
+  set ``sign`` to a callable that takes the unsigned frame (with INCOMPAT_FLAG_SIGNED
+  set) and returns the 13-byte signature.
+
+tests/test_mavlink_wire.py checks every packer against pymavlink's own encoder, byte for byte.
+"""
+
+from __future__ import annotations
+
+import struct
+from operator import itemgetter
+from typing import Callable
+
+from fastcrc.crc16 import mcrf4xx
+from pymavlink.dialects.v20 import common as mav
+
+_HDR = struct.Struct("<BBBBBBBHB")  # magic, len, incompat, compat, seq, sysid, compid, msgid lo16, msgid hi8
+MAGIC_V2 = 0xFD
+INCOMPAT_SIGNED = 0x01
+
+
+class Packer:
+    """Pack one message type's payload from values given in pymavlink's declared order
+    (the order of ``MAVLink.<name>_encode``'s arguments)."""
+
+    def __init__(self, cls: type):
+        self.cls = cls
+        self.msgid: int = cls.id
+        self.name: str = cls.msgname
+        self.crc_extra: int = cls.crc_extra
+        self._struct = cls.unpacker
+        n = len(cls.fieldnames)
+        # cls.orders[i] = wire position of declared field i; we need the inverse
+        decl_at_wire = [0] * n
+        for i, w in enumerate(cls.orders):
+            decl_at_wire[w] = i
+        self._get = itemgetter(*decl_at_wire) if n > 1 else (lambda v: (v[decl_at_wire[0]],))
+        # numeric arrays are flattened; char arrays are one bytes value ("50s")
+        fmt = self._struct.format
+        self._arrays = []
+        for w, length in enumerate(cls.array_lengths):
+            name = cls.ordered_fieldnames[w]
+            if length and cls.fieldtypes[cls.fieldnames.index(name)] != "char":
+                self._arrays.append(w)
+        self._has_arrays = bool(self._arrays)
+        del fmt
+
+    def payload(self, *values) -> bytes:
+        """The MAVLink 2 payload, trailing zeros trimmed (at least one byte kept)."""
+        wire = self._get(values)
+        if self._has_arrays:
+            flat: list = []
+            arrays = self._arrays
+            for w, v in enumerate(wire):
+                if w in arrays:
+                    flat.extend(v)
+                else:
+                    flat.append(v)
+            raw = self._struct.pack(*flat)
+        else:
+            raw = self._struct.pack(*wire)
+        return raw.rstrip(b"\x00") or b"\x00"
+
+
+_PACKERS: dict[int, Packer] = {}
+
+
+def packer(cls: type) -> Packer:
+    p = _PACKERS.get(cls.id)
+    if p is None:
+        p = _PACKERS[cls.id] = Packer(cls)
+    return p
+
+
+def packer_by_id(msgid: int) -> Packer | None:
+    cls = mav.mavlink_map.get(msgid)
+    return packer(cls) if cls is not None else None
+
+
+class Framer:
+    """One link's outgoing MAVLink 2 framing: its own sequence numbers (clients count packet
+    loss per link from them), system and component id."""
+
+    def __init__(self, system_id: int, component_id: int = mav.MAV_COMP_ID_AUTOPILOT1):
+        self.system_id = system_id
+        self.component_id = component_id
+        self.seq = 0
+        #: signing hook (issue 5): frame-with-signed-flag -> 13-byte signature, or None
+        self.sign: Callable[[bytes], bytes] | None = None
+
+    def frame(self, msgid: int, crc_extra: int, payload: bytes) -> bytes:
+        seq = self.seq
+        self.seq = (seq + 1) & 0xFF
+        incompat = INCOMPAT_SIGNED if self.sign is not None else 0
+        head = _HDR.pack(MAGIC_V2, len(payload), incompat, 0, seq, self.system_id, self.component_id,
+                         msgid & 0xFFFF, msgid >> 16)
+        body = head + payload
+        crc = mcrf4xx(bytes((crc_extra,)), mcrf4xx(memoryview(body)[1:]))
+        out = body + struct.pack("<H", crc)
+        if self.sign is not None:
+            out += self.sign(out)
+        return out
+
+    def message(self, p: Packer, *values) -> bytes:
+        return self.frame(p.msgid, p.crc_extra, p.payload(*values))

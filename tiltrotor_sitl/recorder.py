@@ -1,0 +1,128 @@
+"""The run folder: a .tlog of every MAVLink frame sent and received, and the core's state table.
+
+* ``flight.tlog``: MAVProxy's format, each frame prefixed by a 64-bit big-endian timestamp
+  in microseconds since the Unix epoch.  The timestamp is *simulation* time
+  (start-of-run wall epoch + t_sim), so spacing in the log is the vehicle's time at any
+  ``--speedup`` and mavlogdump.py / MAVExplorer show real dates.  Every frame sent appears
+  once per link it went out on (with that link's sequence number); received frames appear
+  as received.
+* ``state.csv``: the core's state table (kernel.LOG_COLUMNS, rows written by the core's
+  own ``kernel.write_log_row``) every ``interval_us`` of simulation time.  Each row is the
+  state at t with the controller diagnostics (reference, det ratio, ...) of the control step
+  that ended at t.
+
+Both are buffered and written out by :meth:`RunRecorder.flush` (the service calls it about
+every 0.25 s of wall time) and at close, which the service reaches on Ctrl-C and SIGTERM,
+so both files are complete after either.
+"""
+
+from __future__ import annotations
+
+import os
+import struct
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.csv as pacsv
+
+from . import kernel
+
+_STAMP = struct.Struct(">Q")
+
+
+class TlogWriter:
+    def __init__(self, path: Path, epoch_us: int):
+        self.path = Path(path)
+        self.epoch_us = epoch_us
+        self._f = open(self.path, "wb")
+        self._buf = bytearray()
+        self.frames = 0
+
+    def write(self, t_us: int, frames: list[bytes]) -> None:
+        stamp = _STAMP.pack(self.epoch_us + t_us)
+        buf = self._buf
+        for f in frames:
+            buf += stamp
+            buf += f
+        self.frames += len(frames)
+        if len(buf) > 1 << 20:
+            self.flush()
+
+    def flush(self) -> None:
+        if self._buf:
+            self._f.write(self._buf)
+            self._buf.clear()
+        self._f.flush()
+
+    def close(self) -> None:
+        if not self._f.closed:
+            self.flush()
+            os.fsync(self._f.fileno())
+            self._f.close()
+
+
+class StateTableWriter:
+    """CSV of the core's state table, written in blocks through pyarrow (fast, full precision)."""
+
+    BLOCK = 4096
+
+    def __init__(self, path: Path, interval_us: int):
+        self.path = Path(path)
+        self.interval_us = interval_us
+        self.columns = kernel.LOG_COLUMNS
+        self._buf = np.empty((self.BLOCK, kernel.N_LOG))
+        self._n = 0
+        self.rows = 0
+        self.next_us = 0
+        self._f = open(self.path, "wb")
+        self._writer = pacsv.CSVWriter(self._f, pa.schema([(c, pa.float64()) for c in self.columns]))
+
+    def due(self, t_us: int) -> bool:
+        return self.interval_us > 0 and t_us >= self.next_us
+
+    def record(self, t_us: int, X: np.ndarray, D: np.ndarray) -> None:
+        kernel.write_log_row(self._buf[self._n], t_us * 1e-6, X, D, 0.0)
+        self._n += 1
+        self.rows += 1
+        self.next_us = (t_us // self.interval_us + 1) * self.interval_us
+        if self._n == self.BLOCK:
+            self.flush()
+
+    def flush(self) -> None:
+        if self._n:
+            block = self._buf[:self._n]
+            table = pa.Table.from_arrays([pa.array(block[:, i]) for i in range(block.shape[1])],
+                                         names=list(self.columns))
+            self._writer.write_table(table)
+            self._n = 0
+        self._f.flush()
+
+    def close(self) -> None:
+        if not self._f.closed:
+            self.flush()
+            self._writer.close()
+            os.fsync(self._f.fileno())
+            self._f.close()
+
+
+class RunRecorder:
+    """The run folder's writers."""
+
+    def __init__(self, folder: Path, epoch_us: int, state_interval_us: int):
+        self.folder = Path(folder)
+        self.folder.mkdir(parents=True, exist_ok=True)
+        self.tlog = TlogWriter(self.folder / "flight.tlog", epoch_us)
+        self.state = StateTableWriter(self.folder / "state.csv", state_interval_us) if state_interval_us > 0 else None
+
+    def flush(self) -> None:
+        self.tlog.flush()
+        if self.state is not None:
+            self.state.flush()
+
+    def close(self) -> None:
+        try:
+            self.tlog.close()
+        finally:
+            if self.state is not None:
+                self.state.close()

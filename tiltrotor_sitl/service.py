@@ -1,0 +1,345 @@
+"""The vehicle service: one loop that polls, steps, publishes and paces.
+
+    while running:
+        deadline = the earliest of: a telemetry message due on any link, a flight-logic
+                   deadline (a trajectory piece, a failsafe timer), a state-table row,
+                   the end of --duration, MAX_CHUNK_US from now   (rounded up to a step)
+        wait until the deadline is due in wall time (Pacer), or until a socket is readable
+          - input: advance to the present, then handle it (its events apply at the next
+            control step: setpoint -> control within one physics step)
+        advance the simulation to the deadline in one compiled call (sim.advance(n))
+        flight.tick -> events for the next advance; a crash -> report, respawn at home
+        publish: MAVLink streams due, extra sinks, state table; flush logs now and then
+
+Every input handler, sink and the flight logic run under a guard: an exception is
+reported (STATUSTEXT ERROR, and the traceback on stderr) and the loop carries on with the
+vehicle's last good state.  SIGINT and SIGTERM stop the loop at once (a wake-up socket in
+the select set) and close everything: links, sinks, the .tlog and the state table.
+"""
+
+from __future__ import annotations
+
+import math
+import signal
+import socket
+import sys
+import time
+import traceback
+from typing import Callable, Sequence
+
+from .adapters import TelemetrySink, VehicleStatus
+from .flight import CRITICAL, ERROR, GROUND_PUSH_M, FlightLogic
+from .gait import check_gait, get_gait
+from .geodesy import Home, LocalGeodetic
+from .params import ConfigError
+from .pacing import Pacer
+from .sim import ResetState, SegmentReference, SetConfig, SetReference, Simulation
+from .vehicle_params import ParamStore, Settings
+
+#: the loop never advances more than this at once (bounds reaction to the wall clock)
+MAX_CHUNK_US = 20_000
+#: flush the run folder this often (wall seconds)
+FLUSH_EVERY_S = 0.25
+SEVERITY_NAMES = ("EMERGENCY", "ALERT", "CRITICAL", "ERROR", "WARNING", "NOTICE", "INFO", "DEBUG")
+
+
+class Vehicle:
+    """Simulation + flight logic + parameters + identity: what the adapters talk to."""
+
+    def __init__(self, settings: Settings, home: Home, system_id: int, *, console: Callable[[str], None] | None = None):
+        cfg = settings.sim
+        self.system_id = system_id
+        self.home = home
+        self.geo = LocalGeodetic(home)
+        self.params = ParamStore(settings, system_id)
+        self.sim = Simulation(cfg, reference=SegmentReference((0.0, 0.0, -GROUND_PUSH_M)), armed=False)
+        gc = self.sim.gait_check
+        self.flight = FlightLogic(settings.flight, home_yaw_enu_rad=cfg.simulation.initial_yaw_rad,
+                                  gait_predicts_saturation=gc.predicts_saturation, gait_name=cfg.gait)
+        self.snapshot = self.sim.snapshot()
+        self.sinks: list[TelemetrySink] = []
+        self.events: list = []
+        self.console = console or (lambda line: None)
+        self.load_permille = 0
+        self.errors_comm = 0
+        self.crashes = 0
+        self._params_dict = self.params.as_dict()
+        self._status_key = None
+        self._status: VehicleStatus | None = None
+        self.on_param_change: Callable[[str], None] | None = None
+        self.on_mission_change: Callable[[], None] | None = None
+
+    # ---------------------------------------------------------------- views
+    @property
+    def t_us(self) -> int:
+        return self.sim.t_us
+
+    @property
+    def config(self):
+        return self.params.settings.sim
+
+    @property
+    def prearm_ok(self) -> bool:
+        return not self.flight.armed and not self.flight.preflight_failures(t_us=self.t_us) or self.flight.armed
+
+    @property
+    def mission_seq(self) -> int:
+        return self.flight.mission.current
+
+    @property
+    def mission_total(self) -> int:
+        return len(self.flight.mission.items)
+
+    @property
+    def mission_state(self) -> int:
+        return self.flight.mission_state
+
+    def status(self) -> VehicleStatus:
+        fl = self.flight
+        key = (fl.mode, fl.armed, fl.landed_state, fl.failsafe, self.config.gait, id(self._params_dict))
+        if key != self._status_key:
+            self._status_key = key
+            self._status = VehicleStatus(self.system_id, fl.mode, fl.armed, fl.landed_state, fl.failsafe,
+                                         self.config.gait, self._params_dict)
+        return self._status
+
+    # ---------------------------------------------------------------- actions
+    def say(self, severity: int, text: str) -> None:
+        """An operator message: every sink (STATUSTEXT on MAVLink) and the console."""
+        t = self.sim.t_us
+        self.console(f"[{t / 1e6:9.3f} s] {SEVERITY_NAMES[max(0, min(7, severity))]}: {text}")
+        for sink in self.sinks:
+            try:
+                sink.status_text(t, severity, text)
+            except Exception as exc:  # a sink must not take the loop down
+                self.console(f"sink {type(sink).__name__}.status_text failed: {exc}")
+
+    def report_exception(self, where: str, exc: BaseException) -> None:
+        traceback.print_exception(exc, file=sys.stderr)
+        self.say(ERROR, f"Internal error in {where}: {type(exc).__name__}: {exc}"[:200])
+
+    def set_param(self, name: str, value: float) -> bool:
+        """Validate and apply one parameter at the next control step; False (and a STATUSTEXT) if refused."""
+        try:
+            if name == "TR_GAIT" and self.flight.armed:
+                raise ConfigError(name, "the gait can only change while disarmed")
+            new = self.params.with_value(name, value)
+        except ConfigError as exc:
+            self.say(ERROR, f"Parameter {name} = {value:g} refused: {exc.reason}")
+            return False
+        old = self.params.settings
+        if new.sim != old.sim:
+            self.events.append(SetConfig(new.sim))
+            if new.sim.gait != old.sim.gait:
+                gc = check_gait(get_gait(new.sim.gait), new.sim)
+                self.flight.gait_predicts_saturation = gc.predicts_saturation
+                self.flight.gait_name = new.sim.gait
+                for w in gc.warnings:
+                    self.say(4, f"Gait {new.sim.gait}: {w}"[:200])
+        if new.flight != old.flight:
+            self.flight.set_params(new.flight)
+        self.params.settings = new
+        self._params_dict = self.params.as_dict()
+        return True
+
+    def set_mission(self, items) -> None:
+        self.flight.set_mission(items)
+
+    def respawn(self, reason: str) -> None:
+        """A failed run (a crash): report it and reset the vehicle landed and disarmed at home."""
+        self.crashes += 1
+        snap = self.snapshot
+        self.say(CRITICAL, f"Crash: {reason}. Respawning landed and disarmed at home")
+        yaw = self.config.simulation.initial_yaw_rad
+        self.sim.apply([ResetState((0.0, 0.0, 0.0), yaw),
+                        SetReference(SegmentReference((0.0, 0.0, -GROUND_PUSH_M), yaw_rad=yaw, t0_us=snap.t_us))])
+        self.snapshot = self.sim.snapshot()
+        self.flight.reset(self.snapshot)
+        self.events = []
+
+
+class Service:
+    """The loop (module doc).  ``endpoint`` is the MAVLink endpoint (it owns the sockets)."""
+
+    def __init__(self, vehicle: Vehicle, endpoint, pacer: Pacer, *, recorder=None,
+                 extra_sinks: Sequence[TelemetrySink] = (), duration_us: int | None = None):
+        self.vehicle = vehicle
+        self.endpoint = endpoint
+        self.pacer = pacer
+        self.recorder = recorder
+        self.duration_us = duration_us
+        vehicle.sinks = [endpoint, *extra_sinks]
+        self.stop_requested = False
+        self.iterations = 0
+        self._wake_r, self._wake_w = socket.socketpair()
+        self._wake_r.setblocking(False)
+        self._wake_w.setblocking(False)
+        self._last_flush = time.monotonic()
+        self._busy_since = time.monotonic()
+        self._mission_key = None
+
+    # ---------------------------------------------------------------- signals
+    def request_stop(self, *_args) -> None:
+        self.stop_requested = True
+        try:
+            self._wake_w.send(b"x")
+        except OSError:
+            pass
+
+    def _install_signals(self):
+        old = {}
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            try:
+                old[sig] = signal.signal(sig, self.request_stop)
+            except ValueError:  # not the main thread (tests drive the loop from a thread)
+                pass
+        return old
+
+    # ---------------------------------------------------------------- one step of the loop
+    def _deadline(self, t: int, dt: int) -> int:
+        v = self.vehicle
+        cands = [t + MAX_CHUNK_US]
+        d = self.endpoint.next_due_us()
+        if d is not None:
+            cands.append(d)
+        d = v.flight.next_deadline(t)
+        if d is not None:
+            cands.append(d)
+        if self.recorder is not None and self.recorder.state is not None:
+            cands.append(self.recorder.state.next_us)
+        if self.duration_us is not None:
+            cands.append(self.duration_us)
+        deadline = min(cands)
+        # round up to a whole step, at least one step ahead
+        deadline = -(-deadline // dt) * dt
+        return max(deadline, t + dt)
+
+    def _advance_to(self, target_us: int) -> None:
+        v = self.vehicle
+        sim = v.sim
+        n = (target_us - sim.t_us) // sim.dt_us
+        if n <= 0:
+            return
+        events, v.events = v.events, []
+        try:
+            snap = sim.advance(n, events)
+        except Exception as exc:  # e.g. a SetConfig the core refused: keep flying on the old one
+            v.report_exception("the simulation step (events dropped)", exc)
+            snap = sim.advance(n)
+        v.snapshot = snap
+        if snap.exit_reason.failed:
+            v.respawn(snap.exit_reason.value)
+            snap = v.snapshot
+        t = snap.t_us
+        try:
+            v.flight.tick(t, snap)
+        except Exception as exc:
+            v.report_exception("the flight logic", exc)
+        self._drain_flight()
+        self._publish(snap)
+
+    def _drain_flight(self) -> None:
+        v = self.vehicle
+        events, texts, reached = v.flight.drain()
+        v.events.extend(events)
+        for sev, text in texts:
+            v.say(sev, text)
+        for seq in reached:
+            self.endpoint.mission_item_reached(seq)
+        key = (v.mission_seq, v.mission_total, v.mission_state, v.flight.mode == "AUTO.MISSION")
+        if key != self._mission_key or v.flight.mission_changed:
+            v.flight.mission_changed = False
+            self._mission_key = key
+            self.endpoint.mission_current_changed()
+
+    def _publish(self, snap) -> None:
+        v = self.vehicle
+        status = v.status()
+        v.errors_comm = self.endpoint.errors_comm
+        for sink in v.sinks:
+            try:
+                sink.publish(snap, status)
+            except Exception as exc:
+                v.report_exception(f"sink {type(sink).__name__}", exc)
+        rec = self.recorder
+        if rec is not None and rec.state is not None and rec.state.due(snap.t_us):
+            rec.state.record(snap.t_us, v.sim.X, v.sim.D)
+
+    def _handle_input(self, readable, wall: float) -> None:
+        v = self.vehicle
+        socks = [s for s in readable if s is not self._wake_r]
+        if len(socks) != len(readable):
+            try:
+                self._wake_r.recv(64)
+            except OSError:
+                pass
+        if not socks:
+            return
+        try:
+            self.endpoint.poll(socks, v.sim.t_us, wall)
+        except Exception as exc:
+            v.report_exception("MAVLink input", exc)
+        self._drain_flight()
+        try:
+            self.endpoint.flush()
+        except Exception as exc:
+            v.report_exception("MAVLink output", exc)
+
+    # ---------------------------------------------------------------- run
+    def run(self) -> int:
+        v = self.vehicle
+        sim = v.sim
+        dt = sim.dt_us
+        old = self._install_signals()
+        pacer = self.pacer
+        pacer.start(sim.t_us)
+        sockets = [self._wake_r, *self.endpoint.sockets]
+        waited = 0.0
+        load_t0 = time.monotonic()
+        try:
+            self._publish(v.snapshot)  # the first HEARTBEAT goes out at t = 0
+            while not self.stop_requested:
+                t = sim.t_us
+                if self.duration_us is not None and t >= self.duration_us:
+                    break
+                deadline = self._deadline(t, dt)
+                w0 = time.monotonic()
+                readable = pacer.wait(deadline, sockets)
+                wall = time.monotonic()
+                waited += wall - w0
+                if readable:
+                    if pacer.speedup is not None:
+                        present = min(deadline, int(pacer.sim_now_us()) // dt * dt)
+                        if present > sim.t_us:
+                            self._advance_to(present)
+                    self._handle_input(readable, wall)
+                    sockets = [self._wake_r, *self.endpoint.sockets]
+                    if pacer.speedup is not None and sim.t_us < deadline:
+                        continue  # not yet due: wait again for the rest of the chunk
+                self._advance_to(deadline)
+                self.iterations += 1
+                if wall - self._last_flush >= FLUSH_EVERY_S:
+                    self._last_flush = wall
+                    span = wall - load_t0
+                    if span > 0:
+                        v.load_permille = int(max(0.0, min(1.0, 1.0 - waited / span)) * 1000)
+                    waited, load_t0 = 0.0, wall
+                    if self.recorder is not None:
+                        self.recorder.flush()
+        finally:
+            self.close()
+            for sig, handler in old.items():
+                signal.signal(sig, handler)
+        return 0
+
+    def close(self) -> None:
+        v = self.vehicle
+        for sink in v.sinks:
+            try:
+                sink.close()
+            except Exception as exc:
+                print(f"closing {type(sink).__name__} failed: {exc}", file=sys.stderr)
+        if self.recorder is not None:
+            self.recorder.close()
+        for s in (self._wake_r, self._wake_w):
+            s.close()

@@ -1,0 +1,248 @@
+"""``tiltrotor-sitl run``: start one simulated vehicle on MAVLink (PX4 SITL's ports).
+
+    tiltrotor-sitl run                       # GCS link -> 127.0.0.1:14550, API link -> 127.0.0.1:14540
+    tiltrotor-sitl run --instance 1          # system id 2, API port 14541 (a second vehicle)
+    tiltrotor-sitl run --speedup max --mavlink tcpin:127.0.0.1:5760 --duration 60
+
+Errors (bad URL, port in use, bad config or parameter) end with one line and exit code 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import importlib
+import math
+import sys
+import time
+import tomllib
+from datetime import datetime
+from pathlib import Path
+
+from .errors import CliError
+from .flight import FlightParams
+from .gait import GaitError, check_gait, get_gait
+from .geodesy import Home
+from .params import ConfigError, SimConfig, config_from_mapping
+from .vehicle_params import ParamStore, Settings
+
+GCS_PORT = 14550
+API_PORT = 14540
+#: PX4 SITL's local ports for its GCS and API links (+ instance)
+GCS_LOCAL_PORT = 18570
+API_LOCAL_PORT = 14580
+
+
+# ---------------------------------------------------------------- extra sinks (Zenoh, ...)
+def _zenoh_module():
+    try:
+        mod = importlib.import_module("tiltrotor_sitl.zenoh_pub")
+    except ModuleNotFoundError as exc:
+        if exc.name == "tiltrotor_sitl.zenoh_pub":
+            return None
+        raise
+    if hasattr(mod, "add_zenoh_arguments") and hasattr(mod, "sink_from_args"):
+        return mod
+    return None
+
+
+def build_extra_sinks(args, system_id: int, instance: int) -> list:
+    """Every TelemetrySink besides MAVLink (the Zenoh publisher when that module is present)."""
+    sinks = []
+    mod = _zenoh_module()
+    if mod is not None:
+        sink = mod.sink_from_args(args, system_id, instance)
+        if sink is not None:
+            sinks.append(sink)
+    return sinks
+
+
+# ---------------------------------------------------------------- arguments
+def _speedup(text: str):
+    if text.lower() == "max":
+        return None
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a number > 0 or 'max', got {text!r}") from None
+    if not (math.isfinite(v) and v > 0):
+        raise argparse.ArgumentTypeError(f"must be a number > 0 or 'max', got {text!r}")
+    return v
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser(
+        "run", help="start the simulated vehicle on MAVLink (PX4 SITL ports)",
+        description="Start one simulated tilt-rotor, landed and disarmed at home, on MAVLink as PX4 SITL does: "
+                    "GCS link to 127.0.0.1:14550, API link to 127.0.0.1:14540+N, answering any peer.")
+    p.add_argument("--instance", type=int, default=0, metavar="N",
+                   help="vehicle instance: system id N+1, API port 14540+N (default 0)")
+    p.add_argument("--speedup", type=_speedup, default=1.0, metavar="X",
+                   help="simulation speed against wall time: a number > 0, or 'max' (default 1)")
+    p.add_argument("--mavlink", action="append", default=[], metavar="[PROFILE@]URL",
+                   help="an extra link: udpout:HOST:PORT, udpin:HOST:PORT or tcpin:HOST:PORT, optionally "
+                        "prefixed with a stream profile gcs@ (default), api@ or minimal@; repeatable")
+    p.add_argument("--no-default-links", action="store_true",
+                   help="do not open the PX4 default links (GCS 14550, API 14540+N)")
+    p.add_argument("--allow-remote", action="store_true",
+                   help="allow links to bind or send to non-loopback addresses")
+    p.add_argument("--home", default=None, metavar="LAT,LON,ALT",
+                   help="home latitude, longitude (deg) and altitude AMSL (m) (default PX4's 47.397742,8.545594,488)")
+    p.add_argument("--config", default=None, metavar="FILE",
+                   help="TOML with [vehicle] [plant] [limits] [controller] [simulation] [flight] tables and gait")
+    p.add_argument("--gait", default=None, help="gait name (overrides the config file)")
+    p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
+                   help="set a MAVLink parameter at start (validated like PARAM_SET); repeatable")
+    p.add_argument("--out", default=None, metavar="DIR",
+                   help="run folder for flight.tlog and state.csv (default runs/run-<time>-i<N>)")
+    p.add_argument("--state-rate", type=float, default=50.0, metavar="HZ",
+                   help="state-table rows per simulated second (0: no state table; default 50)")
+    p.add_argument("--duration", type=float, default=None, metavar="S",
+                   help="stop after this many simulated seconds (default: run until Ctrl-C)")
+    mod = _zenoh_module()
+    if mod is not None:
+        mod.add_zenoh_arguments(p)
+    p.set_defaults(func=run_command)
+
+
+# ---------------------------------------------------------------- building blocks
+def load_settings(config_path: str | None, gait: str | None) -> Settings:
+    """SimConfig defaults + --config + --gait, then what the service requires: a ground plane,
+    rotors at rest, the vehicle at home."""
+    data: dict = {}
+    if config_path:
+        p = Path(config_path)
+        try:
+            data = tomllib.loads(p.read_text(encoding="utf-8"))
+        except OSError as exc:
+            raise CliError(f"--config {config_path}: cannot read: {exc.strerror or exc}") from None
+        except tomllib.TOMLDecodeError as exc:
+            raise CliError(f"--config {config_path}: not valid TOML: {exc}") from None
+    flight_tbl = data.pop("flight", {})
+    try:
+        sim = config_from_mapping(data, SimConfig())
+        if not isinstance(flight_tbl, dict):
+            raise ConfigError("flight", f"must be a table, got {flight_tbl!r}")
+        known = {f.name for f in dataclasses.fields(FlightParams)}
+        for k in flight_tbl:
+            if k not in known:
+                raise ConfigError(f"flight.{k}", f"unknown key (known: {', '.join(sorted(known))})")
+        flight = FlightParams(**flight_tbl)
+        if gait:
+            sim = sim.replace(gait=gait)
+        sim = sim.replace(plant=dataclasses.replace(sim.plant, ground=True),
+                          simulation=dataclasses.replace(sim.simulation, initial_rotor_speed_rad_s=0.0,
+                                                         initial_position_enu_m=(0.0, 0.0, 0.0)))
+        check_gait(get_gait(sim.gait), sim)
+    except ConfigError as exc:
+        raise CliError(f"config: {exc}") from None
+    except GaitError as exc:
+        raise CliError(f"gait: {exc}") from None
+    return Settings(sim, flight)
+
+
+def apply_params(settings: Settings, assignments: list[str], system_id: int) -> Settings:
+    store = ParamStore(settings, system_id)
+    for a in assignments:
+        if "=" not in a:
+            raise CliError(f"--param {a!r}: expected NAME=VALUE")
+        name, _, val = a.partition("=")
+        name = name.strip().upper()
+        try:
+            value = float(val)
+        except ValueError:
+            raise CliError(f"--param {a!r}: {val!r} is not a number") from None
+        try:
+            store.settings = store.with_value(name, value)
+        except ConfigError as exc:
+            raise CliError(f"--param {name}: {exc.reason}") from None
+    return store.settings
+
+
+def link_specs(args):
+    from .mavlink.links import LinkSpec, parse_link
+    n = args.instance
+    specs = []
+    if not args.no_default_links:
+        specs.append(LinkSpec("udpout", "127.0.0.1", GCS_PORT, "gcs", GCS_LOCAL_PORT + n,
+                              text=f"gcs@udpout:127.0.0.1:{GCS_PORT}"))
+        specs.append(LinkSpec("udpout", "127.0.0.1", API_PORT + n, "api", API_LOCAL_PORT + n,
+                              text=f"api@udpout:127.0.0.1:{API_PORT + n}"))
+    for text in args.mavlink:
+        specs.append(parse_link(text, allow_remote=args.allow_remote))
+    return specs
+
+
+# ---------------------------------------------------------------- the command
+def run_command(args) -> int:
+    from .mavlink.endpoint import MavlinkEndpoint
+    from .mavlink.links import open_link
+    from .pacing import Pacer
+    from .recorder import RunRecorder
+    from .service import Service, Vehicle
+
+    n = args.instance
+    if not 0 <= n <= 254:
+        raise CliError(f"--instance {n}: must be 0..254 (system id N+1 must fit 1..255)")
+    system_id = n + 1
+    try:
+        home = Home.parse(args.home) if args.home else Home()
+    except ConfigError as exc:
+        raise CliError(f"--home {args.home}: {exc.reason}") from None
+    if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
+        raise CliError(f"--duration {args.duration}: must be > 0 simulated seconds")
+    if not (math.isfinite(args.state_rate) and args.state_rate >= 0):
+        raise CliError(f"--state-rate {args.state_rate}: must be >= 0")
+    settings = load_settings(args.config, args.gait)
+    settings = apply_params(settings, args.param, system_id)
+    specs = link_specs(args)
+    if not specs:
+        raise CliError("no MAVLink link: drop --no-default-links or add --mavlink URL")
+
+    links = []
+    try:
+        for spec in specs:
+            links.append(open_link(spec))
+    except CliError:
+        for link in links:
+            link.close()
+        raise
+
+    out = Path(args.out) if args.out else Path("runs") / f"run-{datetime.now():%Y%m%d-%H%M%S}-i{n}"
+    epoch_us = int(time.time() * 1e6)
+    state_interval_us = 0
+    if args.state_rate > 0:
+        dt = settings.sim.simulation.dt_us
+        state_interval_us = max(dt, int(round(1e6 / args.state_rate / dt)) * dt)
+    try:
+        recorder = RunRecorder(out, epoch_us, state_interval_us)
+    except OSError as exc:
+        for link in links:
+            link.close()
+        raise CliError(f"--out {out}: cannot write the run folder: {exc.strerror or exc}") from None
+
+    def console(line: str) -> None:
+        print(line, flush=True)
+
+    vehicle = Vehicle(settings, home, system_id, console=console)
+    endpoint = MavlinkEndpoint(vehicle, links, vehicle.t_us, epoch_us, record=recorder.tlog.write)
+    try:
+        extra = build_extra_sinks(args, system_id, n)
+    except CliError:
+        endpoint.close()
+        recorder.close()
+        raise
+    speed = "max" if args.speedup is None else f"{args.speedup:g}x"
+    print(f"tiltrotor-sitl: vehicle sysid {system_id} (instance {n}), gait {settings.sim.gait}, home "
+          f"{home.lat_deg:.6f},{home.lon_deg:.6f},{home.alt_m:g} m, speed {speed}, run folder {out}", flush=True)
+    for link in links:
+        print(f"MAVLink {link.describe()}", flush=True)
+    for w in vehicle.sim.gait_check.warnings:
+        print(f"warning: gait {settings.sim.gait}: {w}", flush=True)
+    duration_us = None if args.duration is None else int(round(args.duration * 1e6))
+    service = Service(vehicle, endpoint, Pacer(args.speedup), recorder=recorder, extra_sinks=extra,
+                      duration_us=duration_us)
+    service.run()
+    print(f"tiltrotor-sitl: stopped at t = {vehicle.t_us / 1e6:.3f} s; {recorder.tlog.frames} frames in "
+          f"{out / 'flight.tlog'}", flush=True)
+    return 0
