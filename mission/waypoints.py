@@ -1,0 +1,203 @@
+#!/usr/bin/env python3
+"""Upload a mission and fly it in AUTO.MISSION, reporting each item reached.
+
+The mission comes from a QGroundControl ``.plan`` file (its SimpleItems), or from arguments:
+``--wp NORTH,EAST,ALT`` (metres from home, altitude above home; repeatable), which becomes
+TAKEOFF, the waypoints, then LAND (or RTL with --end rtl, nothing with --end none).
+
+The story: connect, wait for health, upload (MISSION_COUNT / MISSION_REQUEST_INT /
+MISSION_ITEM_INT / MISSION_ACK), arm, AUTO.MISSION, follow MISSION_ITEM_REACHED to the last
+item, and (when the mission ends on the ground) wait for the disarm.
+
+MAVLink only (pymavlink), so it flies PX4 SITL too:
+    python mission/waypoints.py --wp 5,0,3 --wp 5,5,3 --wp 0,5,3
+    python mission/waypoints.py --plan survey.plan
+
+Exit codes: 0 every item reached; 1 failed (the reason on stderr); 2 bad arguments.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import _common as m  # noqa: E402
+
+mavlink = m.mavlink
+NAMES = {mavlink.MAV_CMD_NAV_TAKEOFF: "TAKEOFF", mavlink.MAV_CMD_NAV_WAYPOINT: "WAYPOINT",
+         mavlink.MAV_CMD_NAV_LAND: "LAND", mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH: "RETURN_TO_LAUNCH",
+         mavlink.MAV_CMD_NAV_LOITER_TIME: "LOITER_TIME"}
+
+
+@dataclass
+class Item:
+    command: int
+    frame: int
+    params: tuple[float, float, float, float]
+    lat_deg: float
+    lon_deg: float
+    alt_m: float
+    autocontinue: int = 1
+
+    @property
+    def name(self) -> str:
+        return NAMES.get(self.command, f"command {self.command}")
+
+
+# ---------------------------------------------------------------------- building the mission
+def items_from_plan(path: Path) -> list[Item]:
+    """The SimpleItems of a QGC .plan (JSON); anything else is refused with its index."""
+    try:
+        plan = json.loads(path.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise m.MissionError(f"cannot read {path}: {exc.strerror or exc}") from None
+    except ValueError as exc:
+        raise m.MissionError(f"{path} is not JSON: {exc}") from None
+    if not isinstance(plan, dict) or plan.get("fileType") != "Plan" or "mission" not in plan:
+        raise m.MissionError(f"{path} is not a QGroundControl plan (fileType 'Plan' with a 'mission')")
+    items = []
+    for i, it in enumerate(plan["mission"].get("items", [])):
+        if it.get("type") != "SimpleItem":
+            raise m.MissionError(f"{path}: item {i} is a {it.get('type')!r} (e.g. a survey); "
+                                 "only SimpleItems can be flown from this script")
+        p = [math.nan if x is None else float(x) for x in it.get("params", [])]
+        if len(p) != 7:
+            raise m.MissionError(f"{path}: item {i} has {len(p)} params, expected 7")
+        items.append(Item(int(it["command"]), int(it.get("frame", mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT)),
+                          (p[0], p[1], p[2], p[3]), p[4], p[5], p[6], int(bool(it.get("autoContinue", True)))))
+    if not items:
+        raise m.MissionError(f"{path}: the mission has no items")
+    return items
+
+
+def items_from_args(waypoints: list[tuple[float, float, float]], home: tuple[float, float, float],
+                    end: str) -> list[Item]:
+    """TAKEOFF, WAYPOINTs (north/east metres from home -> lat/lon via pymap3d), then LAND/RTL."""
+    import pymap3d
+    lat0, lon0, alt0 = home
+    frame = mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT
+    nan = math.nan
+    first_alt = waypoints[0][2]
+    items = [Item(mavlink.MAV_CMD_NAV_TAKEOFF, frame, (0, 0, 0, nan), lat0, lon0, first_alt)]
+    for n, e, alt in waypoints:
+        lat, lon, _ = pymap3d.ned2geodetic(n, e, 0.0, lat0, lon0, alt0)
+        items.append(Item(mavlink.MAV_CMD_NAV_WAYPOINT, frame, (0, 0.5, 0, nan), float(lat), float(lon), alt))
+    if end == "land":
+        last = items[-1]
+        items.append(Item(mavlink.MAV_CMD_NAV_LAND, frame, (0, 0, 0, nan), last.lat_deg, last.lon_deg, 0.0))
+    elif end == "rtl":
+        items.append(Item(mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH, frame, (0, 0, 0, 0), 0.0, 0.0, 0.0))
+    return items
+
+
+# ---------------------------------------------------------------------- the protocol
+def upload(v: m.Vehicle, items: list[Item], *, vehicle_s: float = 10.0) -> None:
+    """MISSION_COUNT, then answer each MISSION_REQUEST(_INT) with MISSION_ITEM_INT, until MISSION_ACK."""
+    m.say(f"uploading {len(items)} items ...")
+    result: list[int] = []
+
+    def on_message(msg) -> None:
+        kind = msg.get_type()
+        if kind in ("MISSION_REQUEST_INT", "MISSION_REQUEST") and getattr(msg, "mission_type", 0) == 0:
+            if not 0 <= msg.seq < len(items):
+                return
+            it = items[msg.seq]
+            v.conn.mav.mission_item_int_send(
+                v.system, v.component, msg.seq, it.frame, it.command, 0, it.autocontinue, *it.params,
+                int(round(it.lat_deg * 1e7)), int(round(it.lon_deg * 1e7)), it.alt_m, 0)
+        elif kind == "MISSION_ACK" and getattr(msg, "mission_type", 0) == 0:
+            result.append(msg.type)
+
+    v.listeners.append(on_message)
+    try:
+        for attempt in range(3):
+            v.conn.mav.mission_count_send(v.system, v.component, len(items), 0)
+            try:
+                v.wait_for(lambda: bool(result), "MISSION_ACK", vehicle_s=vehicle_s)
+                break
+            except m.MissionError:
+                if attempt == 2:
+                    raise
+    finally:
+        v.listeners.remove(on_message)
+    if result[-1] != mavlink.MAV_MISSION_ACCEPTED:
+        name = mavlink.enums["MAV_MISSION_RESULT"][result[-1]].name
+        raise m.MissionError(f"mission upload refused: {name}")
+    m.say("mission accepted")
+
+
+def _waypoint(text: str) -> tuple[float, float, float]:
+    try:
+        n, e, alt = (float(x) for x in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected NORTH,EAST,ALT in metres, got {text!r}") from None
+    if not all(math.isfinite(x) for x in (n, e, alt)) or alt <= 0:
+        raise argparse.ArgumentTypeError(f"finite numbers with ALT > 0, got {text!r}")
+    return n, e, alt
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    m.add_common_arguments(p)
+    src = p.add_mutually_exclusive_group(required=True)
+    src.add_argument("--plan", type=Path, help="a QGroundControl .plan file")
+    src.add_argument("--wp", type=_waypoint, action="append", metavar="NORTH,EAST,ALT",
+                     help="a waypoint in metres from home, altitude above home (repeatable)")
+    p.add_argument("--end", choices=("land", "rtl", "none"), default="land",
+                   help="with --wp: what follows the last waypoint (default land)")
+    p.add_argument("--timeout", type=m.positive, default=600.0, metavar="S",
+                   help="vehicle seconds allowed for the whole mission (default 600)")
+    args = p.parse_args(argv)
+    return m.run_mission(lambda: fly(args))
+
+
+def fly(args: argparse.Namespace) -> int:
+    items = items_from_plan(args.plan) if args.plan else None  # a bad file fails before connecting
+    v = m.connect(args.url, wall_s=args.connect_timeout)
+    try:
+        m.wait_for_health(v)
+        if items is None:
+            items = items_from_args(args.wp, v.home, args.end)
+        upload(v, items)
+
+        reached: list[int] = []
+        current: list[int] = [-1]
+
+        def on_message(msg) -> None:
+            kind = msg.get_type()
+            if kind == "MISSION_ITEM_REACHED" and msg.seq not in reached:
+                reached.append(msg.seq)
+                it = items[msg.seq] if msg.seq < len(items) else None
+                m.say(f"reached item {msg.seq + 1}/{len(items)} ({it.name if it else '?'}) "
+                      f"at t = {v.now_ms / 1000:.1f} s")
+            elif kind == "MISSION_CURRENT" and msg.seq != current[0]:
+                current[0] = msg.seq
+                if msg.seq < len(items):
+                    m.say(f"flying item {msg.seq + 1}/{len(items)} ({items[msg.seq].name})")
+
+        v.listeners.append(on_message)
+        m.arm(v)
+        m.set_mode(v, "AUTO.MISSION")
+        last = len(items) - 1
+        v.wait_for(lambda: last in reached, f"MISSION_ITEM_REACHED of the last item ({last + 1})",
+                   vehicle_s=args.timeout)
+        missed = sorted(set(range(len(items))) - set(reached))
+        if items[-1].command in (mavlink.MAV_CMD_NAV_LAND, mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH):
+            v.wait_for(lambda: not v.armed, "the disarm after landing", vehicle_s=120.0)
+            m.say("landed and disarmed")
+        if missed:
+            raise m.MissionError(f"the mission ended without MISSION_ITEM_REACHED for item(s) "
+                                 f"{', '.join(str(i + 1) for i in missed)}")
+        m.say(f"mission complete: {len(reached)}/{len(items)} items reached")
+        return m.EXIT_OK
+    finally:
+        v.close()
+
+
+if __name__ == "__main__":
+    sys.exit(main())
