@@ -80,14 +80,14 @@ SEVERITY_NAMES = ("EMERGENCY", "ALERT", "CRITICAL", "ERROR", "WARNING", "NOTICE"
 
 
 # ------------------------------------------------------------------ payloads (pure)
-def state_sample(seq: int, snap: Snapshot, status: VehicleStatus) -> dict[str, Any]:
-    """The ``state`` payload for one snapshot (before JSON encoding)."""
+def state_sample(seq: int, snap: Snapshot, status: VehicleStatus, sysid: int) -> dict[str, Any]:
+    """The ``state`` payload for one snapshot (before JSON encoding); ``sysid`` as in the key."""
     p, v, q = snap.position_enu_m, snap.velocity_enu_m_s, snap.quat_enu_flu
     e, w = snap.euler_rad, snap.omega_flu_rad_s
     rot, tilt = snap.rotor_speed_rad_s, snap.tilt_rad
     rp, rv = snap.reference_position_enu_m, snap.reference_velocity_enu_m_s
     return {
-        "schema": STATE_SCHEMA, "seq": seq, "t_us": snap.t_us, "sysid": status.system_id,
+        "schema": STATE_SCHEMA, "seq": seq, "t_us": snap.t_us, "sysid": sysid,
         "mode": status.mode, "armed": status.armed, "landed_state": status.landed_state,
         "on_ground": snap.on_ground, "failsafe": status.failsafe, "exit_reason": snap.exit_reason.name,
         "t_s": snap.t_us * 1e-6,
@@ -106,9 +106,9 @@ def state_sample(seq: int, snap: Snapshot, status: VehicleStatus) -> dict[str, A
     }
 
 
-def gait_sample(seq: int, snap: Snapshot, status: VehicleStatus, colour: str) -> dict[str, Any]:
+def gait_sample(seq: int, snap: Snapshot, status: VehicleStatus, colour: str, sysid: int) -> dict[str, Any]:
     a = snap.tilt_rad
-    return {"schema": GAIT_SCHEMA, "seq": seq, "t_us": snap.t_us, "sysid": status.system_id,
+    return {"schema": GAIT_SCHEMA, "seq": seq, "t_us": snap.t_us, "sysid": sysid,
             "gait": status.gait, "colour": colour, "gait_phase": snap.gait_phase,
             "alpha1_rad": a[0], "alpha2_rad": a[1], "alpha3_rad": a[2], "alpha4_rad": a[3],
             "det_ratio": snap.det_ratio}
@@ -408,7 +408,7 @@ class ZenohTelemetrySink:
                                   "text": snapshot.exit_reason.value})
             if t_us >= self._next_state_us:
                 self._next_state_us = (t_us // self.state_period_us + 1) * self.state_period_us
-                payload = encode_json(state_sample(self._seq["state"], snapshot, status))
+                payload = encode_json(state_sample(self._seq["state"], snapshot, status, self.system_id))
                 self._seq["state"] += 1
                 self._latest_state = payload
                 self._pub_state.put(payload)
@@ -417,7 +417,7 @@ class ZenohTelemetrySink:
                 colour = self._colour_cache.get(status.gait)
                 if colour is None:
                     colour = self._colour_cache[status.gait] = _gait_colour(status.gait)
-                payload = encode_json(gait_sample(self._seq["gait"], snapshot, status, colour))
+                payload = encode_json(gait_sample(self._seq["gait"], snapshot, status, colour, self.system_id))
                 self._seq["gait"] += 1
                 self._pub_gait.put(payload)
         except Exception as exc:  # never into the service loop
