@@ -266,10 +266,18 @@ def connect(url: str, *, wall_s: float = 10.0) -> Vehicle:
         v._last_rx_wall = time.monotonic()
         v._handle(msg)
         v._send_heartbeat()
+        # learn the vehicle's clock before anything is timed on it
+        while v.now_ms == 0 and time.monotonic() < deadline:
+            v.pump(0.05)
+        if v.now_ms == 0:
+            break
         ap = mavlink.enums["MAV_AUTOPILOT"][msg.autopilot].name.replace("MAV_AUTOPILOT_", "")
         say(f"connected: system {v.system}, autopilot {ap}, mode {v.mode or '?'}")
         return v
     v.close()
+    if v.system:
+        raise MissionError(f"vehicle {v.system} on {url} sends no time_boot_ms (no ATTITUDE, LOCAL_POSITION_NED, ...) "
+                           f"within {wall_s:g} s")
     raise MissionError(f"no vehicle: no HEARTBEAT from an autopilot on {url} within {wall_s:g} s")
 
 
@@ -284,7 +292,14 @@ def wait_for_health(v: Vehicle, *, vehicle_s: float = 30.0) -> None:
                                          mavlink.MAVLINK_MSG_ID_HOME_POSITION, 0, 0, 0, 0, 0, 0)
         return v.sensors_ok and v.position is not None and v.home is not None
 
-    v.wait_for(ready, "healthy sensors, a local position and a home position", vehicle_s=vehicle_s)
+    try:
+        v.wait_for(ready, "health", vehicle_s=vehicle_s)
+    except MissionError:
+        missing = [what for what, ok in (("healthy gyro/accel/GPS in SYS_STATUS", v.sensors_ok),
+                                         ("LOCAL_POSITION_NED", v.position is not None),
+                                         ("HOME_POSITION", v.home is not None)) if not ok]
+        raise MissionError(f"vehicle not healthy after {vehicle_s:g} s (vehicle time): "
+                           f"no {', no '.join(missing)}") from None
     lat, lon, alt = v.home
     say(f"healthy: home {lat:.6f}, {lon:.6f}, {alt:.1f} m AMSL; "
         f"position N {v.position.x:.2f} E {v.position.y:.2f} D {v.position.z:.2f} m")
@@ -309,6 +324,8 @@ def set_mode(v: Vehicle, name: str, *, vehicle_s: float = 5.0) -> None:
 
 
 def arm(v: Vehicle) -> None:
+    if v.autopilot == mavlink.MAV_AUTOPILOT_PX4 and v.mode in ("AUTO.LAND", "AUTO.RTL"):
+        set_mode(v, "AUTO.LOITER")  # PX4 does not arm in LAND or RTL (a previous flight ended there)
     say("arming ...")
     v.require(mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 1, what="arming")
     v.wait_for(lambda: v.armed, "the HEARTBEAT to show armed", vehicle_s=5.0)
