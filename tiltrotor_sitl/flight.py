@@ -374,8 +374,18 @@ class FlightLogic:
         return plan
 
     def _hold(self, t_us: int, snap: Snapshot) -> None:
+        """Hold: keep a reference that is already at rest (e.g. a takeoff's target), otherwise
+        brake from the vehicle's state and hold where it stops (PX4's Hold)."""
         if not self.armed or self._on_ground:
             self._ground_idle(snap)
+            return
+        ref_p, ref_v, ref_yaw = self._ref_state(t_us)
+        r = self._ref
+        at_rest = all(c == 0.0 for c in (*r.velocity_enu_m_s, *r.acceleration_enu_m_s2)) and r.yaw_rate_rad_s == 0.0
+        near = sum((ref_p[k] - snap.position_enu_m[k]) ** 2 for k in range(3)) <= 1.0
+        if at_rest and near and (self._plan is None or t_us >= self._plan.t_end_us):
+            self._plan = None
+            self._activity = "hold"
             return
         pieces, t_end = brake_profile(t_us, snap.position_enu_m, snap.velocity_enu_m_s,
                                       self.params.acc_hor_m_s2, self.params.acc_down_m_s2)
@@ -469,6 +479,11 @@ class FlightLogic:
         self._say(INFO, "Disarmed" + (f" ({reason})" if reason else ""))
         if self._on_ground:
             self._ground_idle(snap)
+        if self.mode in ("AUTO.LAND", "AUTO.RTL"):
+            # the landing is over: back to Hold, so the vehicle can be armed again
+            self.mode = "AUTO.LOITER"
+            self.failsafe = ""
+            self._say(INFO, "Mode AUTO.LOITER")
         return CommandResult(ACCEPTED)
 
     # ---------------------------------------------------------------- modes

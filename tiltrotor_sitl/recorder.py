@@ -91,8 +91,8 @@ class StateTableWriter:
 
     def flush(self) -> None:
         if self._n:
-            block = self._buf[:self._n]
-            table = pa.Table.from_arrays([pa.array(block[:, i]) for i in range(block.shape[1])],
+            cols = np.ascontiguousarray(self._buf[:self._n].T)  # contiguous columns: zero-copy arrays
+            table = pa.Table.from_arrays([pa.array(cols[i]) for i in range(cols.shape[0])],
                                          names=list(self.columns))
             self._writer.write_table(table)
             self._n = 0

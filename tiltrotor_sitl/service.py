@@ -295,7 +295,8 @@ class Service:
         pacer.start(sim.t_us)
         sockets = [self._wake_r, *self.endpoint.sockets]
         waited = 0.0
-        load_t0 = time.monotonic()
+        load_t0 = self.wall_start = time.monotonic()
+        self.sim_start_us = sim.t_us
         try:
             self._publish(v.snapshot)  # the first HEARTBEAT goes out at t = 0
             while not self.stop_requested:
@@ -327,6 +328,7 @@ class Service:
                     if self.recorder is not None:
                         self.recorder.flush()
         finally:
+            self.wall_end = time.monotonic()
             self.close()
             for sig, handler in old.items():
                 signal.signal(sig, handler)

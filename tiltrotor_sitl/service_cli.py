@@ -243,6 +243,8 @@ def run_command(args) -> int:
     service = Service(vehicle, endpoint, Pacer(args.speedup), recorder=recorder, extra_sinks=extra,
                       duration_us=duration_us)
     service.run()
-    print(f"tiltrotor-sitl: stopped at t = {vehicle.t_us / 1e6:.3f} s; {recorder.tlog.frames} frames in "
-          f"{out / 'flight.tlog'}", flush=True)
+    sim_s = (vehicle.t_us - service.sim_start_us) * 1e-6
+    wall_s = max(1e-9, service.wall_end - service.wall_start)
+    print(f"tiltrotor-sitl: stopped at t = {vehicle.t_us / 1e6:.3f} s ({sim_s:.1f} s simulated in {wall_s:.2f} s, "
+          f"{sim_s / wall_s:.1f}x real time); {recorder.tlog.frames} frames in {out / 'flight.tlog'}", flush=True)
     return 0

@@ -68,6 +68,17 @@ BATTERY_EFFICIENCY = 0.7
 CELL_FULL_V, CELL_EMPTY_V = 4.2, 3.5
 
 
+def euler_ned_frd_from_enu_flu(euler_enu_flu) -> tuple[float, float, float]:
+    """(roll, pitch, yaw) of the NED/FRD attitude from the core's ENU/FLU Euler angles.
+
+    With R_ned_frd = M_NED_ENU R_enu_flu M_FRD_FLU (frames.py) and R = R_z R_y R_x, the angles
+    map as roll -> roll, pitch -> -pitch, yaw -> pi/2 - yaw (frames.yaw_enu_to_ned): no matrix
+    is needed at ATTITUDE's 100 Hz.  tests/test_mavlink_codec.py pins this against
+    frames.euler_ned_frd_from_quat_enu_flu (it belongs in frames.py; see the README)."""
+    phi, theta, psi = euler_enu_flu
+    return phi, -theta, frames.yaw_enu_to_ned(psi)
+
+
 def _clamp_i(v: float, lo: int, hi: int) -> int:
     if v != v:  # NaN
         return 0
@@ -122,6 +133,8 @@ class Telemetry:
         self.status = None
         self._cache: dict[int, list[bytes]] = {}
         self._att = None
+        self._euler = None
+        self._rot = None
         self._pos = None
         self._geo = None
         self.builders = {
@@ -155,7 +168,7 @@ class Telemetry:
         self.snap = snap
         self.status = status
         self._cache.clear()
-        self._att = self._pos = self._geo = None
+        self._att = self._pos = self._geo = self._euler = self._rot = None
         self.battery.update(snap.t_us, snap, self.vehicle.config.vehicle.k_m_N_m_s2_rad2)
 
     def payloads(self, msgid: int) -> list[bytes]:
@@ -168,15 +181,27 @@ class Telemetry:
         return out
 
     # ------------------------------------------------------------------ shared values
+    def euler(self):
+        """(roll, pitch, yaw) NED/FRD, and body rates FRD: what ATTITUDE needs (100 Hz on the API link)."""
+        if self._euler is None:
+            s = self.snap
+            self._euler = (euler_ned_frd_from_enu_flu(s.euler_rad),
+                           tuple(frames.flu_to_frd(s.omega_flu_rad_s).tolist()))
+        return self._euler
+
     def att(self):
         """(q_ned_frd (w,x,y,z), (roll, pitch, yaw) NED/FRD, body rates FRD)."""
         if self._att is None:
-            s = self.snap
-            q = frames.quat_enu_flu_to_ned_frd(s.quat_enu_flu)
-            rpy = frames.euler_ned_frd_from_quat_enu_flu(s.quat_enu_flu)
-            rates = frames.flu_to_frd(s.omega_flu_rad_s)
-            self._att = (tuple(q.tolist()), rpy, tuple(rates.tolist()))
+            rpy, rates = self.euler()
+            q = frames.quat_enu_flu_to_ned_frd(self.snap.quat_enu_flu)
+            self._att = (tuple(q.tolist()), rpy, rates)
         return self._att
+
+    def rot(self):
+        """R_ned_frd (world NED <- body FRD) as a matrix."""
+        if self._rot is None:
+            self._rot = frames.quat_to_matrix(self.att()[0])
+        return self._rot
 
     def pos(self):
         """(position NED, velocity NED)."""
@@ -216,7 +241,7 @@ class Telemetry:
         return P[245].payload(mav.MAV_VTOL_STATE_UNDEFINED, LANDED.get(self.status.landed_state, 0))
 
     def _attitude(self) -> bytes:
-        _, (r, p, y), (wr, wp, wy) = self.att()
+        (r, p, y), (wr, wp, wy) = self.euler()
         return P[30].payload(self.time_boot_ms, r, p, y, wr, wp, wy)
 
     def _attitude_quaternion(self) -> bytes:
@@ -230,7 +255,7 @@ class Telemetry:
     def _global_position_int(self) -> bytes:
         lat, lon, alt = self.geo_fix()
         _, (vn, ve, vd) = self.pos()
-        _, (_, _, yaw), _ = self.att()
+        (_, _, yaw), _ = self.euler()
         hdg = int(round(math.degrees(yaw) * 100.0)) % 36000
         rel = self.snap.position_enu_m[2]
         return P[33].payload(self.time_boot_ms, int(round(lat * 1e7)), int(round(lon * 1e7)),
@@ -269,10 +294,14 @@ class Telemetry:
         lim = self.vehicle.config.limits
         wmax = lim.rotor_speed_max_rad_s
         tmax = max(abs(lim.tilt_min_rad), abs(lim.tilt_max_rad))
-        w = s.rotor_speed_rad_s
-        a = s.tilt_rad
-        rot = [_clamp_i(1000 + 1000 * abs(x) / wmax, 1000, 2000) for x in w]
-        tilt = [_clamp_i(1500 + 500 * x / tmax, 1000, 2000) for x in a]
+        w1, w2, w3, w4 = s.rotor_speed_rad_s
+        a1, a2, a3, a4 = s.tilt_rad
+        kw = 1000.0 / wmax
+        ka = 500.0 / tmax
+        rot = (min(2000, int(1000 + kw * abs(w1))), min(2000, int(1000 + kw * abs(w2))),
+               min(2000, int(1000 + kw * abs(w3))), min(2000, int(1000 + kw * abs(w4))))
+        tilt = (_clamp_i(1500 + ka * a1, 1000, 2000), _clamp_i(1500 + ka * a2, 1000, 2000),
+                _clamp_i(1500 + ka * a3, 1000, 2000), _clamp_i(1500 + ka * a4, 1000, 2000))
         return P[36].payload(s.t_us & 0xFFFFFFFF, 0, *rot, *tilt, 0, 0, 0, 0, 0, 0, 0, 0)
 
     def _actuator_output_status(self) -> bytes:
@@ -283,8 +312,7 @@ class Telemetry:
         s = self.snap
         acc = frames.flu_to_frd(s.imu_accel_flu_m_s2)
         gyr = frames.flu_to_frd(s.imu_gyro_flu_rad_s)
-        q, _, _ = self.att()
-        mag = frames.quat_to_matrix(q).T @ MAG_NED_GAUSS  # world NED -> body FRD
+        mag = self.rot().T @ MAG_NED_GAUSS  # world NED -> body FRD
         alt = self.vehicle.home.alt_m + s.position_enu_m[2]
         pressure_hpa = 1013.25 * (1.0 - 2.25577e-5 * alt) ** 5.25588  # ISA troposphere
         return P[105].payload(s.t_us, float(acc[0]), float(acc[1]), float(acc[2]), float(gyr[0]), float(gyr[1]),
@@ -294,7 +322,7 @@ class Telemetry:
     def _vfr_hud(self) -> bytes:
         s = self.snap
         _, (vn, ve, vd) = self.pos()
-        _, (_, _, yaw), _ = self.att()
+        (_, _, yaw), _ = self.euler()
         wind = self.vehicle.config.plant.wind_enu_m_s
         v = s.velocity_enu_m_s
         air = math.sqrt(sum((v[k] - wind[k]) ** 2 for k in range(3)))
@@ -323,7 +351,7 @@ class Telemetry:
     def _odometry(self) -> bytes:
         (x, y, z), v_ned = self.pos()
         q, _, (wr, wp, wy) = self.att()
-        v_frd = frames.quat_to_matrix(q).T @ v_ned  # PX4 reports the velocity in the body frame
+        v_frd = self.rot().T @ v_ned  # PX4 reports the velocity in the body frame
         nan_cov = (math.nan,) + (0.0,) * 20
         return P[331].payload(self.snap.t_us, mav.MAV_FRAME_LOCAL_NED, mav.MAV_FRAME_BODY_FRD, x, y, z, q,
                               float(v_frd[0]), float(v_frd[1]), float(v_frd[2]), wr, wp, wy, nan_cov, nan_cov,

@@ -95,8 +95,17 @@ class MavlinkEndpoint:
         self._by_socket = {s: ls for ls in self.links for s in ls.link.sockets}
 
     def next_due_us(self) -> int | None:
+        """When the next telemetry is due, on the telemetry grid.
+
+        Due times are rounded up to the grid of the fastest stream on any link (10 ms with
+        PX4's defaults), as PX4's own mavlink loop sends what is due when it runs: a 30 Hz
+        stream goes out at 40, 70, 100 ... ms (jitter below one grid step, the average
+        rate exact) instead of costing the loop an extra stop (and a snapshot) per message."""
         dues = [d for d in (ls.schedule.next_due_us() for ls in self.links) if d is not None]
-        return min(dues) if dues else None
+        if not dues:
+            return None
+        grid = min((ls.schedule.min_interval_us() for ls in self.links if ls.schedule.streams), default=1)
+        return -(-min(dues) // grid) * grid
 
     # ================================================================ output
     def _queue(self, ls: LinkState, msgid: int, payload: bytes) -> None:

@@ -4,7 +4,8 @@ A :class:`StreamSchedule` belongs to one link.  Each stream has an interval (µs
 simulation time) and the time it is next due; a due stream is sent once and its next
 time advances by whole intervals from where it was (never from "now"), so the average
 rate is exact however the loop's chunks fall: 1800 LOCAL_POSITION_NED in 60 s at 30 Hz.
-The service advances the simulation to :meth:`StreamSchedule.next_due_us`.
+The service advances the simulation to the next due time, rounded up to the grid of the
+fastest stream (see MavlinkEndpoint.next_due_us).
 """
 
 from __future__ import annotations
@@ -72,9 +73,15 @@ class StreamSchedule:
         self.streamable = streamable
         self.streams: dict[int, list[int]] = {m: [iv, t0_us] for m, iv in self.defaults.items()}
         self._next = t0_us
+        self._min_iv: int | None = None
 
     def next_due_us(self) -> int | None:
         return self._next if self.streams else None
+
+    def min_interval_us(self) -> int:
+        if self._min_iv is None:
+            self._min_iv = min((s[0] for s in self.streams.values()), default=1_000_000)
+        return self._min_iv
 
     def due(self, t_us: int) -> list[int]:
         """The streams due at ``t_us`` (each once), in a stable order; advances their schedules."""
@@ -115,4 +122,5 @@ class StreamSchedule:
         self.set_interval(msgid, interval_us(rate_hz) if rate_hz > 0 else -1, t_us)
 
     def _recompute(self) -> None:
+        self._min_iv = None
         self._next = min((s[1] for s in self.streams.values()), default=0)

@@ -25,7 +25,9 @@ from typing import Callable
 from fastcrc.crc16 import mcrf4xx
 from pymavlink.dialects.v20 import common as mav
 
-_HDR = struct.Struct("<BBBBBBBHB")  # magic, len, incompat, compat, seq, sysid, compid, msgid lo16, msgid hi8
+_HDR9 = struct.Struct("<BBBBBBHB")  # len, incompat, compat, seq, sysid, compid, msgid lo16, msgid hi8 (after 0xFD)
+_CRC = struct.Struct("<H")
+_EXTRA = [bytes((i,)) for i in range(256)]
 MAGIC_V2 = 0xFD
 INCOMPAT_SIGNED = 0x01
 
@@ -54,6 +56,7 @@ class Packer:
             if length and cls.fieldtypes[cls.fieldnames.index(name)] != "char":
                 self._arrays.append(w)
         self._has_arrays = bool(self._arrays)
+        self._plan = tuple(w in self._arrays for w in range(n))
         del fmt
 
     def payload(self, *values) -> bytes:
@@ -61,9 +64,8 @@ class Packer:
         wire = self._get(values)
         if self._has_arrays:
             flat: list = []
-            arrays = self._arrays
-            for w, v in enumerate(wire):
-                if w in arrays:
+            for v, is_array in zip(wire, self._plan):
+                if is_array:
                     flat.extend(v)
                 else:
                     flat.append(v)
@@ -102,15 +104,15 @@ class Framer:
     def frame(self, msgid: int, crc_extra: int, payload: bytes) -> bytes:
         seq = self.seq
         self.seq = (seq + 1) & 0xFF
-        incompat = INCOMPAT_SIGNED if self.sign is not None else 0
-        head = _HDR.pack(MAGIC_V2, len(payload), incompat, 0, seq, self.system_id, self.component_id,
-                         msgid & 0xFFFF, msgid >> 16)
+        if self.sign is None:
+            head = _HDR9.pack(len(payload), 0, 0, seq, self.system_id, self.component_id, msgid & 0xFFFF, msgid >> 16)
+            body = head + payload
+            return b"\xfd" + body + _CRC.pack(mcrf4xx(_EXTRA[crc_extra], mcrf4xx(body)))
+        head = _HDR9.pack(len(payload), INCOMPAT_SIGNED, 0, seq, self.system_id, self.component_id,
+                          msgid & 0xFFFF, msgid >> 16)
         body = head + payload
-        crc = mcrf4xx(bytes((crc_extra,)), mcrf4xx(memoryview(body)[1:]))
-        out = body + struct.pack("<H", crc)
-        if self.sign is not None:
-            out += self.sign(out)
-        return out
+        out = b"\xfd" + body + _CRC.pack(mcrf4xx(_EXTRA[crc_extra], mcrf4xx(body)))
+        return out + self.sign(out)
 
     def message(self, p: Packer, *values) -> bytes:
         return self.frame(p.msgid, p.crc_extra, p.payload(*values))

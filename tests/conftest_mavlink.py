@@ -1,0 +1,198 @@
+"""Helpers for the MAVLink integration tests: the real service as a subprocess, and a
+pymavlink client on a real UDP socket on 127.0.0.1 (an ephemeral port, so tests can run
+next to other helpers' tests).  Imported by tests/test_mavlink_*.py."""
+
+from __future__ import annotations
+
+import math
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from pymavlink import mavutil
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+class Client:
+    """A pymavlink client that keeps what it has seen: the vehicle's latest simulation time
+    (from any time_boot_ms / time_usec), heartbeats, STATUSTEXTs, the last message of each type."""
+
+    def __init__(self, system_id: int = 255, component_id: int = 190):
+        self.conn = mavutil.mavlink_connection("udpin:127.0.0.1:0", source_system=system_id,
+                                               source_component=component_id, dialect="common")
+        self.port = self.conn.port.getsockname()[1]
+        # at --speedup 25 the API link is ~9000 messages/s: give the kernel room to queue them
+        self.conn.port.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 23)
+        self.t_ms = 0
+        self.last: dict[str, object] = {}
+        self.texts: list[tuple[int, int, str]] = []  # (t_ms, severity, text)
+        self.heartbeats: list[tuple[int, object]] = []
+        self.sysids: set[int] = set()
+        self.target = 1
+        self.listeners = []
+        self._chunks: dict[int, dict[int, str]] = {}
+
+    @property
+    def mav(self):
+        return self.conn.mav
+
+    def _note(self, m) -> None:
+        t = m.get_type()
+        if t == "BAD_DATA":
+            return
+        self.sysids.add(m.get_srcSystem())
+        tb = getattr(m, "time_boot_ms", None)
+        if tb is not None and t != "SYSTEM_TIME":
+            self.t_ms = max(self.t_ms, tb)
+        self.last[t] = m
+        if t == "STATUSTEXT":
+            # MAVLink 2 chunked STATUSTEXT (id != 0): reassemble; the last chunk is shorter than 50
+            if getattr(m, "id", 0):
+                part = self._chunks.setdefault(m.id, {})
+                part[m.chunk_seq] = m.text
+                if len(m.text) < 50:
+                    text = "".join(part[k] for k in sorted(part))
+                    del self._chunks[m.id]
+                    self.texts.append((self.t_ms, m.severity, text))
+            else:
+                self.texts.append((self.t_ms, m.severity, m.text))
+        elif t == "HEARTBEAT" and m.get_srcComponent() == 1:
+            self.heartbeats.append((self.t_ms, m))
+        for fn in self.listeners:
+            fn(m)
+
+    def recv(self, timeout: float = 0.5):
+        m = self.conn.recv_match(blocking=True, timeout=timeout)
+        if m is not None:
+            self._note(m)
+        return m
+
+    def wait(self, pred, timeout: float = 10.0, what: str = "condition"):
+        """Pump messages until pred(msg) is truthy (it sees every message); wall-clock timeout."""
+        end = time.time() + timeout
+        while time.time() < end:
+            m = self.recv(min(0.5, max(0.01, end - time.time())))
+            if m is not None and pred(m):
+                return m
+        raise AssertionError(f"timed out after {timeout} s waiting for {what}; last texts: {self.texts[-5:]}")
+
+    def wait_type(self, mtype: str, timeout: float = 10.0, cond=lambda m: True):
+        return self.wait(lambda m: m.get_type() == mtype and cond(m), timeout, mtype)
+
+    def wait_sim(self, t_ms: int, timeout: float = 30.0) -> None:
+        self.wait(lambda m: self.t_ms >= t_ms, timeout, f"sim time {t_ms} ms")
+
+    def command(self, cmd: int, *params, timeout: float = 5.0):
+        p = list(params) + [0.0] * (7 - len(params))
+        self.mav.command_long_send(self.target, 1, cmd, 0, *p)
+        return self.wait_type("COMMAND_ACK", timeout, lambda m: m.command == cmd)
+
+    def set_mode(self, name: str, timeout: float = 5.0):
+        base, main, sub = mavutil.px4_map[name]
+        return self.command(mavutil.mavlink.MAV_CMD_DO_SET_MODE, base, main, sub, timeout=timeout)
+
+    def mode(self) -> str:
+        hb = self.last.get("HEARTBEAT")
+        return mavutil.interpret_px4_mode(hb.base_mode, hb.custom_mode) if hb else ""
+
+    def armed(self) -> bool:
+        hb = self.last.get("HEARTBEAT")
+        return bool(hb and hb.base_mode & mavutil.mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+
+    def set_interval(self, msgid: int, hz: float) -> None:
+        ack = self.command(mavutil.mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, msgid, 1e6 / hz if hz > 0 else -1)
+        assert ack.result == 0, ack
+
+    def send_position_target(self, n, e, d, vn=0.0, ve=0.0, vd=0.0, mask=0b0000_1101_1100_0000,
+                             frame=mavutil.mavlink.MAV_FRAME_LOCAL_NED, yaw=0.0):
+        self.mav.set_position_target_local_ned_send(self.t_ms, self.target, 1, frame, mask, n, e, d, vn, ve, vd,
+                                                    0, 0, 0, yaw, 0)
+
+    def fetch_params(self, timeout: float = 15.0) -> dict:
+        """PARAM_REQUEST_LIST, then PARAM_REQUEST_READ for any index lost on the way (as QGC does)."""
+        got: dict[int, object] = {}
+        count = [None]
+
+        def take(m):
+            if m.get_type() == "PARAM_VALUE":
+                got[m.param_index] = m
+                count[0] = m.param_count
+            return count[0] is not None and len(got) >= count[0]
+
+        self.mav.param_request_list_send(self.target, 1)
+        end = time.time() + timeout
+        while time.time() < end:
+            try:
+                self.wait(take, min(2.0, end - time.time()), "PARAM_VALUE")
+                return got
+            except AssertionError:
+                if count[0] is None:
+                    self.mav.param_request_list_send(self.target, 1)
+                    continue
+                for i in range(count[0]):
+                    if i not in got:
+                        self.mav.param_request_read_send(self.target, 1, b"", i)
+        raise AssertionError(f"parameters incomplete: {len(got)} of {count[0]}")
+
+    def close(self) -> None:
+        self.conn.close()
+
+
+class ServiceProc:
+    """``tiltrotor-sitl run`` in a subprocess, talking to one Client over an api@udpout link."""
+
+    def __init__(self, tmp: Path, *args: str, speedup: float = 30, profile: str = "api", client: Client | None = None,
+                 instance: int = 0, default_links: bool = False):
+        self.tmp = Path(tmp)
+        self.tmp.mkdir(parents=True, exist_ok=True)
+        self.client = client or Client()
+        self.out = self.tmp / "run"
+        self.log_path = self.tmp / "service.log"
+        cmd = [sys.executable, "-m", "tiltrotor_sitl.cli", "run", "--no-zenoh", "--speedup", str(speedup),
+               "--mavlink", f"{profile}@udpout:127.0.0.1:{self.client.port}", "--out", str(self.out),
+               "--instance", str(instance), *args]
+        if not default_links:
+            cmd.insert(4, "--no-default-links")
+        self.cmd = cmd
+        self.started = time.time()
+        self.proc = subprocess.Popen(cmd, cwd=ROOT, stdout=open(self.log_path, "w"), stderr=subprocess.STDOUT,
+                                     env={**os.environ, "PYTHONUNBUFFERED": "1"})
+
+    def log(self) -> str:
+        return self.log_path.read_text()
+
+    def alive(self) -> bool:
+        return self.proc.poll() is None
+
+    def stop(self, sig=signal.SIGTERM, timeout: float = 15.0) -> int:
+        if self.proc.poll() is None:
+            self.proc.send_signal(sig)
+            try:
+                self.proc.wait(timeout)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait(5)
+        return self.proc.returncode
+
+    def close(self) -> None:
+        self.stop()
+        self.client.close()
+
+
+def circle_ned(t_s: float, radius: float = 5.0, omega: float = 0.1, center_enu=(0.0, 0.0), alt: float = 3.0):
+    """The paper's circle (eqs. 5-7: x = r cos wt, y = r sin wt in ENU) as NED position and velocity."""
+    x = center_enu[0] + radius * math.cos(omega * t_s)
+    y = center_enu[1] + radius * math.sin(omega * t_s)
+    vx = -radius * omega * math.sin(omega * t_s)
+    vy = radius * omega * math.cos(omega * t_s)
+    return (y, x, -alt), (vy, vx, 0.0)
+
+
+def run_cli(*args: str, timeout: float = 60.0) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "tiltrotor_sitl.cli", *args], cwd=ROOT, capture_output=True,
+                          text=True, timeout=timeout)
