@@ -323,6 +323,7 @@ def _mavlink_rows(conn, sysid: int | None, is_file: bool) -> Iterator[dict[str, 
     from pymavlink import mavutil
 
     from . import frames
+    from .mavlink import px4
     latest: dict[str, Any] = {"mode": "", "armed": False}
     seq = 0
     while True:
@@ -336,7 +337,10 @@ def _mavlink_rows(conn, sysid: int | None, is_file: bool) -> Iterator[dict[str, 
             continue
         kind = msg.get_type()
         if kind == "HEARTBEAT" and msg.get_srcComponent() == 1:
-            latest["mode"] = mavutil.mode_string_v10(msg)
+            if msg.autopilot == mavutil.mavlink.MAV_AUTOPILOT_PX4:  # PX4 names, as the Zenoh state has
+                latest["mode"] = px4.decode(*px4.decode_custom_mode(msg.custom_mode)) or "UNKNOWN"
+            else:
+                latest["mode"] = mavutil.mode_string_v10(msg)
             latest["armed"] = bool(msg.base_mode & mavutil.mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
         elif kind == "ATTITUDE":
             q_ned = frames.matrix_to_quat(frames.matrix_from_euler_zyx(msg.roll, msg.pitch, msg.yaw))

@@ -1,0 +1,169 @@
+"""``tiltrotor-sitl log`` as a subprocess against a real Zenoh sink (fed by a real Simulation):
+Parquet and CSV, --samples, SIGINT/SIGTERM flushes, the sidecar, gaps by sequence number,
+nothing to connect to; and the .tlog path on a tlog the service wrote."""
+
+from __future__ import annotations
+
+import csv
+import json
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pyarrow.parquet as pq
+import pytest
+import zenoh
+
+from tiltrotor_sitl import zenoh_pub as zp
+from tiltrotor_sitl.adapters import VehicleStatus
+from tiltrotor_sitl.sim import Simulation
+from tiltrotor_sitl.telemetry_log import SequenceTracker
+
+SITL = str(Path(sys.executable).parent / "tiltrotor-sitl")
+STATUS = VehicleStatus(system_id=1, mode="OFFBOARD", armed=True, landed_state="IN_AIR", gait="gait1")
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture()
+def sink():
+    port = free_port()
+    s = zp.ZenohTelemetrySink(zp.build_config(mode="peer", listen=[f"tcp/127.0.0.1:{port}"]), 1, state_hz=1000)
+    s.port = port
+    yield s
+    s.close()
+
+
+def start_logger(port: int, out: Path, *extra: str) -> subprocess.Popen:
+    proc = subprocess.Popen([SITL, "log", "--zenoh-connect", f"tcp/127.0.0.1:{port}", "--out", str(out), *extra],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    # wait until its subscription reaches the sink (the publisher's matching status)
+    deadline = time.monotonic() + 20
+    while time.monotonic() < deadline:
+        if proc.poll() is not None:
+            raise AssertionError(proc.communicate())
+        if subscribed():
+            break
+        time.sleep(0.05)
+    return proc
+
+
+def subscribed() -> bool:
+    return bool(_current_sink and _current_sink._pub_state.matching_status.matching)
+
+
+_current_sink = None
+
+
+def publish(sink, sim: Simulation, n_steps: int) -> None:
+    for _ in range(n_steps):
+        sink.publish(sim.advance(1), STATUS)
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
+def test_parquet_log_is_complete_after_a_signal(sink, tmp_path, sig):
+    global _current_sink
+    _current_sink = sink
+    out = tmp_path / "t.parquet"
+    proc = start_logger(sink.port, out, "--flush-s", "0.2")
+    sim = Simulation()
+    publish(sink, sim, 1500)
+    time.sleep(0.5)
+    proc.send_signal(sig)
+    stdout, stderr = proc.communicate(timeout=20)
+    assert proc.returncode == 0, stderr
+    assert f"1500 samples written to {out}; 0 missing by sequence in 0 gap(s); stopped by {sig.name}" in stdout
+    pf = pq.ParquetFile(out)
+    table = pf.read().to_pydict()
+    assert table["seq"] == list(range(1500)) and table["t_us"][-1] == 1_500_000
+    assert table["mode"][0] == "OFFBOARD" and table["x_m"][-1] == sim.snapshot().position_enu_m[0]
+    meta = json.loads(out.with_name("t.parquet.meta.json").read_text())
+    assert meta["status"] == f"stopped by {sig.name}" and meta["samples_written"] == 1500
+    assert json.loads(pf.metadata.metadata[b"tiltrotor.log_summary"])["samples_received"] == 1500
+
+
+def test_csv_log_stops_after_n_samples_and_flushes_while_running(sink, tmp_path):
+    global _current_sink
+    _current_sink = sink
+    out = tmp_path / "t.csv"
+    proc = start_logger(sink.port, out, "--samples", "800", "--flush-s", "0.1")
+    sim = Simulation()
+    publish(sink, sim, 300)
+    time.sleep(1.0)
+    # written to disk while still recording: a hard kill now would lose at most what is in memory
+    with open(out, newline="") as f:
+        rows_on_disk = list(csv.DictReader(f))
+    meta = json.loads(out.with_name("t.csv.meta.json").read_text())
+    assert len(rows_on_disk) == 300 and meta["status"] == "recording" and meta["rows_in_memory_now"] == 0
+    publish(sink, sim, 700)
+    stdout, _ = proc.communicate(timeout=20)
+    assert proc.returncode == 0
+    with open(out, newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert len(rows) >= 800 and [int(r["seq"]) for r in rows] == list(range(len(rows)))
+    assert float(rows[-1]["t_s"]) == pytest.approx(len(rows) * 1e-3)
+    assert "samples written" in stdout
+
+
+def test_gaps_are_counted_by_sequence_number():
+    tr = SequenceTracker()
+    for seq in [5, 6, 7, 10, 11, 11, 15, 2, 3]:
+        tr.add(seq)
+    d = tr.as_dict()
+    assert d["first_seq"] == 5 and d["missing"] == 2 + 3 and d["gaps"] == [
+        {"after_seq": 7, "missing": 2}, {"after_seq": 11, "missing": 3}]
+    assert d["duplicates"] == 1 and d["restarts"] == 1 and d["received"] == 8
+
+
+def test_logger_reports_gaps_from_the_stream(sink, tmp_path):
+    global _current_sink
+    _current_sink = sink
+    out = tmp_path / "g.parquet"
+    proc = start_logger(sink.port, out)
+    sim = Simulation()
+    publish(sink, sim, 100)
+    sink._seq["state"] += 7  # seven samples that never went out (as if lost on the way)
+    publish(sink, sim, 100)
+    time.sleep(0.5)
+    proc.send_signal(signal.SIGTERM)
+    stdout, _ = proc.communicate(timeout=20)
+    assert "200 samples written" in stdout and "7 missing by sequence in 1 gap(s)" in stdout
+    meta = json.loads(out.with_name("g.parquet.meta.json").read_text())
+    assert meta["state"]["1"]["gaps"] == [{"after_seq": 99, "missing": 7}]
+
+
+def test_nothing_to_listen_to_fails_clearly(tmp_path):
+    r = subprocess.run([SITL, "log", "--zenoh-connect", f"tcp/127.0.0.1:{free_port()}", "--out",
+                        str(tmp_path / "x.parquet")], capture_output=True, text=True, timeout=30)
+    assert r.returncode == 2 and r.stderr.count("\n") == 1
+    assert "cannot open the logger session" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_bad_arguments(tmp_path):
+    r = subprocess.run([SITL, "log", "--tlog", str(tmp_path / "none.tlog")], capture_output=True, text=True)
+    assert r.returncode == 2 and "no such file" in r.stderr
+    r = subprocess.run([SITL, "log", "--samples", "0"], capture_output=True, text=True)
+    assert r.returncode == 2 and "must be > 0" in r.stderr
+
+
+def test_tlog_from_the_service_converts_to_the_same_columns(tmp_path):
+    subprocess.run([SITL, "run", "--speedup", "max", "--duration", "5", "--no-default-links", "--mavlink",
+                    f"api@udpout:127.0.0.1:{free_port()}", "--no-zenoh", "--out", str(tmp_path / "run")],
+                   check=True, capture_output=True, timeout=120)
+    out = tmp_path / "tlog.parquet"
+    r = subprocess.run([SITL, "log", "--tlog", str(tmp_path / "run" / "flight.tlog"), "--out", str(out)],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    t = pq.read_table(out).to_pydict()
+    # LOCAL_POSITION_NED at 30 Hz on the API link over 5 s of simulation time
+    assert 140 <= len(t["t_s"]) <= 160
+    assert np.all(np.diff(t["t_us"]) > 0) and t["mode"][-1] == "AUTO.LOITER"
+    assert all(abs(z) < 1e-6 for z in t["z_m"])  # landed at home
