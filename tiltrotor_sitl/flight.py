@@ -289,6 +289,7 @@ class FlightLogic:
         self._takeoff_target_m: float | None = None
         self._det_warned = False
         self._on_ground = True
+        self._rtl_stage = "climb"
 
     # ---------------------------------------------------------------- outputs
     def drain(self) -> tuple[list[Event], list[tuple[int, str]], list[int]]:
@@ -346,6 +347,19 @@ class FlightLogic:
                 continue  # a zero-length piece
             self._set_ref(SegmentReference(pc.p, pc.v, pc.a, plan.yaw_enu_rad, 0.0, pc.t_us))
 
+    def _rest_point(self, t_us: int, snap: Snapshot, within_m: float = 2.0):
+        """The reference position if the reference is at rest near the vehicle (a reached target),
+        else None.  Plans then start from it, so legs chain without re-capturing the lag."""
+        r = self._ref
+        if any(c != 0.0 for c in (*r.velocity_enu_m_s, *r.acceleration_enu_m_s2)) or r.yaw_rate_rad_s != 0.0:
+            return None
+        if self._plan is not None and t_us < self._plan.t_end_us:
+            return None
+        p = r.position_enu_m
+        if sum((p[k] - snap.position_enu_m[k]) ** 2 for k in range(3)) > within_m * within_m:
+            return None
+        return p
+
     def _ground_idle(self, snap: Snapshot) -> None:
         x, y, _ = snap.position_enu_m
         self._plan = None
@@ -361,7 +375,10 @@ class FlightLogic:
         pieces: list[Piece] = []
         t0 = t_us
         start = pos
-        if math.sqrt(sum(v * v for v in vel)) > 0.3:
+        rest = self._rest_point(t_us, snap)
+        if rest is not None:
+            start = rest
+        elif math.sqrt(sum(v * v for v in vel)) > 0.3:
             pieces, t0 = brake_profile(t_us, pos, vel, prm.acc_hor_m_s2, prm.acc_down_m_s2)
             start = pieces[-1].p
             pieces = pieces[:-1]
@@ -379,11 +396,7 @@ class FlightLogic:
         if not self.armed or self._on_ground:
             self._ground_idle(snap)
             return
-        ref_p, ref_v, ref_yaw = self._ref_state(t_us)
-        r = self._ref
-        at_rest = all(c == 0.0 for c in (*r.velocity_enu_m_s, *r.acceleration_enu_m_s2)) and r.yaw_rate_rad_s == 0.0
-        near = sum((ref_p[k] - snap.position_enu_m[k]) ** 2 for k in range(3)) <= 1.0
-        if at_rest and near and (self._plan is None or t_us >= self._plan.t_end_us):
+        if self._rest_point(t_us, snap) is not None:
             self._plan = None
             self._activity = "hold"
             return
@@ -396,10 +409,13 @@ class FlightLogic:
         if self._on_ground:
             self._ground_idle(snap)
             return
-        x, y, z = snap.position_enu_m
         prm = self.params
-        pieces, t0 = brake_profile(t_us, snap.position_enu_m, snap.velocity_enu_m_s, prm.acc_hor_m_s2,
-                                   prm.acc_down_m_s2)
+        rest = self._rest_point(t_us, snap)
+        if rest is not None:  # descend from the reached target, not from where the lag left the vehicle
+            pieces, t0 = [Piece(t_us, rest, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))], t_us
+        else:
+            pieces, t0 = brake_profile(t_us, snap.position_enu_m, snap.velocity_enu_m_s, prm.acc_hor_m_s2,
+                                       prm.acc_down_m_s2)
         p = pieces[-1].p
         # a constant descent rate that continues below the ground: touchdown ends it
         pieces[-1] = Piece(t0, p, (0.0, 0.0, -prm.land_speed_m_s), (0.0, 0.0, 0.0))
@@ -934,7 +950,7 @@ class FlightLogic:
         if stage == "climb":
             self._rtl_stage = "home"
             self._goto(t_us, snap, (0.0, 0.0, snap.position_enu_m[2]), "rtl")
-        elif stage == "home" and self._near(snap, plan.target_enu_m):
+        elif stage == "home":
             self._rtl_stage = "land"
             self._say(INFO, "RTL: landing at home")
             self._land(t_us, snap)

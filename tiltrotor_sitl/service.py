@@ -228,7 +228,7 @@ class Service:
             snap = sim.advance(n)
         v.snapshot = snap
         if snap.exit_reason.failed:
-            v.respawn(snap.exit_reason.value)
+            v.respawn(f"{snap.exit_reason.name}: {snap.exit_reason.value} at t = {snap.t_us / 1e6:.3f} s")
             snap = v.snapshot
         t = snap.t_us
         try:

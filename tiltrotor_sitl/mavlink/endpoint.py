@@ -244,9 +244,9 @@ class MavlinkEndpoint:
 
     # ================================================================ commands
     def _ack(self, ls: LinkState, msg, command: int, res: CommandResult) -> None:
-        self.reply(ls, 77, command, res.result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent())
-        if res.text:
+        if res.text:  # the reason first, then the result
             self.vehicle.say(res.severity, res.text)
+        self.reply(ls, 77, command, res.result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent())
 
     def _command(self, ls: LinkState, msg, is_int: bool) -> None:
         cmd = msg.command

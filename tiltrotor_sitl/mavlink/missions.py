@@ -205,8 +205,8 @@ class MissionProtocol:
         try:
             resolved = resolve(u["items"], v.geo, v.home.alt_m, v.flight._within_limits)
         except MissionError as exc:
+            v.say(4, str(exc))  # the reason first, then the refusal
             self._ack(link, src, exc.result, mav.MAV_MISSION_TYPE_MISSION)
-            v.say(4, str(exc))
             return
         self.items = u["items"]
         v.set_mission(resolved)

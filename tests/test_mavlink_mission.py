@@ -1,0 +1,148 @@
+"""Issue 3, item 5 (missions) and the crash respawn: real service subprocesses, pymavlink clients."""
+
+from __future__ import annotations
+
+import math
+
+import pymap3d
+import pytest
+from pymavlink import mavutil
+
+from conftest_mavlink import ServiceProc
+
+M = mavutil.mavlink
+HOME = (47.397742, 8.545594, 488.0)
+
+
+def _item(seq, cmd, lat=0.0, lon=0.0, rel_alt=0.0, p1=0.0, p2=0.0):
+    return dict(seq=seq, frame=M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, command=cmd, current=0, autocontinue=1,
+                param1=p1, param2=p2, param3=0.0, param4=math.nan, x=int(round(lat * 1e7)), y=int(round(lon * 1e7)),
+                z=rel_alt)
+
+
+def _upload(c, items, expect=M.MAV_MISSION_ACCEPTED):
+    c.mav.mission_count_send(1, 1, len(items), M.MAV_MISSION_TYPE_MISSION)
+    sent = 0
+    while True:
+        m = c.wait(lambda m: m.get_type() in ("MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK"), 10,
+                   "mission request/ack")
+        if m.get_type() == "MISSION_ACK":
+            assert m.type == expect, (m.type, c.texts[-3:])
+            return sent
+        it = items[m.seq]
+        c.mav.mission_item_int_send(1, 1, it["seq"], it["frame"], it["command"], it["current"], it["autocontinue"],
+                                    it["param1"], it["param2"], it["param3"], it["param4"], it["x"], it["y"], it["z"],
+                                    M.MAV_MISSION_TYPE_MISSION)
+        sent += 1
+
+
+@pytest.fixture(scope="module")
+def svc(tmp_path_factory):
+    s = ServiceProc(tmp_path_factory.mktemp("mission"), speedup=40)
+    s.client.wait_type("HEARTBEAT", 10)
+    yield s
+    s.close()
+
+
+def test_mission_upload_download_fly_and_every_item_reached(svc):
+    c = svc.client
+    # four waypoints around a 10 m square at 4 m, after a takeoff; then land
+    pts = []
+    for (e, n) in ((10, 0), (10, 10), (0, 10), (0, 0)):
+        lat, lon, _ = pymap3d.enu2geodetic(e, n, 0, *HOME)
+        pts.append((lat, lon))
+    items = [_item(0, M.MAV_CMD_NAV_TAKEOFF, rel_alt=4.0)]
+    items += [_item(i + 1, M.MAV_CMD_NAV_WAYPOINT, lat, lon, 4.0) for i, (lat, lon) in enumerate(pts)]
+    items += [_item(5, M.MAV_CMD_NAV_LAND, *pts[-1], 0.0)]
+    # a refused upload first: an unsupported command keeps the (empty) mission
+    bad = [_item(0, M.MAV_CMD_NAV_TAKEOFF, rel_alt=4.0), _item(1, 31000, *pts[0], 4.0)]
+    _upload(c, bad, expect=M.MAV_MISSION_UNSUPPORTED)
+    assert any("command 31000 is not supported" in t for _, _, t in c.texts)
+    assert _upload(c, items) == len(items)
+
+    # download gives back what was uploaded (PX4: home is not item 0)
+    c.mav.mission_request_list_send(1, 1, M.MAV_MISSION_TYPE_MISSION)
+    assert c.wait_type("MISSION_COUNT", 5).count == len(items)
+    for i in range(len(items)):
+        c.mav.mission_request_int_send(1, 1, i, M.MAV_MISSION_TYPE_MISSION)
+        got = c.wait_type("MISSION_ITEM_INT", 5, lambda m, i=i: m.seq == i)
+        assert (got.command, got.x, got.y, got.z) == (items[i]["command"], items[i]["x"], items[i]["y"],
+                                                       pytest.approx(items[i]["z"]))
+    c.mav.mission_ack_send(1, 1, M.MAV_MISSION_ACCEPTED, M.MAV_MISSION_TYPE_MISSION)
+
+    # fly it: AUTO.MISSION, arm; every MISSION_ITEM_REACHED in order
+    reached = []
+    c.listeners.append(lambda m: m.get_type() == "MISSION_ITEM_REACHED" and reached.append(m.seq))
+    assert c.set_mode("MISSION").result == M.MAV_RESULT_ACCEPTED
+    assert c.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == M.MAV_RESULT_ACCEPTED
+    positions = {}
+
+    def at_waypoint(m):
+        if m.get_type() == "MISSION_ITEM_REACHED" and 1 <= m.seq <= 4:
+            lpn = c.last["LOCAL_POSITION_NED"]
+            positions[m.seq] = (lpn.x, lpn.y, lpn.z)
+        return m.get_type() == "HEARTBEAT" and not c.armed() and reached[-1:] == [5]
+
+    c.wait(at_waypoint, 60, "mission flown, landed and disarmed")
+    assert reached == [0, 1, 2, 3, 4, 5]
+    for seq, (e, n) in zip(range(1, 5), ((10, 0), (10, 10), (0, 10), (0, 0))):
+        x, y, z = positions[seq]  # NED
+        assert math.hypot(x - n, y - e) < 2.0 and abs(z + 4.0) < 1.0, (seq, positions[seq])
+    cur = c.wait_type("MISSION_CURRENT", 5)
+    assert cur.total == len(items)
+    assert any("Mission finished" in t for _, _, t in c.texts)
+
+    # clear: MISSION_ACK accepted, then the count is 0
+    c.mav.mission_clear_all_send(1, 1, M.MAV_MISSION_TYPE_MISSION)
+    assert c.wait_type("MISSION_ACK", 5).type == M.MAV_MISSION_ACCEPTED
+    c.mav.mission_request_list_send(1, 1, M.MAV_MISSION_TYPE_MISSION)
+    assert c.wait_type("MISSION_COUNT", 5).count == 0
+    assert c.set_mode("LOITER").result == M.MAV_RESULT_ACCEPTED
+    assert c.set_mode("MISSION").result == M.MAV_RESULT_DENIED  # no mission loaded
+
+
+def test_reposition_then_rtl(svc):
+    c = svc.client
+    assert c.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == M.MAV_RESULT_ACCEPTED
+    assert c.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, HOME[2] + 3).result == 0
+    c.wait(lambda m: m.get_type() == "HEARTBEAT" and c.mode() == "LOITER", 30, "hold after takeoff")
+    lat, lon, _ = pymap3d.enu2geodetic(-6.0, 8.0, 0, *HOME)  # 6 m west, 8 m north
+    c.mav.command_int_send(1, 1, M.MAV_FRAME_GLOBAL_INT, M.MAV_CMD_DO_REPOSITION, 0, 0, -1, 1, 0, math.nan,
+                           int(round(lat * 1e7)), int(round(lon * 1e7)), HOME[2] + 5)
+    assert c.wait_type("COMMAND_ACK", 5, lambda m: m.command == M.MAV_CMD_DO_REPOSITION).result == 0
+    c.wait(lambda m: m.get_type() == "LOCAL_POSITION_NED" and math.hypot(m.x - 8, m.y + 6) < 0.1
+           and abs(m.z + 5) < 0.1, 30, "at the reposition target")
+    assert c.mode() == "LOITER"
+    assert c.set_mode("RTL").result == M.MAV_RESULT_ACCEPTED
+    c.wait(lambda m: m.get_type() == "HEARTBEAT" and not c.armed(), 60, "RTL landed and disarmed")
+    lpn = c.last["LOCAL_POSITION_NED"]
+    assert math.hypot(lpn.x, lpn.y) < 0.2 and lpn.z > -0.05
+
+
+def test_red_gait_crash_is_reported_and_the_vehicle_respawns(tmp_path):
+    s = ServiceProc(tmp_path, "--gait", "gait2", speedup=40, profile="minimal")
+    try:
+        c = s.client
+        c.wait_type("HEARTBEAT", 10)
+        # honest pre-arm check: the red gait cannot hover under the sign-fixed saturation
+        ack = c.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+        assert ack.result == M.MAV_RESULT_DENIED
+        assert any("cannot hover" in t for _, _, t in c.texts)
+        ss_ack = c.command(M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_SYS_STATUS)
+        assert ss_ack.result == 0
+        assert not c.wait_type("SYS_STATUS", 5).onboard_control_sensors_health & M.MAV_SYS_STATUS_PREARM_CHECK
+        # forced, it flies the paper's red-gait failure: reported, and the service lives on
+        assert c.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1, 21196).result == M.MAV_RESULT_ACCEPTED
+        assert c.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, HOME[2] + 3).result == 0
+        c.wait(lambda m: m.get_type() == "STATUSTEXT" and any("Crash" in t for _, _, t in c.texts[-3:]), 30,
+               "the crash report")
+        crash = [(sev, t) for _, sev, t in c.texts if "Crash" in t][0]
+        assert crash[0] == M.MAV_SEVERITY_CRITICAL and "SATURATED_SINGULAR" in crash[1] \
+            and "saturation" in crash[1]
+        hb = c.wait_type("HEARTBEAT", 5)
+        assert not hb.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED and s.alive()
+        c.set_interval(M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 10)
+        lpn = c.wait_type("LOCAL_POSITION_NED", 5)
+        assert (lpn.x, lpn.y, lpn.z) == (0.0, 0.0, 0.0)  # landed at home
+    finally:
+        s.close()
