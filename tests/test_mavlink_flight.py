@@ -129,7 +129,7 @@ def test_offboard_circle_tracks_within_5_cm_and_survives_bad_input(svc):
         if c.t_ms >= next_sp:
             tau = (c.t_ms - t_start_ms) / 1000.0
             (n, e, d), (vn, ve, vd) = circle_ned(max(0.0, tau), radius, omega, center_enu, alt)
-            c.send_position_target(n, e, d, vn, ve, vd, mask=0b0000_1101_1100_0000)  # position + velocity + yaw
+            c.send_position_target(n, e, d, vn, ve, vd, mask=0b0000_1101_1100_0000)  # 3520: position + velocity
             next_sp += 50
         if not ok_mode and c.t_ms >= t_start_ms:
             assert c.set_mode("OFFBOARD").result == M.MAV_RESULT_ACCEPTED
