@@ -13,7 +13,7 @@ from pymavlink.dialects.v20 import common as v20
 
 from support import mavfuzz
 
-FUZZ = settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+FUZZ = settings(max_examples=150, deadline=None, database=None, suppress_health_check=[HealthCheck.too_slow])
 
 
 def _decoder():
