@@ -132,6 +132,7 @@ class Telemetry:
         self.snap: Snapshot | None = None
         self.status = None
         self._cache: dict[int, list[bytes]] = {}
+        self._failed: set[int] = set()
         self._att = None
         self._euler = None
         self._rot = None
@@ -174,7 +175,13 @@ class Telemetry:
     def payloads(self, msgid: int) -> list[bytes]:
         out = self._cache.get(msgid)
         if out is None:
-            out = self.builders[msgid]()
+            try:
+                out = self.builders[msgid]()
+            except Exception as exc:  # a value out of a field's range: skip the message, say so once
+                if msgid not in self._failed:
+                    self._failed.add(msgid)
+                    self.vehicle.report_exception(f"building {mav.mavlink_map[msgid].msgname}", exc)
+                out = []
             if isinstance(out, bytes):
                 out = [out]
             self._cache[msgid] = out
@@ -314,7 +321,7 @@ class Telemetry:
         gyr = frames.flu_to_frd(s.imu_gyro_flu_rad_s)
         mag = self.rot().T @ MAG_NED_GAUSS  # world NED -> body FRD
         alt = self.vehicle.home.alt_m + s.position_enu_m[2]
-        pressure_hpa = 1013.25 * (1.0 - 2.25577e-5 * alt) ** 5.25588  # ISA troposphere
+        pressure_hpa = 1013.25 * max(0.0, 1.0 - 2.25577e-5 * alt) ** 5.25588  # ISA troposphere
         return P[105].payload(s.t_us, float(acc[0]), float(acc[1]), float(acc[2]), float(gyr[0]), float(gyr[1]),
                               float(gyr[2]), float(mag[0]), float(mag[1]), float(mag[2]), pressure_hpa, 0.0, alt,
                               25.0, 0x1FFF, 0)

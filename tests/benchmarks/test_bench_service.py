@@ -1,0 +1,257 @@
+"""Benchmarks of the MAVLink vehicle service (issue 3).  Not part of the default run:
+
+    .venv/bin/python -m pytest -s tests/benchmarks/test_bench_service.py
+
+Each prints its figure against the target; the machine is shared, so the figures are medians of
+several runs where that is cheap.  The vehicle hovers at 3 m (armed, FL controller running) in
+every run, with PX4 SITL's default streams on a GCS link and an API link."""
+
+from __future__ import annotations
+
+import math
+import os
+import re
+import socket
+import statistics
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+from pymavlink import mavutil
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from conftest_mavlink import ROOT  # noqa: E402
+from tiltrotor_sitl.mavlink.streams import PROFILE_RATES_HZ  # noqa: E402
+
+M = mavutil.mavlink
+
+
+def _sink():
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 23)
+    s.bind(("127.0.0.1", 0))
+    return s
+
+
+def _drain(socks, stop, counts):
+    while not stop.is_set():
+        import select
+        r, _, _ = select.select(socks, [], [], 0.05)
+        for s in r:
+            try:
+                while True:
+                    data, addr = s.recvfrom(65535)
+                    counts[s.getsockname()[1]] = counts.get(s.getsockname()[1], 0) + 1
+                    counts[("addr", s.getsockname()[1])] = addr
+            except BlockingIOError:
+                pass
+
+
+def _start(args, gcs, api):
+    cmd = [sys.executable, "-m", "tiltrotor_sitl.cli", "run", "--no-zenoh", "--no-default-links",
+           "--mavlink", f"gcs@udpout:127.0.0.1:{gcs.getsockname()[1]}",
+           "--mavlink", f"api@udpout:127.0.0.1:{api.getsockname()[1]}", *args]
+    return subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+
+
+def _arm_takeoff_packets():
+    mav = mavutil.mavlink.MAVLink(None, srcSystem=255, srcComponent=190)
+    arm = mav.command_long_encode(1, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0).pack(mav)
+    tko = mav.command_long_encode(1, 1, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, math.nan, math.nan, math.nan,
+                                  488.0 + 3.0).pack(mav)
+    return arm, tko
+
+
+def _hovering_service(args, gcs, api):
+    """Start a service, arm it and take off over the API link as soon as it speaks."""
+    for s in (gcs, api):
+        s.setblocking(True)
+        s.settimeout(10)
+    p = _start(args, gcs, api)
+    _, addr = api.recvfrom(65535)
+    arm, tko = _arm_takeoff_packets()
+    api.sendto(arm, addr)
+    api.sendto(tko, addr)
+    for s in (gcs, api):
+        s.setblocking(False)
+    return p, addr
+
+
+def test_speedup_max_with_default_streams_on_both_links():
+    figures = []
+    for _ in range(3):
+        gcs, api = _sink(), _sink()
+        stop = threading.Event()
+        counts = {}
+        p, _ = _hovering_service(["--speedup", "max", "--duration", "300", "--out", "/tmp/bench-service-max",
+                                  "--state-rate", "50"], gcs, api)
+        th = threading.Thread(target=_drain, args=([gcs, api], stop, counts), daemon=True)
+        th.start()
+        out, _ = p.communicate(timeout=300)
+        stop.set()
+        th.join()
+        m = re.search(r"simulated in ([\d.]+) s, ([\d.]+)x real time", out)
+        assert m, out
+        figures.append(float(m.group(2)))
+        assert "Armed" in out and "Takeoff complete" in out, out
+        gcs.close()
+        api.close()
+    med = statistics.median(figures)
+    print(f"\n[bench] --speedup max, hovering, GCS + API default streams, state table 50 Hz, tlog: "
+          f"{med:.0f}x real time (runs: {', '.join(f'{f:.0f}' for f in figures)}); target >= 100x")
+
+
+def _cpu_seconds(pid: int) -> float:
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def test_speedup_1_uses_at_most_10_percent_of_a_core():
+    gcs, api = _sink(), _sink()
+    stop = threading.Event()
+    counts = {}
+    p, _ = _hovering_service(["--speedup", "1", "--out", "/tmp/bench-service-rt"], gcs, api)
+    th = threading.Thread(target=_drain, args=([gcs, api], stop, counts), daemon=True)
+    th.start()
+    try:
+        time.sleep(8.0)  # start-up and takeoff
+        c0, w0 = _cpu_seconds(p.pid), time.monotonic()
+        time.sleep(30.0)
+        c1, w1 = _cpu_seconds(p.pid), time.monotonic()
+    finally:
+        p.terminate()
+        out, _ = p.communicate(timeout=30)
+        stop.set()
+        th.join()
+    share = (c1 - c0) / (w1 - w0)
+    m = re.search(r"([\d.]+) s simulated in ([\d.]+) s", out)
+    drift = ""
+    if m:
+        drift = f"; simulated/wall = {float(m.group(1)) / float(m.group(2)):.5f}"
+    print(f"\n[bench] --speedup 1, hovering, GCS + API default streams: {share * 100:.1f} % of one core over 30 s"
+          f"{drift}; target <= 10 %")
+
+
+def test_stream_rates_within_2_percent_over_60_s():
+    """Count what each link delivers over 60 s of simulated time (pymavlink clients, --speedup 10)."""
+    clients = {}
+    for profile in ("gcs", "api"):
+        conn = mavutil.mavlink_connection("udpin:127.0.0.1:0", source_system=255, dialect="common")
+        conn.port.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 23)
+        clients[profile] = conn
+    ports = {k: c.port.getsockname()[1] for k, c in clients.items()}
+    cmd = [sys.executable, "-m", "tiltrotor_sitl.cli", "run", "--no-zenoh", "--no-default-links", "--speedup", "10",
+           "--mavlink", f"gcs@udpout:127.0.0.1:{ports['gcs']}", "--mavlink", f"api@udpout:127.0.0.1:{ports['api']}",
+           "--duration", "75", "--out", "/tmp/bench-service-rates"]
+    p = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT)
+    t_lo, t_hi = 10_000, 70_000  # ms of simulation time
+    counts = {k: {} for k in clients}
+    t_ms = {k: 0 for k in clients}
+    try:
+        done = set()
+        while len(done) < 2 and p.poll() is None:
+            for k, c in clients.items():
+                m = c.recv_match(blocking=True, timeout=0.01)
+                while m is not None:
+                    tb = getattr(m, "time_boot_ms", None)
+                    if tb is None and hasattr(m, "time_usec") and m.get_type() != "SYSTEM_TIME":
+                        tb = m.time_usec // 1000
+                    if tb is not None:
+                        t_ms[k] = max(t_ms[k], tb)
+                    if t_lo <= t_ms[k] < t_hi:
+                        counts[k][m.get_type()] = counts[k].get(m.get_type(), 0) + 1
+                    if t_ms[k] >= t_hi:
+                        done.add(k)
+                    m = c.recv_match(blocking=False)
+    finally:
+        p.terminate()
+        p.wait(30)
+    worst = 0.0
+    lines = []
+    for profile, rates in PROFILE_RATES_HZ.items():
+        if profile not in counts:
+            continue
+        for msgid, hz in rates.items():
+            name = mavutil.mavlink.mavlink_map[msgid].msgname
+            expected = 60 * hz * (2 if name == "NAMED_VALUE_FLOAT" else 1)
+            got = counts[profile].get(name, 0)
+            if expected >= 30:  # rates we can judge to 2 % in 60 s (>= 0.5 Hz streams are +-1 message)
+                err = abs(got - expected) / expected
+                worst = max(worst, err)
+            lines.append(f"{profile}:{name}={got}/{expected:g}")
+    print(f"\n[bench] stream counts over 60 s of simulation time: worst deviation {worst * 100:.2f} % "
+          f"(target 2 %)\n  " + "  ".join(lines))
+
+
+def test_setpoint_to_control_latency():
+    """In process: the service loop at --speedup 1 with a real UDP client; for every setpoint, the
+    number of physics steps between its arrival (wall clock mapped to simulation time) and the
+    control step that first uses it."""
+    from tiltrotor_sitl.geodesy import Home
+    from tiltrotor_sitl.mavlink.endpoint import MavlinkEndpoint
+    from tiltrotor_sitl.mavlink.links import LinkSpec, open_link
+    from tiltrotor_sitl.pacing import Pacer
+    from tiltrotor_sitl.service import Service, Vehicle
+    from tiltrotor_sitl.service_cli import load_settings
+    from tiltrotor_sitl.sim import SetReference
+
+    client = mavutil.mavlink_connection("udpin:127.0.0.1:0", source_system=255, dialect="common")
+    link = open_link(LinkSpec("udpout", "127.0.0.1", client.port.getsockname()[1], "api"))
+    v = Vehicle(load_settings(None, None), Home(), 1)
+    ep = MavlinkEndpoint(v, [link], 0, 0)
+    pacer = Pacer(1.0)
+    svc = Service(v, ep, pacer, duration_us=14_000_000)
+    v.flight.arm(0, v.snapshot)
+    v.flight.takeoff(0, v.snapshot, 3.0)
+    v.events.extend(v.flight.drain()[0])
+    arrival_of = {}  # id(SetReference event) -> arrival (wall clock mapped to simulation µs)
+    steps = []
+    dt = v.sim.dt_us
+    orig_setpoint = v.flight.offboard_setpoint
+    poll_arrival = [0.0]
+    orig_poll = ep.poll
+
+    def poll(readable, t_us, wall):
+        poll_arrival[0] = pacer.sim0_us + (wall - pacer.wall0) * 1e6 * pacer.speedup
+        return orig_poll(readable, t_us, wall)
+
+    def setpoint(t_us, snap, sp):
+        n = len(v.flight._events)
+        res = orig_setpoint(t_us, snap, sp)
+        for e in v.flight._events[n:]:
+            if isinstance(e, SetReference):
+                arrival_of[id(e)] = poll_arrival[0]
+        return res
+    ep.poll = poll
+    v.flight.offboard_setpoint = setpoint
+    orig_advance = v.sim.advance
+
+    def advance(n, events=()):
+        for e in events:
+            a = arrival_of.pop(id(e), None)
+            if a is not None:  # this advance's first control step (at v.sim.t_us) uses it
+                steps.append((v.sim.t_us - (int(a) // dt) * dt) / dt)
+        return orig_advance(n, events)
+    v.sim.advance = advance
+    th = threading.Thread(target=svc.run, daemon=True)
+    th.start()
+    client.recv_match(type="HEARTBEAT", blocking=True, timeout=10)
+    time.sleep(6.0)  # takeoff
+    t_start = time.time()
+    k = 0
+    while time.time() - t_start < 6.0:
+        lpn = client.recv_match(type="LOCAL_POSITION_NED", blocking=True, timeout=1)
+        client.mav.set_position_target_local_ned_send(0, 1, 1, M.MAV_FRAME_LOCAL_NED, 3576, 0.01 * (k % 10), 0,
+                                                      -3, 0, 0, 0, 0, 0, 0, 0, 0)
+        if k == 5:
+            client.mav.command_long_send(1, 1, M.MAV_CMD_DO_SET_MODE, 0, 1, 6, 0, 0, 0, 0, 0)
+        k += 1
+        time.sleep(0.05)
+    th.join(timeout=30)
+    assert steps, "no setpoint was applied"
+    print(f"\n[bench] setpoint -> control at --speedup 1: {len(steps)} setpoints; physics steps from arrival to "
+          f"the control step that used it: max {max(steps):.0f}, median {statistics.median(steps):.0f}; "
+          f"target <= 1")
+    client.close()
