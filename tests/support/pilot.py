@@ -38,7 +38,8 @@ class Track:
 
 
 def arm_and_takeoff(c, alt_m: float = 3.0, timeout: float = 40.0) -> None:
-    assert c.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == M.MAV_RESULT_ACCEPTED
+    ack = c.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    assert ack.result == M.MAV_RESULT_ACCEPTED, (ack, c.texts[-5:])
     ack = c.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, HOME_ALT_M + alt_m)
     assert ack.result == M.MAV_RESULT_ACCEPTED, ack
     c.wait(lambda m: m.get_type() == "HEARTBEAT" and c.mode() == "LOITER" and c.armed()

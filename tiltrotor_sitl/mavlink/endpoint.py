@@ -13,6 +13,7 @@ another component (not 0 and not 1) are ignored, as PX4 does.
 from __future__ import annotations
 
 import math
+import time
 from typing import Callable
 
 from pymavlink.dialects.v20 import common as mav
@@ -146,6 +147,10 @@ class MavlinkEndpoint:
     def publish(self, snapshot, status) -> None:
         t = snapshot.t_us
         self.t_us = t
+        if self.missions.busy:
+            # an upload's retries and time-out must run while the client is silent too
+            # (poll only runs when something arrives)
+            self.missions.tick(time.monotonic())
         tel = self.telemetry
         tel.begin(snapshot, status)
         for ls in self.links:
@@ -317,7 +322,9 @@ class MavlinkEndpoint:
 
     def _takeoff(self, alt: float, frame: int) -> CommandResult:
         v = self.vehicle
-        if not math.isfinite(alt):
+        if math.isinf(alt):  # NaN means "the default altitude" (MAVLink); infinity means nothing
+            return CommandResult(DENIED, f"Takeoff denied: altitude {alt} is not a number of metres", 4)
+        if math.isnan(alt):
             rel = None
         else:
             rel = alt if frame in GLOBAL_REL else alt - v.home.alt_m
@@ -348,6 +355,9 @@ class MavlinkEndpoint:
         v = self.vehicle
         if frame not in (mav.MAV_FRAME_GLOBAL, mav.MAV_FRAME_GLOBAL_INT, *GLOBAL_REL):
             return CommandResult(DENIED, f"Reposition denied: frame {frame} is not supported", 4)
+        if any(math.isinf(x) for x in (lat, lon, alt)):  # NaN: "keep the current value"; inf: nonsense
+            return CommandResult(DENIED, f"Reposition denied: latitude/longitude/altitude {lat}, {lon}, {alt} "
+                                         f"(NaN keeps the current value; infinity is not a position)", 4)
         here = v.snapshot.position_enu_m
         if math.isfinite(alt):
             alt_amsl = alt + v.home.alt_m if frame in GLOBAL_REL else alt

@@ -213,6 +213,11 @@ class MissionProtocol:
         self._ack(link, src, mav.MAV_MISSION_ACCEPTED, mav.MAV_MISSION_TYPE_MISSION)
         v.say(6, f"Mission accepted: {len(resolved)} items")
 
+    @property
+    def busy(self) -> bool:
+        """An upload is in progress (its retries need :meth:`tick`)."""
+        return self._upload is not None
+
     # ---------------------------------------------------------------- retries (wall time, see module doc)
     def tick(self, wall_s: float) -> None:
         u = self._upload
