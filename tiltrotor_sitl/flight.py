@@ -514,7 +514,7 @@ class FlightLogic:
                                          f"{self.params.offboard_loss_timeout_s:g} s)", WARNING)
         if mode == "AUTO.MISSION" and not self.mission.items:
             return CommandResult(DENIED, "Switching to AUTO.MISSION is not possible: no mission loaded", WARNING)
-        if mode in ("AUTO.RTL", "AUTO.LAND") and self.armed and self._on_ground and mode == "AUTO.RTL":
+        if mode == "AUTO.RTL" and self.armed and self._on_ground:
             return CommandResult(DENIED, "RTL denied: landed", WARNING)
         self._enter_mode(t_us, snap, mode)
         return CommandResult(ACCEPTED)
@@ -645,7 +645,7 @@ class FlightLogic:
         an, ae, ad = (0.0 if math.isnan(c) else c for c in acc)
         if math.sqrt(an * an + ae * ae + ad * ad) > prm.acc_max_m_s2:
             return f"acceleration beyond MPC_ACC_HOR_MAX = {prm.acc_max_m_s2:g} m/s^2"
-        if math.isfinite(sp.yaw_ned_rad) is False and not math.isnan(sp.yaw_ned_rad):
+        if math.isinf(sp.yaw_ned_rad):
             return "yaw is infinite"
         r = sp.yaw_rate_ned_rad_s
         if not math.isnan(r) and (not math.isfinite(r) or abs(r) > prm.yaw_rate_max_rad_s):
@@ -890,15 +890,12 @@ class FlightLogic:
             elif not was_on_ground:
                 self._landed_since_us = t_us
                 self._say(INFO, "Landing detected")
-                if self._activity in ("land", "rtl_land") or self.mode in ("AUTO.LAND",):
+                # a landing that was meant: keep the vehicle down (OFFBOARD keeps its own target)
+                if self._activity == "land" or self.mode in ("AUTO.LAND", "AUTO.RTL") or self.failsafe:
                     self._ground_idle(snap)
                 if self.mode == "AUTO.MISSION" and self.mission.state in ("land", "rtl"):
                     self._ground_idle(snap)
                     self._mission_reached(t_us, snap)
-                elif self.mode == "AUTO.RTL":
-                    self._ground_idle(snap)
-                if self.failsafe:
-                    self._ground_idle(snap)
             if self._landed_since_us is not None:
                 delay = prm.disarm_after_land_s if self._airborne else prm.disarm_preflight_s
                 if delay > 0 and t_us - self._landed_since_us >= int(delay * 1e6):
@@ -946,7 +943,7 @@ class FlightLogic:
         plan = self._plan
         if plan is None or t_us < plan.t_end_us or self._activity == "land":
             return
-        stage = getattr(self, "_rtl_stage", "climb")
+        stage = self._rtl_stage
         if stage == "climb":
             self._rtl_stage = "home"
             self._goto(t_us, snap, (0.0, 0.0, snap.position_enu_m[2]), "rtl")

@@ -80,7 +80,8 @@ class Vehicle:
 
     @property
     def prearm_ok(self) -> bool:
-        return not self.flight.armed and not self.flight.preflight_failures(t_us=self.t_us) or self.flight.armed
+        """SYS_STATUS' PREARM_CHECK health bit: armed, or every pre-arm check passes now."""
+        return self.flight.armed or not self.flight.preflight_failures(t_us=self.t_us)
 
     @property
     def mission_seq(self) -> int:
