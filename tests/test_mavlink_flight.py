@@ -18,7 +18,7 @@ from pymavlink import mavutil
 from conftest_mavlink import ServiceProc, circle_ned
 from tiltrotor_sitl import vehicle_params
 
-M = mavutil.mavlink
+from pymavlink.dialects.v20 import common as M  # noqa: E402  (the dialect the service speaks)
 SPEEDUP = 25
 HOME_ALT = 488.0
 
@@ -105,6 +105,12 @@ def test_offboard_circle_tracks_within_5_cm_and_survives_bad_input(svc):
     c = svc.client
     _arm_and_takeoff(c, 3.0)
     c.set_interval(M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 50)
+    # like any script, ask only for what it uses: a Python client that falls behind the stream
+    # would send its setpoints for an old time (the vehicle flies them; the test would blame it)
+    for mid in (M.MAVLINK_MSG_ID_HIGHRES_IMU, M.MAVLINK_MSG_ID_ATTITUDE, M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION,
+                M.MAVLINK_MSG_ID_ODOMETRY, M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, M.MAVLINK_MSG_ID_TIMESYNC,
+                M.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT, M.MAVLINK_MSG_ID_NAMED_VALUE_INT):
+        c.set_interval(mid, -1)
     lpn = c.last["LOCAL_POSITION_NED"]
     radius, omega, alt = 5.0, 0.1, 3.0
     center_enu = (lpn.y - radius, lpn.x)  # the circle starts where the vehicle hovers

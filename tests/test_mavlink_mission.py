@@ -10,7 +10,7 @@ from pymavlink import mavutil
 
 from conftest_mavlink import ServiceProc
 
-M = mavutil.mavlink
+from pymavlink.dialects.v20 import common as M  # noqa: E402  (the dialect the service speaks)
 HOME = (47.397742, 8.545594, 488.0)
 
 

@@ -15,7 +15,7 @@ from pymavlink import mavutil
 from conftest_mavlink import ROOT, Client, ServiceProc, run_cli
 from tiltrotor_sitl import service_cli
 
-M = mavutil.mavlink
+from pymavlink.dialects.v20 import common as M  # noqa: E402  (the dialect the service speaks)
 
 
 def test_two_instances_have_distinct_ids_and_their_telemetry_does_not_mix(tmp_path):

@@ -25,7 +25,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from conftest_mavlink import ROOT  # noqa: E402
 from tiltrotor_sitl.mavlink.streams import PROFILE_RATES_HZ  # noqa: E402
 
-M = mavutil.mavlink
+from pymavlink.dialects.v20 import common as M  # noqa: E402  (the dialect the service speaks)
 
 
 def _sink():

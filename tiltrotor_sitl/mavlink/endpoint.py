@@ -281,22 +281,34 @@ class MavlinkEndpoint:
             elif cmd == mav.MAV_CMD_NAV_RETURN_TO_LAUNCH:
                 res = fl.rtl(t, snap)
             elif cmd == mav.MAV_CMD_DO_SET_MODE:
-                res = self._set_mode(int(p[0]), int(p[1]), int(p[2]))
+                nums = [_small_int(x) for x in p[:3]]
+                res = (CommandResult(DENIED, f"DO_SET_MODE: invalid mode numbers {p[:3]}", 4) if None in nums
+                       else self._set_mode(*nums))
             elif cmd == mav.MAV_CMD_DO_REPOSITION:
                 res = self._reposition(p, lat, lon, alt, frame)
             elif cmd == mav.MAV_CMD_DO_CHANGE_SPEED:
                 res = fl.change_speed(p[1])
             elif cmd == mav.MAV_CMD_MISSION_START:
-                res = fl.set_mission_current(int(p[0])) if fl.mission.items else CommandResult(
-                    DENIED, "Mission start denied: no mission loaded", 4)
+                first = _small_int(p[0], 65535)
+                if not fl.mission.items:
+                    res = CommandResult(DENIED, "Mission start denied: no mission loaded", 4)
+                elif first is None:
+                    res = CommandResult(DENIED, f"Mission start denied: first item {p[0]} is not valid", 4)
+                else:
+                    res = fl.set_mission_current(first)
                 if res.ok:
                     res = fl.set_mode(t, snap, "AUTO.MISSION")
             elif cmd == mav.MAV_CMD_DO_SET_MISSION_CURRENT:
-                res = fl.set_mission_current(int(p[0]))
+                seq = _small_int(p[0], 65535)
+                res = (CommandResult(DENIED, f"Mission item {p[0]} is not valid", 4) if seq is None
+                       else fl.set_mission_current(seq))
             elif cmd == mav.MAV_CMD_SET_MESSAGE_INTERVAL:
                 res = self._set_interval(ls, p[0], p[1])
             elif cmd == mav.MAV_CMD_GET_MESSAGE_INTERVAL:
-                mid = int(p[0])
+                mid = _small_int(p[0], 1 << 24)
+                if mid is None:
+                    self._ack(ls, msg, cmd, CommandResult(DENIED, f"GET_MESSAGE_INTERVAL: bad message id {p[0]}", 4))
+                    return
                 self._ack(ls, msg, cmd, CommandResult(ACCEPTED))
                 self.reply(ls, 244, mid, ls.schedule.interval(mid) if mid in self.telemetry.streamable else 0)
                 return
@@ -358,6 +370,10 @@ class MavlinkEndpoint:
         if any(math.isinf(x) for x in (lat, lon, alt)):  # NaN: "keep the current value"; inf: nonsense
             return CommandResult(DENIED, f"Reposition denied: latitude/longitude/altitude {lat}, {lon}, {alt} "
                                          f"(NaN keeps the current value; infinity is not a position)", 4)
+        if any(math.isinf(x) for x in (p[0], p[3])):
+            return CommandResult(DENIED, f"Reposition denied: speed {p[0]} / yaw {p[3]} is infinite", 4)
+        if not (math.isnan(lat) or -90.0 <= lat <= 90.0) or not (math.isnan(lon) or -180.0 <= lon <= 180.0):
+            return CommandResult(DENIED, f"Reposition denied: latitude/longitude ({lat}, {lon}) out of range", 4)
         here = v.snapshot.position_enu_m
         if math.isfinite(alt):
             alt_amsl = alt + v.home.alt_m if frame in GLOBAL_REL else alt
@@ -458,6 +474,13 @@ class MavlinkEndpoint:
     def _timesync(self, ls: LinkState, msg) -> None:
         if msg.tc1 == 0:  # a request: answer with our clock (simulation time, ns)
             self.reply(ls, 111, self.t_us * 1000, msg.ts1)
+
+
+def _small_int(x: float, hi: int = 255) -> int | None:
+    """A command parameter that must be an integer in [0, hi]; None when it is not."""
+    if not math.isfinite(x) or x != int(x) or not 0 <= x <= hi:
+        return None
+    return int(x)
 
 
 def _encode(defn, value: float) -> float:
