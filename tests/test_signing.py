@@ -300,3 +300,15 @@ def test_setup_signing_message_round_trip():
     assert policy.verify(msg.get_msgbuf()) is Verdict.SIGNED
     assert policy.setup_signing(msg.secret_key, msg.initial_timestamp, armed=False).accepted
     assert policy.key == OTHER_KEY
+
+
+def test_setup_signing_is_logged_with_the_key_zeroed():
+    gcs = _sender()
+    frame = gcs.setup_signing_encode(1, 1, list(OTHER_KEY), 777).pack(gcs)
+    red = signing.redact_setup_signing(frame)
+    assert OTHER_KEY not in red and OTHER_KEY in frame
+    msg = mavlink2.MAVLink(None).decode(bytearray(red))  # CRC recomputed: log readers parse it
+    assert bytes(msg.secret_key) == bytes(32) and msg.initial_timestamp == 777 and msg.target_system == 1
+    assert not red[2] & signing.INCOMPAT_FLAG_SIGNED
+    other = _arm(gcs)
+    assert signing.redact_setup_signing(other) == other

@@ -24,6 +24,7 @@ from .flight import FlightParams
 from .gait import GaitError, check_gait, get_gait
 from .geodesy import Home
 from .params import ConfigError, SimConfig, config_from_mapping
+from .signing import KEY_ENV, SigningPolicy, load_key, timestamp_from_unix
 from .vehicle_params import ParamStore, Settings
 
 GCS_PORT = 14550
@@ -85,7 +86,10 @@ def register(subparsers) -> None:
     p.add_argument("--no-default-links", action="store_true",
                    help="do not open the PX4 default links (GCS 14550, API 14540+N)")
     p.add_argument("--allow-remote", action="store_true",
-                   help="allow links to bind or send to non-loopback addresses")
+                   help="allow links to bind or send to non-loopback addresses (start-up warns when signing is off)")
+    p.add_argument("--signing-key-file", default=None, metavar="FILE",
+                   help="MAVLink 2 signing key: 32 raw bytes, 64 hex digits or base64 (or set $TILTROTOR_SIGNING_KEY); "
+                        "then only signed messages are accepted, except HEARTBEAT and RADIO_STATUS")
     p.add_argument("--home", default=None, metavar="LAT,LON,ALT",
                    help="home latitude, longitude (deg) and altitude AMSL (m) (default PX4's 47.397742,8.545594,488)")
     p.add_argument("--config", default=None, metavar="FILE",
@@ -159,6 +163,11 @@ def apply_params(settings: Settings, assignments: list[str], system_id: int) -> 
     return store.settings
 
 
+def _is_loopback(host: str) -> bool:
+    from .mavlink.links import _is_loopback as loopback
+    return loopback(host)
+
+
 def link_specs(args):
     from .mavlink.links import LinkSpec, parse_link
     n = args.instance
@@ -198,6 +207,8 @@ def run_command(args) -> int:
     specs = link_specs(args)
     if not specs:
         raise CliError("no MAVLink link: drop --no-default-links or add --mavlink URL")
+    key = load_key(args.signing_key_file)
+    policy = SigningPolicy(key, timestamp=timestamp_from_unix(time.time()))
 
     links = []
     try:
@@ -225,7 +236,7 @@ def run_command(args) -> int:
         print(line, flush=True)
 
     vehicle = Vehicle(settings, home, system_id, console=console)
-    endpoint = MavlinkEndpoint(vehicle, links, vehicle.t_us, epoch_us, record=recorder.tlog.write)
+    endpoint = MavlinkEndpoint(vehicle, links, vehicle.t_us, epoch_us, record=recorder.tlog.write, signing=policy)
     try:
         extra = build_extra_sinks(args, system_id, n)
     except CliError:
@@ -237,6 +248,14 @@ def run_command(args) -> int:
           f"{home.lat_deg:.6f},{home.lon_deg:.6f},{home.alt_m:g} m, speed {speed}, run folder {out}", flush=True)
     for link in links:
         print(f"MAVLink {link.describe()}", flush=True)
+    if key is not None:
+        src = f"file {args.signing_key_file}" if args.signing_key_file else f"${KEY_ENV}"
+        print(f"MAVLink signing on (key from {src}): unsigned messages other than HEARTBEAT and RADIO_STATUS "
+              f"are dropped", flush=True)
+    exposed = [s.text or f"{s.scheme}:{s.host}:{s.port}" for s in specs if not _is_loopback(s.host)]
+    if exposed and key is None:
+        print(f"warning: {', '.join(exposed)} reach beyond this machine and MAVLink signing is off: anyone on "
+              f"that network can arm and fly this vehicle (give --signing-key-file or ${KEY_ENV})", flush=True)
     for w in vehicle.sim.gait_check.warnings:
         print(f"warning: gait {settings.sim.gait}: {w}", flush=True)
     duration_us = None if args.duration is None else int(round(args.duration * 1e6))
@@ -247,4 +266,10 @@ def run_command(args) -> int:
     wall_s = max(1e-9, service.wall_end - service.wall_start)
     print(f"tiltrotor-sitl: stopped at t = {vehicle.t_us / 1e6:.3f} s ({sim_s:.1f} s simulated in {wall_s:.2f} s, "
           f"{sim_s / wall_s:.1f}x real time); {recorder.tlog.frames} frames in {out / 'flight.tlog'}", flush=True)
+    if policy.enabled or policy.counters.key_changes:
+        c = policy.counters
+        print(f"tiltrotor-sitl: signing: {c.accepted_signed} signed and {c.accepted_unsigned} unsigned "
+              f"(HEARTBEAT/RADIO_STATUS) accepted; dropped {c.dropped_unsigned} unsigned, {c.dropped_bad_signature} "
+              f"badly signed, {c.dropped_replay} replayed; {c.key_changes} key changes, {c.key_changes_refused} "
+              f"refused", flush=True)
     return 0

@@ -354,3 +354,23 @@ def configure_mavlink(mav, policy: SigningPolicy, *, link_id: int = 0) -> None:
 
     sig.allow_unsigned_callback = allow_unsigned
     mav.check_signature = check_signature  # instance attribute: pymavlink calls self.check_signature
+
+
+def redact_setup_signing(frame: bytes) -> bytes:
+    """A SETUP_SIGNING frame with its secret key zeroed, for logs (the MAVLink spec: a key must
+    never be logged).  The CRC is recomputed so that log readers still parse it; a signature
+    is dropped (it cannot be valid for the changed bytes)."""
+    from fastcrc.crc16 import mcrf4xx
+    from pymavlink.dialects.v20 import common as mavlink2
+
+    fid = frame_id(frame)
+    if fid.msgid != MSG_ID_SETUP_SIGNING or fid.version != 2:
+        return frame
+    head = bytearray(frame[:10])
+    head[2] &= ~INCOMPAT_FLAG_SIGNED & 0xFF
+    payload = bytearray(frame[10:10 + frame[1]])
+    # wire order: initial_timestamp (8 bytes), target_system, target_component, secret_key[32]
+    payload[10:42] = bytes(len(payload[10:42]))
+    body = bytes(head) + bytes(payload)
+    crc = mcrf4xx(bytes((mavlink2.MAVLink_setup_signing_message.crc_extra,)), mcrf4xx(body[1:]))
+    return body + struct.pack("<H", crc)

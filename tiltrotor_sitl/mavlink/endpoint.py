@@ -8,6 +8,11 @@ message that cannot be understood is answered or counted, never raised.
 
 Incoming messages addressed to another system (target_system not 0 and not ours) or to
 another component (not 0 and not 1) are ignored, as PX4 does.
+
+MAVLink 2 signing (:mod:`tiltrotor_sitl.signing`, issue 5): with a key, every frame that
+passed its CRC goes through the policy before it is logged or handled; refused frames are
+counted and reported (STATUSTEXT at most every 5 s of simulation time), and everything sent
+is signed, each link with its own link id.  SETUP_SIGNING is honoured while disarmed.
 """
 
 from __future__ import annotations
@@ -19,6 +24,7 @@ from typing import Callable
 from pymavlink.dialects.v20 import common as mav
 
 from .. import frames
+from ..signing import MSG_ID_SETUP_SIGNING, SigningPolicy, redact_setup_signing
 from ..vehicle_params import decode_wire, encode_wire
 from ..flight import ACCEPTED, DENIED, FORCE_MAGIC, UNSUPPORTED, CommandResult
 from . import codec, px4
@@ -29,6 +35,8 @@ from .streams import DATA_STREAM_GROUPS, StreamSchedule
 from .wire import Framer
 
 GLOBAL_REL = (mav.MAV_FRAME_GLOBAL_RELATIVE_ALT, mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)
+#: refused signing frames are reported at most this often (simulation time)
+SIGNING_REPORT_US = 5_000_000
 
 
 class LinkState:
@@ -54,11 +62,16 @@ class LinkState:
 
 class MavlinkEndpoint:
     def __init__(self, vehicle, links: list[Link], t0_us: int, epoch_us: int,
-                 record: Callable[[int, list[bytes]], None] | None = None):
+                 record: Callable[[int, list[bytes]], None] | None = None,
+                 signing: SigningPolicy | None = None):
         self.vehicle = vehicle
+        self.signing = signing if signing is not None else SigningPolicy()
+        self._drops_reported = 0
+        self._drops_report_us = -SIGNING_REPORT_US
         self.system_id = vehicle.system_id
         self.telemetry = Telemetry(vehicle, vehicle.geo, epoch_us)
         self.links = [LinkState(l, self.system_id, t0_us, self.telemetry.streamable) for l in links]
+        self._apply_signing()
         self._by_socket = {s: ls for ls in self.links for s in ls.link.sockets}
         self.record = record or (lambda t, frames_: None)
         self.missions = MissionProtocol(self)
@@ -79,6 +92,7 @@ class MavlinkEndpoint:
             "SET_POSITION_TARGET_GLOBAL_INT": self._setpoint_global,
             "REQUEST_DATA_STREAM": self._request_data_stream,
             "TIMESYNC": self._timesync,
+            "SETUP_SIGNING": self._setup_signing,
         }
         for name in ("MISSION_REQUEST_LIST", "MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_COUNT",
                      "MISSION_ITEM_INT", "MISSION_ITEM", "MISSION_CLEAR_ALL", "MISSION_ACK", "MISSION_SET_CURRENT"):
@@ -147,6 +161,11 @@ class MavlinkEndpoint:
     def publish(self, snapshot, status) -> None:
         t = snapshot.t_us
         self.t_us = t
+        if self.signing.enabled:
+            self.signing.advance_clock(time.time())  # signing timestamps follow the wall clock (spec)
+            dropped = self.signing.counters.dropped
+            if dropped != self._drops_reported and t - self._drops_report_us >= SIGNING_REPORT_US:
+                self._report_drops(t)
         if self.missions.busy:
             # an upload's retries and time-out must run while the client is silent too
             # (poll only runs when something arrives)
@@ -226,7 +245,9 @@ class MavlinkEndpoint:
             if msg is None or msg.get_type() == "BAD_DATA":
                 self.bad_frames += 1
                 continue
-            self.record(self.t_us, [fr])
+            if self.signing.enabled and not self.signing.verify(fr).accepted:
+                continue  # unsigned, badly signed or replayed: counted by the policy
+            self.record(self.t_us, [redact_setup_signing(fr) if msg.get_msgId() == MSG_ID_SETUP_SIGNING else fr])
             self.handle(ls, msg)
 
     def handle(self, ls: LinkState, msg) -> None:
@@ -470,6 +491,26 @@ class MavlinkEndpoint:
         res = v.flight.offboard_setpoint(v.t_us, v.snapshot, sp)
         if res.text:
             v.say(res.severity, res.text)
+
+    # ================================================================ signing
+    def _apply_signing(self) -> None:
+        """Sign everything sent (each link with its own link id), or nothing."""
+        policy = self.signing
+        for link_id, ls in enumerate(self.links):
+            ls.framer.sign = (lambda frame, lid=link_id: policy.trailer(frame, lid)) if policy.enabled else None
+
+    def _report_drops(self, t_us: int) -> None:
+        c = self.signing.counters
+        self._drops_reported, self._drops_report_us = c.dropped, t_us
+        self.vehicle.say(4, f"Signing: dropped {c.dropped} messages so far (unsigned {c.dropped_unsigned}, "
+                            f"bad signature {c.dropped_bad_signature}, replayed {c.dropped_replay})")
+
+    def _setup_signing(self, ls: LinkState, msg) -> None:
+        if msg.target_system != self.system_id:  # a key is never taken from a broadcast
+            return
+        res = self.signing.setup_signing(msg.secret_key, msg.initial_timestamp, armed=self.vehicle.flight.armed)
+        self._apply_signing()
+        self.vehicle.say(6 if res.accepted else 4, res.text)
 
     def _timesync(self, ls: LinkState, msg) -> None:
         if msg.tc1 == 0:  # a request: answer with our clock (simulation time, ns)
