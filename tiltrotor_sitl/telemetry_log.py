@@ -258,6 +258,7 @@ class Recorder:
 # ------------------------------------------------------------------ Zenoh source
 def _zenoh_samples(args: argparse.Namespace, recorder: Recorder, stop: Callable[[], bool]) -> Iterator[None]:
     """Receive Zenoh samples into the recorder; yields after each batch so the caller can stop."""
+    import orjson
     import zenoh
 
     from .zenoh_pub import build_config, check_prefix, open_session
@@ -274,7 +275,7 @@ def _zenoh_samples(args: argparse.Namespace, recorder: Recorder, stop: Callable[
         status_sub = session.declare_subscriber(f"{prefix}/{sysid}/status", zenoh.handlers.FifoChannel(1 << 12))
         alive_sub = session.liveliness().declare_subscriber(f"{prefix}/{sysid}/alive", history=True)
         seen_alive = False
-        loads = json.loads
+        loads = orjson.loads
         while not stop():
             got = 0
             while got < 5000:

@@ -39,6 +39,7 @@ import threading
 from pathlib import Path
 from typing import Any, Iterable, Mapping
 
+import orjson
 import zenoh
 
 from .adapters import TelemetrySink, VehicleStatus
@@ -115,12 +116,13 @@ def gait_sample(seq: int, snap: Snapshot, status: VehicleStatus, colour: str, sy
 
 
 def encode_json(obj: Mapping[str, Any]) -> bytes:
-    """Strict JSON (RFC 8259 has no NaN/Infinity): non-finite numbers become null."""
-    try:
-        return json.dumps(obj, allow_nan=False, separators=(",", ":")).encode()
-    except ValueError:
-        clean = {k: (None if isinstance(x, float) and not math.isfinite(x) else x) for k, x in obj.items()}
-        return json.dumps(clean, separators=(",", ":")).encode()
+    """Strict JSON (RFC 8259 has no NaN/Infinity): orjson writes non-finite numbers as null."""
+    return orjson.dumps(obj, default=_plain)
+
+
+def _plain(value: Any) -> Any:
+    """NumPy scalars (e.g. a parameter value) as plain numbers; anything else as text."""
+    return value.item() if hasattr(value, "item") else str(value)
 
 
 def encoding_for(schema: str) -> zenoh.Encoding:
