@@ -64,8 +64,12 @@ _current_sink = None
 
 
 def publish(sink, sim: Simulation, n_steps: int) -> None:
-    for _ in range(n_steps):
+    """n_steps of 1 ms, published at about 5 kHz (a service at --speedup 5 with --zenoh-state-hz 1000)."""
+    t0 = time.perf_counter()
+    for i in range(n_steps):
         sink.publish(sim.advance(1), STATUS)
+        while time.perf_counter() < t0 + i * 2e-4:
+            pass
 
 
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])

@@ -252,6 +252,8 @@ def build_config(*, mode: str = "peer", listen: Iterable[str] = (), connect: Ite
     config.insert_json5("scouting/multicast/enabled", "false")
     config.insert_json5("listen/endpoints", json.dumps(listen))
     config.insert_json5("connect/endpoints", json.dumps(connect))
+    # room for bursts (a service at --speedup max, a logger start-up) before DROP applies
+    config.insert_json5("transport/link/tx/queue/size/data", "16")
     if mode == "client":
         config.insert_json5("connect/timeout_ms", json.dumps({"router": -1, "peer": -1, "client": CONNECT_TIMEOUT_MS}))
     return config
