@@ -236,6 +236,7 @@ def run_command(args) -> int:
         print(line, flush=True)
 
     vehicle = Vehicle(settings, home, system_id, console=console)
+    recorder.set_on_error(lambda text: vehicle.say(3, text))  # MAV_SEVERITY_ERROR
     endpoint = MavlinkEndpoint(vehicle, links, vehicle.t_us, epoch_us, record=recorder.tlog.write, signing=policy)
     try:
         extra = build_extra_sinks(args, system_id, n)
@@ -266,6 +267,8 @@ def run_command(args) -> int:
     wall_s = max(1e-9, service.wall_end - service.wall_start)
     print(f"tiltrotor-sitl: stopped at t = {vehicle.t_us / 1e6:.3f} s ({sim_s:.1f} s simulated in {wall_s:.2f} s, "
           f"{sim_s / wall_s:.1f}x real time); {recorder.tlog.frames} frames in {out / 'flight.tlog'}", flush=True)
+    for err in recorder.errors:
+        print(f"tiltrotor-sitl: warning: the run folder is incomplete: {err}", flush=True)
     if policy.enabled or policy.counters.key_changes:
         c = policy.counters
         print(f"tiltrotor-sitl: signing: {c.accepted_signed} signed and {c.accepted_unsigned} unsigned "

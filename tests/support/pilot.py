@@ -43,7 +43,8 @@ def arm_and_takeoff(c, alt_m: float = 3.0, timeout: float = 40.0) -> None:
     ack = c.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, HOME_ALT_M + alt_m)
     assert ack.result == M.MAV_RESULT_ACCEPTED, ack
     c.wait(lambda m: m.get_type() == "HEARTBEAT" and c.mode() == "LOITER" and c.armed()
-           and abs(c.last["LOCAL_POSITION_NED"].z + alt_m) < 0.05, timeout, "takeoff complete, holding")
+           and "LOCAL_POSITION_NED" in c.last and abs(c.last["LOCAL_POSITION_NED"].z + alt_m) < 0.05, timeout,
+           "takeoff complete, holding")
 
 
 def enter_offboard(c, target_ned) -> int:
