@@ -23,7 +23,7 @@ from .errors import CliError
 from .flight import FlightParams
 from .gait import GaitError, check_gait, get_gait
 from .geodesy import Home
-from .params import ConfigError, SimConfig, config_from_mapping
+from .params import ConfigError, SimConfig, config_from_mapping, key_line
 from .signing import KEY_ENV, SigningPolicy, load_key, timestamp_from_unix
 from .vehicle_params import ParamStore, Settings
 
@@ -114,14 +114,20 @@ def load_settings(config_path: str | None, gait: str | None) -> Settings:
     """SimConfig defaults + --config + --gait, then what the service requires: a ground plane,
     rotors at rest, the vehicle at home."""
     data: dict = {}
+    text = ""
     if config_path:
         p = Path(config_path)
         try:
-            data = tomllib.loads(p.read_text(encoding="utf-8"))
+            text = p.read_text(encoding="utf-8")
+            data = tomllib.loads(text)
         except OSError as exc:
             raise CliError(f"--config {config_path}: cannot read: {exc.strerror or exc}") from None
         except tomllib.TOMLDecodeError as exc:
             raise CliError(f"--config {config_path}: not valid TOML: {exc}") from None
+        except UnicodeDecodeError as exc:
+            line = exc.object[:exc.start].count(b"\n") + 1
+            raise CliError(f"--config {config_path}: not UTF-8 text (line {line}: byte {exc.start} is "
+                           f"0x{exc.object[exc.start]:02x})") from None
     flight_tbl = data.pop("flight", {})
     try:
         sim = config_from_mapping(data, SimConfig())
@@ -139,7 +145,9 @@ def load_settings(config_path: str | None, gait: str | None) -> Settings:
                                                          initial_position_enu_m=(0.0, 0.0, 0.0)))
         check_gait(get_gait(sim.gait), sim)
     except ConfigError as exc:
-        raise CliError(f"config: {exc}") from None
+        line = key_line(text, exc.key) if text else None  # where the refused value is (issue 5)
+        where = f" (line {line} of {config_path})" if line else ""
+        raise CliError(f"config: {exc}{where}") from None
     except GaitError as exc:
         raise CliError(f"gait: {exc}") from None
     return Settings(sim, flight)
