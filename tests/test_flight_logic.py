@@ -161,6 +161,31 @@ def test_setpoint_is_applied_at_the_next_control_step():
     assert snap.t_us == t0 + 1000
 
 
+def test_a_setpoint_stamped_with_the_vehicle_clock_extrapolates_from_its_stamp():
+    """A script that computed its setpoint for vehicle time T (and stamped it T) but whose message
+    arrived 300 ms later is flown as if it had arrived on time; a foreign stamp is not trusted."""
+    d = Driver()
+    _fly_to(d, 3.0)
+    x, y, z = d.snap.position_enu_m
+    d.do(d.fl.offboard_setpoint, Setpoint((y, x, -z), NAN3, NAN3))
+    d.do(d.fl.set_mode, "OFFBOARD")
+    d.run_until(d.t + 500_000)
+    late_ms = 300
+    stamp = d.t // 1000 - late_ms
+    d.do(d.fl.offboard_setpoint, Setpoint((y + 1.0, x, -z), (0.5, 0.0, 0.0), NAN3, sent_time_boot_ms=stamp))
+    snap = d.sim.advance(1, d.events)
+    d.events = []
+    # the reference at the step that ran at arrival: 1 m north + 0.5 m/s * 0.3 s
+    assert snap.reference_position_enu_m[1] == pytest.approx(y + 1.0 + 0.5 * late_ms / 1000, abs=1e-9)
+    for foreign in (0, stamp + 5_000, stamp - 10_000):  # not the vehicle's recent past: arrival counts
+        t_arrival = d.t
+        d.do(d.fl.offboard_setpoint, Setpoint((y + 1.0, x, -z), (0.5, 0.0, 0.0), NAN3, sent_time_boot_ms=foreign))
+        snap = d.sim.advance(1, d.events)
+        d.events = []
+        assert snap.reference_position_enu_m[1] == pytest.approx(y + 1.0, abs=1e-9), foreign
+        assert snap.t_us == t_arrival + 1000
+
+
 @pytest.mark.parametrize("sp, why", [
     (Setpoint(NAN3, NAN3, NAN3), "no position"),
     (Setpoint((0.0, 600.0, -3.0), NAN3, NAN3), "GF_MAX_HOR_DIST"),

@@ -69,3 +69,19 @@ def test_body_vector_maps_consistently():
     via_world = frames.enu_to_ned(frames.quat_to_matrix(q) @ v_flu)
     via_body = frames.quat_to_matrix(frames.quat_enu_flu_to_ned_frd(q)) @ frames.flu_to_frd(v_flu)
     np.testing.assert_allclose(via_world, via_body, atol=1e-12)
+
+
+def test_fast_paths_equal_the_matrix_definitions():
+    rng = np.random.default_rng(5)
+    for _ in range(200):
+        q = rng.normal(size=4)
+        q /= np.linalg.norm(q)
+        r_ned = frames.M_NED_ENU @ frames.quat_to_matrix(q) @ frames.M_FRD_FLU
+        np.testing.assert_allclose(frames.quat_to_matrix(frames.quat_enu_flu_to_ned_frd(q)), r_ned, atol=1e-12)
+        assert frames.quat_enu_flu_to_ned_frd(q)[0] >= 0.0
+        phi, theta, psi = frames.euler_zyx_from_matrix(frames.quat_to_matrix(q))
+        fast = frames.euler_ned_frd_from_euler_enu_flu(phi, theta, psi)
+        slow = frames.euler_zyx_from_matrix(r_ned)
+        assert fast[0] == pytest.approx(slow[0], abs=1e-9) and fast[1] == pytest.approx(slow[1], abs=1e-9)
+        assert frames.wrap_pi(fast[2] - slow[2]) == pytest.approx(0.0, abs=1e-9)
+    assert frames.yaw_rate_ned_to_enu(0.3) == -0.3 and frames.yaw_rate_enu_to_ned(-0.3) == 0.3

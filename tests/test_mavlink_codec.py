@@ -154,7 +154,7 @@ def test_attitude_euler_shortcut_equals_frames():
         phi, theta, psi = rng.uniform(-1.4, 1.4), rng.uniform(-1.4, 1.4), rng.uniform(-math.pi, math.pi)
         q = frames.matrix_to_quat(frames.matrix_from_euler_zyx(phi, theta, psi))
         ref = frames.euler_ned_frd_from_quat_enu_flu(q)
-        got = codec.euler_ned_frd_from_enu_flu((phi, theta, psi))
+        got = frames.euler_ned_frd_from_euler_enu_flu(phi, theta, psi)
         assert all(abs(frames.wrap_pi(a - b)) < 1e-9 for a, b in zip(ref, got))
 
 

@@ -148,6 +148,8 @@ class Setpoint:
     acceleration_ned_m_s2: tuple[float, float, float] = (math.nan,) * 3
     yaw_ned_rad: float = math.nan
     yaw_rate_ned_rad_s: float = math.nan
+    #: the sender's time_boot_ms, when the message carries one (see FlightLogic._setpoint_anchor_us)
+    sent_time_boot_ms: int | None = None
 
 
 @dataclass(frozen=True)
@@ -690,11 +692,30 @@ class FlightLogic:
             if has_a:
                 a0[k] = float(acc[k])
         yaw = ref_yaw if math.isnan(sp.yaw_ned_rad) else frames.yaw_ned_to_enu(sp.yaw_ned_rad)
-        # psi_enu = pi/2 - psi_ned (frames.yaw_ned_to_enu), so the rates have opposite signs
-        rate = 0.0 if math.isnan(sp.yaw_rate_ned_rad_s) else -sp.yaw_rate_ned_rad_s
+        rate = 0.0 if math.isnan(sp.yaw_rate_ned_rad_s) else frames.yaw_rate_ned_to_enu(sp.yaw_rate_ned_rad_s)
         self._plan = None
         self._activity = "offboard"
-        self._set_ref(SegmentReference(tuple(p0), tuple(v0), tuple(a0), yaw, rate, t_us))
+        positioned = all(not math.isnan(pos[k]) or (math.isnan(vel[k]) and math.isnan(acc[k])) for k in range(3))
+        t0 = self._setpoint_anchor_us(t_us, sp) if positioned else t_us
+        self._set_ref(SegmentReference(tuple(p0), tuple(v0), tuple(a0), yaw, rate, t0))
+
+    def _setpoint_anchor_us(self, t_us: int, sp: Setpoint) -> int:
+        """Where a held position setpoint's extrapolation starts [ours, beyond PX4].
+
+        A position (+ velocity/acceleration) setpoint says where to be at one instant and how to
+        move on from there.  PX4 takes that instant to be the arrival; at a high speed-up the
+        transport lag of a script then becomes a position error of v * lag.  When the sender
+        stamped the message with the *vehicle's* clock (its time_boot_ms lies within the last
+        COM_OF_LOSS_T of ours, as MAVSDK-style scripts that follow the vehicle's clock do), the
+        extrapolation starts at that stamp instead.  Any other stamp (0, or the sender's own
+        boot clock) falls outside the window, and the arrival is used, as PX4 does."""
+        if sp.sent_time_boot_ms is None:
+            return t_us
+        now_ms = (t_us // 1000) & 0xFFFFFFFF
+        age_ms = (now_ms - int(sp.sent_time_boot_ms)) & 0xFFFFFFFF  # time_boot_ms wraps at 2^32
+        if age_ms <= int(self.params.offboard_loss_timeout_s * 1000):
+            return max(0, t_us - age_ms * 1000)
+        return t_us
 
     # ---------------------------------------------------------------- missions
     def set_mission(self, items: list[MissionItem]) -> None:

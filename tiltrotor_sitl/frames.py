@@ -25,24 +25,23 @@ M_NED_ENU = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
 M_FRD_FLU = np.diag([1.0, -1.0, -1.0])
 
 
-def enu_to_ned(v_enu) -> np.ndarray:
-    v = np.asarray(v_enu, dtype=float)
-    return np.array([v[1], v[0], -v[2]])
+# The vector maps take any 3-sequence and return a tuple of floats: they run at telemetry
+# rates (thousands of times per wall second at high speed-up), where a NumPy round trip
+# costs more than the swap itself.
+def enu_to_ned(v_enu) -> tuple[float, float, float]:
+    return (float(v_enu[1]), float(v_enu[0]), -float(v_enu[2]))
 
 
-def ned_to_enu(v_ned) -> np.ndarray:
-    v = np.asarray(v_ned, dtype=float)
-    return np.array([v[1], v[0], -v[2]])
+def ned_to_enu(v_ned) -> tuple[float, float, float]:
+    return (float(v_ned[1]), float(v_ned[0]), -float(v_ned[2]))
 
 
-def flu_to_frd(v_flu) -> np.ndarray:
-    v = np.asarray(v_flu, dtype=float)
-    return np.array([v[0], -v[1], -v[2]])
+def flu_to_frd(v_flu) -> tuple[float, float, float]:
+    return (float(v_flu[0]), -float(v_flu[1]), -float(v_flu[2]))
 
 
-def frd_to_flu(v_frd) -> np.ndarray:
-    v = np.asarray(v_frd, dtype=float)
-    return np.array([v[0], -v[1], -v[2]])
+def frd_to_flu(v_frd) -> tuple[float, float, float]:
+    return (float(v_frd[0]), -float(v_frd[1]), -float(v_frd[2]))
 
 
 def wrap_pi(angle_rad: float) -> float:
@@ -61,6 +60,25 @@ def yaw_enu_to_ned(yaw_enu_rad: float) -> float:
 
 def yaw_ned_to_enu(yaw_ned_rad: float) -> float:
     return wrap_pi(math.pi / 2.0 - yaw_ned_rad)
+
+
+def yaw_rate_ned_to_enu(yaw_rate_ned_rad_s: float) -> float:
+    """psi_enu = pi/2 - psi_ned, so yaw rates have opposite signs."""
+    return -yaw_rate_ned_rad_s
+
+
+def yaw_rate_enu_to_ned(yaw_rate_enu_rad_s: float) -> float:
+    return -yaw_rate_enu_rad_s
+
+
+def euler_ned_frd_from_euler_enu_flu(phi: float, theta: float, psi: float) -> tuple[float, float, float]:
+    """(roll, pitch, yaw) NED/FRD from the core's ENU/FLU (phi, theta, psi), without a matrix.
+
+    R_ned_frd = M_NED_ENU R_z(psi) R_y(theta) R_x(phi) M_FRD_FLU equals
+    R_z(pi/2 - psi) R_y(-theta) R_x(phi): roll keeps its sign (both frames roll about the
+    forward axis), pitch flips (FLU's +y is left, FRD's is right), yaw is measured from north
+    clockwise instead of from east counter-clockwise.  Tests pin it against the matrix path."""
+    return phi, -theta, yaw_enu_to_ned(psi)
 
 
 def quat_to_matrix(q_wxyz) -> np.ndarray:
@@ -113,17 +131,27 @@ def matrix_from_euler_zyx(phi: float, theta: float, psi: float) -> np.ndarray:
     return rz @ ry @ rx
 
 
-def quat_enu_flu_to_ned_frd(q_enu_flu) -> np.ndarray:
-    """Attitude world-ENU <- body-FLU  ->  world-NED <- body-FRD.
+_S = math.sqrt(0.5)
+
+
+def _swap_quat(q) -> tuple[float, float, float, float]:
+    """q_M (x) q (x) q_N with q_M = (0, s, s, 0) (M_NED_ENU: 180 deg about (1, 1, 0)/sqrt 2) and
+    q_N = (0, 1, 0, 0) (M_FRD_FLU: 180 deg about x), written out; w >= 0.  Both factors are
+    half-turns, so the same product maps NED/FRD back to ENU/FLU (up to the sign of q)."""
+    w, x, y, z = (float(c) for c in q)
+    out = (-_S * (w + z), -_S * (x + y), _S * (y - x), _S * (z - w))
+    return out if out[0] >= 0.0 else (-out[0], -out[1], -out[2], -out[3])
+
+
+def quat_enu_flu_to_ned_frd(q_enu_flu) -> tuple[float, float, float, float]:
+    """Attitude world-ENU <- body-FLU  ->  world-NED <- body-FRD (w, x, y, z), w >= 0.
 
     R_ned_frd = M_NED_ENU @ R_enu_flu @ M_FRD_FLU^T (M_FRD_FLU is its own inverse)."""
-    r = M_NED_ENU @ quat_to_matrix(q_enu_flu) @ M_FRD_FLU
-    return matrix_to_quat(r)
+    return _swap_quat(q_enu_flu)
 
 
-def quat_ned_frd_to_enu_flu(q_ned_frd) -> np.ndarray:
-    r = M_NED_ENU.T @ quat_to_matrix(q_ned_frd) @ M_FRD_FLU
-    return matrix_to_quat(r)
+def quat_ned_frd_to_enu_flu(q_ned_frd) -> tuple[float, float, float, float]:
+    return _swap_quat(q_ned_frd)
 
 
 def euler_ned_frd_from_quat_enu_flu(q_enu_flu) -> tuple[float, float, float]:

@@ -113,9 +113,9 @@ def _wind(name: str, axis: int) -> ParamDef:
         return float(frames.enu_to_ned(s.sim.plant.wind_enu_m_s)[axis])
 
     def put(s: Settings, value: float) -> Settings:
-        ned = frames.enu_to_ned(s.sim.plant.wind_enu_m_s)
+        ned = list(frames.enu_to_ned(s.sim.plant.wind_enu_m_s))
         ned[axis] = _convert(name, value, float)
-        return _replace_sim(s, "plant", wind_enu_m_s=tuple(float(c) for c in frames.ned_to_enu(ned)))
+        return _replace_sim(s, "plant", wind_enu_m_s=frames.ned_to_enu(ned))
 
     return ParamDef(name, False, get, put, f"constant wind, {'NED'[axis]} component (acts through TR_DRAG)", "m/s")
 

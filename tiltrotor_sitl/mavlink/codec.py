@@ -68,17 +68,6 @@ BATTERY_EFFICIENCY = 0.7
 CELL_FULL_V, CELL_EMPTY_V = 4.2, 3.5
 
 
-def euler_ned_frd_from_enu_flu(euler_enu_flu) -> tuple[float, float, float]:
-    """(roll, pitch, yaw) of the NED/FRD attitude from the core's ENU/FLU Euler angles.
-
-    With R_ned_frd = M_NED_ENU R_enu_flu M_FRD_FLU (frames.py) and R = R_z R_y R_x, the angles
-    map as roll -> roll, pitch -> -pitch, yaw -> pi/2 - yaw (frames.yaw_enu_to_ned): no matrix
-    is needed at ATTITUDE's 100 Hz.  tests/test_mavlink_codec.py pins this against
-    frames.euler_ned_frd_from_quat_enu_flu (it belongs in frames.py; see the README)."""
-    phi, theta, psi = euler_enu_flu
-    return phi, -theta, frames.yaw_enu_to_ned(psi)
-
-
 def _clamp_i(v: float, lo: int, hi: int) -> int:
     if v != v:  # NaN
         return 0
@@ -192,8 +181,8 @@ class Telemetry:
         """(roll, pitch, yaw) NED/FRD, and body rates FRD: what ATTITUDE needs (100 Hz on the API link)."""
         if self._euler is None:
             s = self.snap
-            self._euler = (euler_ned_frd_from_enu_flu(s.euler_rad),
-                           tuple(frames.flu_to_frd(s.omega_flu_rad_s).tolist()))
+            self._euler = (frames.euler_ned_frd_from_euler_enu_flu(*s.euler_rad),
+                           frames.flu_to_frd(s.omega_flu_rad_s))
         return self._euler
 
     def att(self):
@@ -201,7 +190,7 @@ class Telemetry:
         if self._att is None:
             rpy, rates = self.euler()
             q = frames.quat_enu_flu_to_ned_frd(self.snap.quat_enu_flu)
-            self._att = (tuple(q.tolist()), rpy, rates)
+            self._att = (q, rpy, rates)
         return self._att
 
     def rot(self):
@@ -214,8 +203,7 @@ class Telemetry:
         """(position NED, velocity NED)."""
         if self._pos is None:
             s = self.snap
-            self._pos = (tuple(frames.enu_to_ned(s.position_enu_m).tolist()),
-                         tuple(frames.enu_to_ned(s.velocity_enu_m_s).tolist()))
+            self._pos = (frames.enu_to_ned(s.position_enu_m), frames.enu_to_ned(s.velocity_enu_m_s))
         return self._pos
 
     def geo_fix(self):
@@ -458,7 +446,7 @@ def setpoint_from_local(msg, snap: Snapshot, yaw_ned_now: float) -> Setpoint:
     if frame in (mav.MAV_FRAME_LOCAL_OFFSET_NED, mav.MAV_FRAME_BODY_OFFSET_NED):
         here = frames.enu_to_ned(snap.position_enu_m)
         pos = tuple(c if math.isnan(c) else float(here[k]) + c for k, c in enumerate(pos))
-    return Setpoint(pos, vel, acc, yaw, rate)
+    return Setpoint(pos, vel, acc, yaw, rate, sent_time_boot_ms=getattr(msg, "time_boot_ms", None))
 
 
 def setpoint_from_global(msg, geo: LocalGeodetic, home_alt_m: float) -> Setpoint:
@@ -483,7 +471,7 @@ def setpoint_from_global(msg, geo: LocalGeodetic, home_alt_m: float) -> Setpoint
             alt += home_alt_m
         n, e, d = geo.geodetic_to_ned(lat, lon, alt)
         pos = tuple(math.nan if mask & b else c for b, c in zip(_POS_BITS, (n, e, d)))
-    return Setpoint(pos, vel, acc, yaw, rate)
+    return Setpoint(pos, vel, acc, yaw, rate, sent_time_boot_ms=getattr(msg, "time_boot_ms", None))
 
 
 def statustext_payloads(severity: int, text: str, text_id: int) -> list[bytes]:
