@@ -76,7 +76,8 @@ def free_udp_port() -> int:
 
 @pytest.fixture(scope="module")
 def image(tmp_path_factory):
-    """The image's file system, approximated: a fresh venv, the COPY'd context, the RUN lines.
+    """The image's file system, approximated: a fresh venv, the COPY'd context, the RUN lines
+    (all but the ``useradd``, with /home/sitl and NUMBA_CACHE_DIR mapped into a temp folder).
 
     The dependencies (numpy, numba, zenoh, ...) come from the project's venv through a .pth
     file, so the install needs no download of them; pip still builds and installs the package
@@ -107,6 +108,8 @@ def image(tmp_path_factory):
                     (target if dest.endswith("/") else target.parent).mkdir(parents=True, exist_ok=True)
                     shutil.copy(path, target / path.name if dest.endswith("/") else target)
         elif word == "RUN":
+            if rest.startswith("useradd "):
+                continue  # creates the image's user: a system change, not run on this machine
             cmd = rest.replace("$NUMBA_CACHE_DIR", env["NUMBA_CACHE_DIR"]).replace('"', "")
             cmd = cmd.replace("/home/sitl", str(tmp / "home"))
             r = subprocess.run(cmd, shell=True, cwd=workdir, env=env, capture_output=True, text=True, timeout=600)
