@@ -235,5 +235,7 @@ def test_soak_five_minutes(tmp_path):
 
 @pytest.mark.slow
 @pytest.mark.timeout(3 * 3600)
-def test_soak_one_hour(tmp_path):
+def test_soak_one_hour(tmp_path, request):
+    if "slow" not in (request.config.getoption("markexpr") or ""):  # nothing else deselects @slow
+        pytest.skip("the hour-long soak runs only when asked: pytest -m slow tests/test_soak.py")
     check(soak(tmp_path, 3600.0), 3600.0, rtf_ratio=0.85)
