@@ -29,6 +29,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
+from .cli_core import _positive_float  # the CLI's "finite number > 0"
 from .errors import CliError
 
 
@@ -187,22 +188,12 @@ def analyze(log: Path, out_dir: Path, *, lap_s: float | None = None, window: str
     return summary
 
 
-def _positive(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-    if not math.isfinite(v) or v <= 0:
-        raise argparse.ArgumentTypeError(f"must be > 0, got {text!r}")
-    return v
-
-
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("analyze", help="plots and summary.json of a logged flight (or a simulate table)",
                        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("log", type=Path, metavar="LOG", help="a .parquet or .csv log")
     p.add_argument("--out", type=Path, default=None, help="output folder (default: <LOG without suffix>-analysis)")
-    p.add_argument("--lap-s", type=_positive, default=None, metavar="S",
+    p.add_argument("--lap-s", type=_positive_float, default=None, metavar="S",
                    help="lap length in seconds (default: inferred from a circular reference)")
     p.add_argument("--window", default="auto", metavar="auto|all|T0:T1",
                    help="which rows to analyse (default auto: the longest OFFBOARD stretch)")

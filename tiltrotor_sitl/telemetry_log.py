@@ -34,6 +34,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Iterator
 
+from .cli_core import _positive_float  # the CLI's "finite number > 0"
 from .errors import CliError
 
 LOG_SCHEMA = "tiltrotor.log/1"
@@ -392,16 +393,6 @@ def _mavlink_samples(args: argparse.Namespace, recorder: Recorder, stop: Callabl
 
 
 # ------------------------------------------------------------------ the command
-def _positive(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-    if not math.isfinite(v) or v <= 0:
-        raise argparse.ArgumentTypeError(f"must be > 0, got {text!r}")
-    return v
-
-
 def _count(text: str) -> int:
     try:
         v = int(text)
@@ -440,13 +431,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--format", choices=("parquet", "csv"), default=None,
                    help="file format (default: from the --out suffix, else parquet)")
     stop = p.add_argument_group("when to stop (default: Ctrl-C or SIGTERM)")
-    stop.add_argument("--duration", type=_positive, metavar="S", help="stop after S wall-clock seconds")
+    stop.add_argument("--duration", type=_positive_float, metavar="S", help="stop after S wall-clock seconds")
     stop.add_argument("--samples", type=_count, metavar="N", help="stop after N state samples")
     stop.add_argument("--until-gone", action="store_true",
                       help="stop when the vehicle's liveliness token <prefix>/<sysid>/alive disappears (Zenoh)")
-    p.add_argument("--wait", type=_positive, default=DEFAULT_WAIT_S, metavar="S",
+    p.add_argument("--wait", type=_positive_float, default=DEFAULT_WAIT_S, metavar="S",
                    help=f"fail if no sample arrives within S seconds (default {DEFAULT_WAIT_S:g}; live sources)")
-    p.add_argument("--flush-s", type=_positive, default=DEFAULT_FLUSH_S, metavar="S",
+    p.add_argument("--flush-s", type=_positive_float, default=DEFAULT_FLUSH_S, metavar="S",
                    help=f"write buffered rows every S seconds (default {DEFAULT_FLUSH_S:g})")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     p.set_defaults(func=log_main)
