@@ -15,7 +15,6 @@ import math
 import os
 import re
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -25,6 +24,7 @@ import pytest
 from pymavlink import mavutil
 
 from conftest_mavlink import ROOT, ServiceProc, run_cli
+from support.net import free_port
 from support.pilot import arm_and_takeoff
 
 M = mavutil.mavlink
@@ -87,19 +87,11 @@ def test_signals_leave_a_complete_tlog_and_state_table(tmp_path, sig):
                   f"state table {len(t)} rows every 20 ms to {t[-1]:.2f} s; nothing lost")
 
 
-def _free_tcp_port() -> int:
-    s = socket.socket()
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
-
-
 @pytest.mark.parametrize("fmt", ["csv", pytest.param("parquet", marks=pytest.mark.xfail(
     strict=True, reason="known gap (issue 4's logger): a Parquet file gets its footer only at close, so a "
                         "SIGKILL leaves it unreadable; CSV is readable to its last flush"))])
 def test_sigkill_of_the_logger_leaves_a_readable_file_that_says_what_it_missed(tmp_path, fmt):
-    port = _free_tcp_port()
+    port = free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     svc = subprocess.Popen([sys.executable, "-m", "tiltrotor_sitl.cli", "run", "--no-default-links", "--mavlink",

@@ -24,6 +24,7 @@ from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink2
 
 from conftest_mavlink import Client, ServiceProc, run_cli
+from support.net import free_port
 
 M = mavutil.mavlink
 SPEEDUP = 20
@@ -338,16 +339,8 @@ def test_missing_key_file_is_refused(tmp_path):
     assert r.returncode == 2 and "no such file" in r.stderr + r.stdout
 
 
-def _free_port() -> int:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
-
-
 def test_default_is_loopback_only_and_remote_needs_a_flag(tmp_path):
-    port = _free_port()
+    port = free_port(socket.SOCK_DGRAM)
     r = run_cli("run", "--no-zenoh", "--no-default-links", "--mavlink", f"udpin:0.0.0.0:{port}",
                 "--out", str(tmp_path / "a"), "--duration", "0.1", "--speedup", "max")
     assert r.returncode == 2 and "--allow-remote" in r.stderr + r.stdout
@@ -365,7 +358,7 @@ def test_remote_exposure_warns_when_signing_is_off(tmp_path):
     keyfile.write_bytes(KEY)
     outs = {}
     for name, extra in (("off", []), ("on", ["--signing-key-file", str(keyfile)])):
-        port = _free_port()
+        port = free_port(socket.SOCK_DGRAM)
         r = run_cli("run", "--no-zenoh", "--no-default-links", "--allow-remote", "--mavlink",
                     f"udpin:0.0.0.0:{port}", "--out", str(tmp_path / name), "--duration", "0.1",
                     "--speedup", "max", *extra)

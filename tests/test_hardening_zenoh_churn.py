@@ -7,7 +7,6 @@ from __future__ import annotations
 import json
 import os
 import signal
-import socket
 import subprocess
 import sys
 import threading
@@ -17,6 +16,7 @@ import zenoh
 from pymavlink import mavutil
 
 from conftest_mavlink import ROOT, Client
+from support.net import free_port
 from support.pilot import arm_and_takeoff
 
 M = mavutil.mavlink
@@ -31,14 +31,6 @@ print("router up", flush=True)
 while True:
     time.sleep(1)
 """
-
-
-def _free_tcp_port() -> int:
-    s = socket.socket()
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
 
 
 def _router(port: int) -> subprocess.Popen:
@@ -72,7 +64,7 @@ class Subscriber:
 
 
 def test_router_goes_away_and_comes_back(tmp_path):
-    port = _free_tcp_port()
+    port = free_port()
     router = _router(port)
     client = Client()
     cmd = [sys.executable, "-m", "tiltrotor_sitl.cli", "run", "--no-default-links", "--speedup", "5",

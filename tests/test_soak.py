@@ -33,6 +33,7 @@ import pytest
 from pymavlink import mavutil
 
 from conftest_mavlink import ROOT, Client
+from support.net import free_port
 
 M = mavutil.mavlink
 STATE_HZ = 50
@@ -84,14 +85,6 @@ def _rss_kb(pid: int) -> int:
     raise RuntimeError("no VmRSS")
 
 
-def _free_tcp_port() -> int:
-    s = socket.socket()
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
-
-
 def _circle_mission(c, lat0, lon0, radius_m=5.0, n=8, alt=3.0):
     """Upload: TAKEOFF, n waypoints on a circle (first one again at the end)."""
     dlat = radius_m / 6_371_000 * 180 / math.pi
@@ -117,7 +110,7 @@ def soak(tmp: Path, sim_s: float) -> dict:
     gcs.start()
     api.start()
     ctl = Client()
-    zport = _free_tcp_port()
+    zport = free_port()
     endpoint = f"tcp/127.0.0.1:{zport}"
     out = tmp / "run"
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}

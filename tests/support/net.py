@@ -1,0 +1,12 @@
+"""Free loopback ports for subprocesses the tests start (bind port 0, read it, release it)."""
+
+from __future__ import annotations
+
+import socket
+
+
+def free_port(kind: int = socket.SOCK_STREAM) -> int:
+    """A port free right now on 127.0.0.1 (TCP by default; ``socket.SOCK_DGRAM`` for UDP)."""
+    with socket.socket(socket.AF_INET, kind) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
