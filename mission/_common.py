@@ -34,6 +34,8 @@ mavlink = mavutil.mavlink
 DEFAULT_URL = "udpin:127.0.0.1:14540"  # the API link of PX4 SITL (and of tiltrotor-sitl run)
 #: the vehicle is lost when nothing arrives for this long (wall seconds)
 LINK_TIMEOUT_S = 5.0
+#: a wait (an answer, a mode change) lasts at least this much wall time, whatever the speed-up
+MIN_WAIT_WALL_S = 2.0
 #: position/velocity setpoints: ignore acceleration, yaw and yaw rate (mavlink-surface.md)
 TYPE_MASK_POS_VEL = 3520
 TYPE_MASK_POS = 3576
@@ -206,12 +208,16 @@ class Vehicle:
             sp.x, sp.y, sp.z, sp.vx, sp.vy, sp.vz, 0.0, 0.0, 0.0, 0.0, 0.0)
 
     # ------------------------------------------------------------------ waiting
-    def wait_for(self, predicate: Callable[[], bool], what: str, *, vehicle_s: float) -> None:
-        """Pump until ``predicate()``; MissionError after ``vehicle_s`` seconds of vehicle time."""
-        start = self.now_ms
+    def wait_for(self, predicate: Callable[[], bool], what: str, *, vehicle_s: float,
+                 wall_min_s: float = MIN_WAIT_WALL_S) -> None:
+        """Pump until ``predicate()``; MissionError once ``vehicle_s`` of vehicle time *and*
+        ``wall_min_s`` of wall time have passed (at a high speed-up a few vehicle seconds are
+        a blink of wall time, too short for a busy machine to answer)."""
+        start, start_wall = self.now_ms, time.monotonic()
         while not predicate():
             self.pump()
-            if self.now_ms - start > vehicle_s * 1000.0:
+            if (self.now_ms - start > vehicle_s * 1000.0
+                    and time.monotonic() - start_wall > wall_min_s):
                 raise MissionError(f"timed out after {vehicle_s:g} s (vehicle time) waiting for {what}")
 
     def fly_for(self, vehicle_s: float, tick: Callable[[], None] | None = None) -> None:
@@ -233,8 +239,9 @@ class Vehicle:
             start_ms, start_wall = self.now_ms, time.monotonic()
             while command not in self.acks:
                 self.pump()
-                # bounded both ways: vehicle time (normal) and wall time (a vehicle that went quiet)
-                if self.now_ms - start_ms > vehicle_s * 1000.0 or time.monotonic() - start_wall > LINK_TIMEOUT_S:
+                # resend after vehicle_s of vehicle time (and MIN_WAIT_WALL_S of wall time)
+                waited_wall = time.monotonic() - start_wall
+                if self.now_ms - start_ms > vehicle_s * 1000.0 and waited_wall > MIN_WAIT_WALL_S:
                     break
             if command in self.acks:
                 return self.acks[command]

@@ -113,18 +113,23 @@ def upload(v: m.Vehicle, items: list[Item], *, vehicle_s: float = 10.0) -> None:
         elif kind == "MISSION_ACK" and getattr(msg, "mission_type", 0) == 0:
             result.append(msg.type)
 
+    requested: list[int] = []
+    v.listeners.append(lambda msg: requested.append(1) if msg.get_type().startswith("MISSION_REQUEST") else None)
     v.listeners.append(on_message)
     try:
+        # resend the count only while the vehicle has not started asking for items: a second
+        # MISSION_COUNT in the middle of a transfer would restart (or cancel) it
         for attempt in range(3):
             v.conn.mav.mission_count_send(v.system, v.component, len(items), 0)
             try:
-                v.wait_for(lambda: bool(result), "MISSION_ACK", vehicle_s=vehicle_s)
+                v.wait_for(lambda: bool(result) or bool(requested), "MISSION_REQUEST_INT", vehicle_s=2.0)
                 break
             except m.MissionError:
                 if attempt == 2:
-                    raise
+                    raise m.MissionError("mission upload: the vehicle never asked for an item") from None
+        v.wait_for(lambda: bool(result), "MISSION_ACK", vehicle_s=vehicle_s)
     finally:
-        v.listeners.remove(on_message)
+        del v.listeners[-2:]
     if result[-1] != mavlink.MAV_MISSION_ACCEPTED:
         name = mavlink.enums["MAV_MISSION_RESULT"][result[-1]].name
         raise m.MissionError(f"mission upload refused: {name}")
