@@ -64,12 +64,16 @@ _current_sink = None
 
 
 def publish(sink, sim: Simulation, n_steps: int) -> None:
-    """n_steps of 1 ms, published at about 5 kHz (a service at --speedup 5 with --zenoh-state-hz 1000)."""
+    """n_steps of 1 ms, published at 2 kHz (a service at --speedup 2 with --zenoh-state-hz 1000).
+
+    Far faster bursts can make the publisher drop samples on a busy machine (Zenoh's DROP
+    congestion control, which keeps the vehicle loop from blocking); the logger then reports
+    them as gaps, see test_logger_reports_gaps_from_the_stream."""
     t0 = time.perf_counter()
     for i in range(n_steps):
         sink.publish(sim.advance(1), STATUS)
-        while time.perf_counter() < t0 + i * 2e-4:
-            pass
+        while time.perf_counter() < t0 + i * 5e-4:
+            time.sleep(0.0001)
 
 
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
