@@ -101,6 +101,7 @@ def fly(args: argparse.Namespace) -> int:
             m.say(f"lap {lap + 1}/{args.laps}: RMS {m.rms(errors[lap]) * 100:.2f} cm, "
                   f"max {max(errors[lap], default=math.nan) * 100:.2f} cm ({len(errors[lap])} samples)")
         v.listeners.remove(on_message)
+        v.fly_for(1.0)  # hold the end point a moment in OFFBOARD, so a log holds every full lap
 
         # hold where we are, stop streaming, come down
         m.set_mode(v, "AUTO.LOITER")
