@@ -53,11 +53,14 @@ class Flying:
 
 @pytest.fixture(scope="module")
 def flying(tmp_path_factory):
-    svc = ServiceProc(tmp_path_factory.mktemp("fuzz"), speedup=SPEEDUP)
+    # PX4's "minimal" link profile plus what the pilot reads: a client that parses 7000 messages
+    # a second (the full API link at 5x) falls behind on a loaded machine, and its setpoints with it
+    svc = ServiceProc(tmp_path_factory.mktemp("fuzz"), speedup=SPEEDUP, profile="minimal")
     c = svc.client
     c.wait_type("HEARTBEAT", 10)
-    arm_and_takeoff(c, 3.0)
     c.set_interval(M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 50)
+    c.set_interval(M.MAVLINK_MSG_ID_SYS_STATUS, 5)
+    arm_and_takeoff(c, 3.0)
     lpn = c.last["LOCAL_POSITION_NED"]
     target = (lpn.x, lpn.y, -3.0)
     n_sent = enter_offboard(c, target)

@@ -35,13 +35,20 @@ class Lossy:
         self.proxy = UdpProxy(client_addr=("127.0.0.1", self.client.port), seed=5).start()
         real_port = self.client.port
         self.client.port = self.proxy.service_port  # the service sends to the proxy
-        self.svc = ServiceProc(tmp, speedup=SPEEDUP, client=self.client)
+        # the minimal profile plus what the pilot reads (see test_hardening_fuzz)
+        self.svc = ServiceProc(tmp, speedup=SPEEDUP, client=self.client, profile="minimal")
         self.client.port = real_port
         c = self.client
         c.wait_type("HEARTBEAT", 10)
-        c.set_interval(M.MAVLINK_MSG_ID_HEARTBEAT, 20)
+        for mid, hz in ((M.MAVLINK_MSG_ID_HEARTBEAT, 20), (M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 50),
+                        (M.MAVLINK_MSG_ID_SYS_STATUS, 5)):
+            for _ in range(5):  # through a proxy that may be lossy: ask until acknowledged
+                try:
+                    c.set_interval(mid, hz)
+                    break
+                except AssertionError:
+                    continue
         arm_and_takeoff(c, 3.0)
-        c.set_interval(M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 50)
         lpn = c.last["LOCAL_POSITION_NED"]
         self.target = (lpn.x, lpn.y, -3.0)
         enter_offboard(c, self.target)
