@@ -87,10 +87,17 @@ class Client:
     def wait_sim(self, t_ms: int, timeout: float = 30.0) -> None:
         self.wait(lambda m: self.t_ms >= t_ms, timeout, f"sim time {t_ms} ms")
 
-    def command(self, cmd: int, *params, timeout: float = 5.0):
+    def command(self, cmd: int, *params, timeout: float = 5.0, attempts: int = 3):
+        """COMMAND_LONG with retransmission, as MAVSDK and QGC do (confirmation counts up):
+        over UDP an ACK can be lost when this Python client falls behind a fast stream."""
         p = list(params) + [0.0] * (7 - len(params))
-        self.mav.command_long_send(self.target, 1, cmd, 0, *p)
-        return self.wait_type("COMMAND_ACK", timeout, lambda m: m.command == cmd)
+        for confirmation in range(attempts):
+            self.mav.command_long_send(self.target, 1, cmd, confirmation, *p)
+            try:
+                return self.wait_type("COMMAND_ACK", timeout / attempts, lambda m: m.command == cmd)
+            except AssertionError:
+                if confirmation == attempts - 1:
+                    raise
 
     def set_mode(self, name: str, timeout: float = 5.0):
         base, main, sub = mavutil.px4_map[name]

@@ -171,7 +171,12 @@ def soak(tmp: Path, sim_s: float) -> dict:
                 logger_rc=logger.returncode, logger_out=logger.stdout.read())
 
 
-def _window_rtfs(clock: list[tuple[float, float]], window_s: float = 1.0) -> list[float]:
+def _window_rtfs(clock: list[tuple[float, float]], window_s: float | None = None) -> list[float]:
+    """Real-time factors over consecutive wall windows (default: an eighth of the run, so a
+    faster service still gives enough windows to compare the first and last quarters)."""
+    if window_s is None:
+        span = clock[-1][0] - clock[0][0] if len(clock) > 1 else 0.0
+        window_s = max(0.1, span / 8)
     out, i = [], 0
     for j in range(1, len(clock)):
         if clock[j][0] - clock[i][0] >= window_s:

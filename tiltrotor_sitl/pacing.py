@@ -25,6 +25,9 @@ from typing import Callable, Sequence
 
 #: behind real time by more than this, re-base rather than catch up
 MAX_LAG_S = 1.0
+#: at max speed, look at the sockets at most this often (wall s): a select() per 10 ms of
+#: simulation was a tenth of the loop, and input is only "late" against the wall clock anyway
+MAX_SPEED_POLL_S = 0.0005
 
 
 class Pacer:
@@ -39,6 +42,7 @@ class Pacer:
         self.rebases = 0
         self.busy_s = 0.0  # wall time spent not waiting (for the load figure)
         self._wait_start = self.wall0
+        self._next_poll = 0.0
 
     def start(self, sim_t_us: int) -> None:
         self.wall0 = self.clock()
@@ -64,6 +68,10 @@ class Pacer:
         if self.speedup is None:
             if not sockets:
                 return []
+            now = self.clock()
+            if now < self._next_poll:
+                return []
+            self._next_poll = now + MAX_SPEED_POLL_S
             return select.select(sockets, [], [], 0)[0]
         now = self.clock()
         if now - self.wall_at(sim_t_us) > MAX_LAG_S:

@@ -32,6 +32,8 @@ API_PORT = 14540
 #: PX4 SITL's local ports for its GCS and API links (+ instance)
 GCS_LOCAL_PORT = 18570
 API_LOCAL_PORT = 14580
+#: at --speedup max, telemetry is sent once this much has gathered on a link (< one datagram)
+COALESCE_BYTES = 1000
 
 
 # ---------------------------------------------------------------- extra sinks (Zenoh, ...)
@@ -246,6 +248,9 @@ def run_command(args) -> int:
     vehicle = Vehicle(settings, home, system_id, console=console)
     recorder.set_on_error(lambda text: vehicle.say(3, text))  # MAV_SEVERITY_ERROR
     endpoint = MavlinkEndpoint(vehicle, links, vehicle.t_us, epoch_us, record=recorder.tlog.write, signing=policy)
+    if args.speedup is None:
+        # as fast as possible: fill datagrams across loop iterations (endpoint.flush)
+        endpoint.coalesce_bytes = COALESCE_BYTES
     try:
         extra = build_extra_sinks(args, system_id, n)
     except CliError:

@@ -17,7 +17,7 @@ import dataclasses
 import enum
 import math
 from dataclasses import dataclass
-from typing import Callable, Iterable, Sequence
+from typing import Callable, Iterable, NamedTuple, Sequence
 
 import numpy as np
 
@@ -179,9 +179,12 @@ Event = Arm | Disarm | SetReference | SetConfig | ResetState
 
 
 # --------------------------------------------------------------------- snapshot
-@dataclass(frozen=True)
-class Snapshot:
-    """The state an adapter may see.  World ENU (Z up), body FLU, SI units."""
+class Snapshot(NamedTuple):
+    """The state an adapter may see.  World ENU (Z up), body FLU, SI units.
+
+    Immutable like the frozen dataclasses, but a NamedTuple: the service builds one per loop
+    iteration (thousands per wall second at --speedup max), and a frozen dataclass's
+    __init__ (one object.__setattr__ per field) cost more than the numbers inside."""
 
     t_us: int
     position_enu_m: tuple[float, float, float]

@@ -50,6 +50,9 @@ class LinkState:
         self.decoder.robust_parsing = True
         self.splitters: dict[object, FrameSplitter] = {}
         self.out: list[bytes] = []
+        #: frames already logged but not yet sent (only while coalescing, see MavlinkEndpoint.flush)
+        self.pending: list[bytes] = []
+        self.pending_size = 0
 
     def splitter(self, peer) -> FrameSplitter:
         sp = self.splitters.get(peer)
@@ -74,6 +77,9 @@ class MavlinkEndpoint:
         self._apply_signing()
         self._by_socket = {s: ls for ls in self.links for s in ls.link.sockets}
         self.record = record or (lambda t, frames_: None)
+        #: telemetry waits for this many bytes per link before it is sent (0: send at once);
+        #: the service sets it at --speedup max only (see flush)
+        self.coalesce_bytes = 0
         self.missions = MissionProtocol(self)
         self.t_us = t0_us
         self.wall_s = 0.0
@@ -135,20 +141,32 @@ class MavlinkEndpoint:
         for ls in self.links:
             self._queue(ls, msgid, payload)
 
-    def flush(self) -> None:
+    def flush(self, coalesce: bool = False) -> None:
+        """Log what is queued and send it, several frames per datagram as PX4 does.
+
+        With ``coalesce`` (telemetry at ``--speedup max``, where no client can tell 10 ms of
+        simulation from the next) frames wait until a datagram is full (``coalesce_bytes``):
+        the send syscalls were a fifth of the loop.  Replies to input are never held back:
+        the input path flushes without coalescing, which sends everything pending first, so
+        frames stay in order.  The tlog records every frame when it is queued."""
         t = self.t_us
+        hold = self.coalesce_bytes if coalesce else 0
         for ls in self.links:
             out = ls.out
-            if not out:
-                continue
-            ls.out = []
-            self.record(t, out)
+            if out:
+                ls.out = []
+                self.record(t, out)
             if not ls.link.has_peers():
+                ls.pending, ls.pending_size = [], 0
                 continue
-            # several frames per datagram, as PX4 sends them (fewer syscalls, same bytes)
+            if out:
+                ls.pending.extend(out)
+                ls.pending_size += sum(len(f) for f in out)
+            if not ls.pending or ls.pending_size < hold:
+                continue
             chunk: list[bytes] = []
             size = 0
-            for f in out:
+            for f in ls.pending:
                 if size + len(f) > MAX_DATAGRAM and chunk:
                     ls.link.send(b"".join(chunk))
                     chunk, size = [], 0
@@ -156,6 +174,7 @@ class MavlinkEndpoint:
                 size += len(f)
             if chunk:
                 ls.link.send(b"".join(chunk))
+            ls.pending, ls.pending_size = [], 0
 
     # ================================================================ TelemetrySink
     def publish(self, snapshot, status) -> None:
@@ -182,7 +201,7 @@ class MavlinkEndpoint:
                 crc = P[msgid].crc_extra
                 for payload in tel.payloads(msgid):
                     out.append(frame(msgid, crc, payload))
-        self.flush()
+        self.flush(coalesce=True)
 
     def status_text(self, t_us: int, severity: int, text: str) -> None:
         self._text_id = (self._text_id % 65535) + 1
