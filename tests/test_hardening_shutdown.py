@@ -87,9 +87,7 @@ def test_signals_leave_a_complete_tlog_and_state_table(tmp_path, sig):
                   f"state table {len(t)} rows every 20 ms to {t[-1]:.2f} s; nothing lost")
 
 
-@pytest.mark.parametrize("fmt", ["csv", pytest.param("parquet", marks=pytest.mark.xfail(
-    strict=True, reason="known gap (issue 4's logger): a Parquet file gets its footer only at close, so a "
-                        "SIGKILL leaves it unreadable; CSV is readable to its last flush"))])
+@pytest.mark.parametrize("fmt", ["csv", "parquet"])
 def test_sigkill_of_the_logger_leaves_a_readable_file_that_says_what_it_missed(tmp_path, fmt):
     port = free_port()
     endpoint = f"tcp/127.0.0.1:{port}"

@@ -27,6 +27,7 @@ import argparse
 import json
 import math
 import os
+import shutil
 import signal
 import sys
 import time
@@ -103,7 +104,15 @@ class SequenceTracker:
 
 # ------------------------------------------------------------------ writers
 class ColumnarWriter:
-    """Rows in memory, written as a Parquet row group (or CSV lines) at every flush."""
+    """Rows in memory, written out at every flush, so that a hard kill loses only what was
+    buffered since the last flush (the sidecar says how much that can be).
+
+    CSV: lines appended and flushed.  Parquet keeps its index in a footer written at close, so
+    one growing file would be unreadable after a SIGKILL.  While recording, the ``.parquet``
+    path is therefore a *directory* holding one complete part file per flush (each written
+    under a dot-name and renamed, so a reader never sees half a part): pyarrow, pandas, polars
+    and DuckDB read such a directory as one table.  ``close`` compacts the parts into a single
+    ``.parquet`` file (written aside, then swapped in) with the run's summary in its metadata."""
 
     def __init__(self, path: Path, fmt: str):
         self.path = path
@@ -111,24 +120,38 @@ class ColumnarWriter:
         self.rows: list[dict[str, Any]] = []
         self.written = 0
         self.max_buffered = 0
-        self._pq_writer = None
+        self.parts = 0
         self._csv_file = None
         path.parent.mkdir(parents=True, exist_ok=True)
         if fmt == "parquet":
             import pyarrow as pa
             import pyarrow.parquet as pq
-            self._pa = pa
+            self._pa, self._pq = pa, pq
             types = {"int64": pa.int64(), "int32": pa.int32(), "float64": pa.float64(),
                      "string": pa.string(), "bool": pa.bool_()}
             self._schema = pa.schema([(n, types[t]) for n, t in LOG_COLUMNS_TYPED],
                                      metadata={"tiltrotor.schema": LOG_SCHEMA})
-            self._pq_writer = pq.ParquetWriter(str(path), self._schema, compression="zstd")
+            if path.is_dir():
+                shutil.rmtree(path)
+            elif path.exists():
+                path.unlink()
+            path.mkdir()
+            self._write_part([])  # an empty but valid table from the start
         else:
             import csv
             self._csv_file = open(path, "w", newline="", encoding="utf-8")
             self._csv = csv.writer(self._csv_file)
             self._csv.writerow(LOG_COLUMN_NAMES)
             self._csv_file.flush()
+
+    def _write_part(self, rows: list[dict[str, Any]]) -> None:
+        arrays = [self._pa.array([r.get(name) for r in rows], type=self._schema.field(name).type)
+                  for name in LOG_COLUMN_NAMES]
+        name = f"part-{self.parts:06d}.parquet"
+        tmp = self.path / f".{name}.tmp"
+        self._pq.write_table(self._pa.Table.from_arrays(arrays, schema=self._schema), str(tmp), compression="zstd")
+        os.replace(tmp, self.path / name)
+        self.parts += 1
 
     def append(self, row: dict[str, Any]) -> None:
         self.rows.append(row)
@@ -139,10 +162,8 @@ class ColumnarWriter:
         rows, self.rows = self.rows, []
         if not rows:
             return 0
-        if self._pq_writer is not None:
-            arrays = [self._pa.array([r.get(name) for r in rows], type=self._schema.field(name).type)
-                      for name in LOG_COLUMN_NAMES]
-            self._pq_writer.write_table(self._pa.Table.from_arrays(arrays, schema=self._schema))
+        if self.fmt == "parquet":
+            self._write_part(rows)
         else:
             get = [(name, typ) for name, typ in LOG_COLUMNS_TYPED]
             for r in rows:
@@ -154,10 +175,14 @@ class ColumnarWriter:
 
     def close(self, metadata: dict[str, Any]) -> None:
         self.flush()
-        if self._pq_writer is not None:
-            self._pq_writer.add_key_value_metadata({"tiltrotor.log_summary": json.dumps(metadata)})
-            self._pq_writer.close()
-            self._pq_writer = None
+        if self.fmt == "parquet" and self.path.is_dir():
+            table = self._pq.read_table(str(self.path), schema=self._schema)
+            meta = dict(self._schema.metadata or {})
+            meta[b"tiltrotor.log_summary"] = json.dumps(metadata).encode()
+            compact = self.path.with_name(f".{self.path.name}.compact")
+            self._pq.write_table(table.replace_schema_metadata(meta), str(compact), compression="zstd")
+            shutil.rmtree(self.path)
+            os.replace(compact, self.path)
         if self._csv_file is not None:
             self._csv_file.close()
             self._csv_file = None
