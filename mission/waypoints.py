@@ -146,11 +146,21 @@ def _waypoint(text: str) -> tuple[float, float, float]:
     return n, e, alt
 
 
+def _plan(text: str) -> list[Item]:
+    """--plan FILE, read and checked while the arguments are parsed, so that a malformed plan
+    is refused like any other bad argument (exit 2, naming the file and the item)."""
+    try:
+        return items_from_plan(Path(text))
+    except m.MissionError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     m.add_common_arguments(p)
     src = p.add_mutually_exclusive_group(required=True)
-    src.add_argument("--plan", type=Path, help="a QGroundControl .plan file")
+    src.add_argument("--plan", type=_plan, metavar="FILE",
+                     help="a QGroundControl .plan file (checked before connecting: a bad file is a usage error)")
     src.add_argument("--wp", type=_waypoint, action="append", metavar="NORTH,EAST,ALT",
                      help="a waypoint in metres from home, altitude above home (repeatable)")
     p.add_argument("--end", choices=("land", "rtl", "none"), default="land",
@@ -162,7 +172,7 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def fly(args: argparse.Namespace) -> int:
-    items = items_from_plan(args.plan) if args.plan else None  # a bad file fails before connecting
+    items = args.plan  # already read and checked by the argument parser (None with --wp)
     v = m.connect(args.url, wall_s=args.connect_timeout)
     try:
         m.wait_for_health(v)

@@ -67,7 +67,7 @@ def test_malformed_plan_files(tmp_path, what, text, where):
                         "--connect-timeout", "1"], cwd=ROOT, capture_output=True, text=True, timeout=60)
     lines = [l for l in (r.stdout + r.stderr).splitlines() if l.strip()]
     assert "Traceback" not in r.stderr, r.stderr[-2000:]
-    assert r.returncode != 0
+    assert r.returncode == 2  # a malformed input file is a usage error
     bad = [l for l in lines if str(f) in l]
     assert bad and re.search(where, bad[-1]), lines
     REPORT.append(f"  .plan, {what}: exit {r.returncode}: {bad[-1].split(': ', 1)[-1][:110]}")

@@ -65,7 +65,7 @@ def test_bad_arguments_and_bad_plan(tmp_path):
     plan = tmp_path / "survey.plan"
     plan.write_text(json.dumps({"fileType": "Plan", "mission": {"items": [{"type": "ComplexItem"}]}}))
     r, wall = mission("waypoints.py", "--plan", str(plan), "--url", f"udpin:127.0.0.1:{free_udp_port()}")
-    assert r.returncode == 1 and "item 0 is a 'ComplexItem'" in r.stderr and wall < 10
+    assert r.returncode == 2 and "item 0 is a 'ComplexItem'" in r.stderr and wall < 10
     for script in ("circle.py", "waypoints.py", "hover_step.py"):
         r, _ = mission(script, "--help")
         assert r.returncode == 0 and "--url" in r.stdout and "udpin:127.0.0.1:14540" in r.stdout
