@@ -46,24 +46,26 @@ def record(tmp: Path, rate_hz: float | None, n: int) -> tuple[int, int, float, f
     out = tmp / f"bench-{rate_hz}.parquet"
     proc = subprocess.Popen([SITL, "log", "--zenoh-connect", f"tcp/127.0.0.1:{port}", "--out", str(out), "--quiet"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    while not sink._pub_state.matching_status.matching:
-        time.sleep(0.05)
-    sim = Simulation()
-    snaps = [sim.advance(1) for _ in range(2000)]  # real snapshots, re-stamped below
-    c0 = cpu_s(proc.pid)
-    t0 = time.perf_counter()
-    for i in range(n):
-        s = snaps[i % len(snaps)]
-        sink.publish(s.__class__(**{**s.__dict__, "t_us": (i + 1) * 1000}), STATUS)
-        if rate_hz:
-            while time.perf_counter() < t0 + (i + 1) / rate_hz:
-                time.sleep(0.0002)
-    wall = time.perf_counter() - t0
-    time.sleep(1.0)
-    used = cpu_s(proc.pid) - c0
-    proc.send_signal(signal.SIGTERM)
-    proc.communicate(timeout=30)
-    sink.close()
+    try:  # the sink's session must close even when the run fails, or its threads hold pytest open
+        while not sink._pub_state.matching_status.matching:
+            time.sleep(0.05)
+        sim = Simulation()
+        snaps = [sim.advance(1) for _ in range(2000)]  # real snapshots, re-stamped below
+        c0 = cpu_s(proc.pid)
+        t0 = time.perf_counter()
+        for i in range(n):
+            s = snaps[i % len(snaps)]
+            sink.publish(s._replace(t_us=(i + 1) * 1000), STATUS)
+            if rate_hz:
+                while time.perf_counter() < t0 + (i + 1) / rate_hz:
+                    time.sleep(0.0002)
+        wall = time.perf_counter() - t0
+        time.sleep(1.0)
+        used = cpu_s(proc.pid) - c0
+    finally:
+        proc.send_signal(signal.SIGTERM)
+        proc.communicate(timeout=30)
+        sink.close()
     seq = pq.read_table(out, columns=["seq"]).column("seq").to_pylist()
     gaps = sum(1 for a, b in zip(seq, seq[1:]) if b != a + 1)
     return len(seq), gaps, used / wall, n / wall
