@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .argtypes import positive_float as _positive_float
 from .errors import CliError
 from .gait import GaitError, resolve_gait
 from .params import ConfigError, SimConfig, load_config
@@ -30,16 +31,6 @@ PAPER_RADIUS_M = 5.0
 DEFAULT_DURATION_S = 2 * (2 * math.pi / PAPER_OMEGA_RAD_S)
 #: the "last lap" of a non-periodic reference is its last 2 pi / 0.1 s, like the circle's
 LINE_SPEED_M_S = 0.5
-
-
-def _positive_float(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not math.isfinite(value) or value <= 0:
-        raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text!r}")
-    return value
 
 
 def register(sub: argparse._SubParsersAction) -> None:

@@ -45,7 +45,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import frames
-from .params import ConfigError, _finite, _non_negative, _positive
+from .params import ConfigError, _non_negative, _positive
 from .sim import Arm, Disarm, Event, SegmentReference, SetReference, Snapshot
 
 #: armed on the ground, the reference sits this far below the ground (see module doc)

@@ -31,7 +31,7 @@ import numpy as np
 
 from . import kernel
 from .model import d_components, hover_det, thrust_matrix, torque_matrix
-from .params import LimitParams, SimConfig, VehicleParams
+from .params import SimConfig, VehicleParams
 
 Colour = Literal["blue", "red"]
 

@@ -19,7 +19,6 @@ the select set) and close everything: links, sinks, the .tlog and the state tabl
 
 from __future__ import annotations
 
-import math
 import signal
 import socket
 import sys

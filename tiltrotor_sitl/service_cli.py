@@ -13,7 +13,6 @@ import argparse
 import dataclasses
 import importlib
 import math
-import sys
 import time
 import tomllib
 from datetime import datetime

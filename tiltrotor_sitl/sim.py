@@ -13,7 +13,6 @@ Two ways to drive it:
 
 from __future__ import annotations
 
-import dataclasses
 import enum
 import math
 from dataclasses import dataclass

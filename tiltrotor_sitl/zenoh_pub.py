@@ -32,7 +32,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import re
 import sys
 import threading
@@ -43,6 +42,7 @@ import orjson
 import zenoh
 
 from .adapters import TelemetrySink, VehicleStatus
+from .argtypes import positive_float
 from .errors import CliError
 from .sim import Snapshot
 
@@ -283,16 +283,6 @@ def check_prefix(prefix: str) -> str:
     return prefix
 
 
-def _rate_hz(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-    if not math.isfinite(value) or value <= 0.0:
-        raise argparse.ArgumentTypeError(f"must be a rate > 0 Hz, got {text!r}")
-    return value
-
-
 # ------------------------------------------------------------------ CLI hooks
 def add_zenoh_arguments(parser: argparse.ArgumentParser) -> None:
     """The Zenoh options of ``tiltrotor-sitl run``."""
@@ -310,9 +300,9 @@ def add_zenoh_arguments(parser: argparse.ArgumentParser) -> None:
                    help="listen here instead of tcp/127.0.0.1:(7447+instance) (repeatable)")
     g.add_argument("--zenoh-prefix", metavar="PREFIX", default=DEFAULT_PREFIX,
                    help=f"key-expression prefix (default: {DEFAULT_PREFIX})")
-    g.add_argument("--zenoh-state-hz", metavar="HZ", type=_rate_hz, default=DEFAULT_STATE_HZ,
+    g.add_argument("--zenoh-state-hz", metavar="HZ", type=positive_float, default=DEFAULT_STATE_HZ,
                    help=f"state rate in simulation time (default: {DEFAULT_STATE_HZ:g})")
-    g.add_argument("--zenoh-gait-hz", metavar="HZ", type=_rate_hz, default=DEFAULT_GAIT_HZ,
+    g.add_argument("--zenoh-gait-hz", metavar="HZ", type=positive_float, default=DEFAULT_GAIT_HZ,
                    help=f"gait rate in simulation time (default: {DEFAULT_GAIT_HZ:g})")
 
 

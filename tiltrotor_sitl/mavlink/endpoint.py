@@ -26,7 +26,7 @@ from pymavlink.dialects.v20 import common as mav
 from .. import frames
 from ..signing import MSG_ID_SETUP_SIGNING, SigningPolicy, redact_setup_signing
 from ..vehicle_params import decode_wire, encode_wire
-from ..flight import ACCEPTED, DENIED, FORCE_MAGIC, UNSUPPORTED, CommandResult
+from ..flight import ACCEPTED, DENIED, FORCE_MAGIC, UNSUPPORTED, CommandResult, Setpoint
 from . import codec, px4
 from .codec import P, SetpointError, Telemetry
 from .links import MAX_DATAGRAM, FrameSplitter, Link
@@ -490,20 +490,19 @@ class MavlinkEndpoint:
     # ================================================================ setpoints
     def _setpoint_local(self, ls: LinkState, msg) -> None:
         v = self.vehicle
-        try:
-            yaw_now = frames.yaw_enu_to_ned(v.snapshot.euler_rad[2])
-            sp = codec.setpoint_from_local(msg, v.snapshot, yaw_now)
-        except SetpointError as exc:
-            v.say(4, f"Offboard setpoint rejected: {exc}; keeping the last good target")
-            return
-        res = v.flight.offboard_setpoint(v.t_us, v.snapshot, sp)
-        if res.text:
-            v.say(res.severity, res.text)
+        yaw_now = frames.yaw_enu_to_ned(v.snapshot.euler_rad[2])
+        self._fly_setpoint(lambda: codec.setpoint_from_local(msg, v.snapshot, yaw_now))
 
     def _setpoint_global(self, ls: LinkState, msg) -> None:
         v = self.vehicle
+        self._fly_setpoint(lambda: codec.setpoint_from_global(msg, v.geo, v.home.alt_m))
+
+    def _fly_setpoint(self, parse: Callable[[], Setpoint]) -> None:
+        """Resolve a setpoint message and hand it to the flight logic; a bad one is rejected
+        with a STATUSTEXT and the last good target kept."""
+        v = self.vehicle
         try:
-            sp = codec.setpoint_from_global(msg, v.geo, v.home.alt_m)
+            sp = parse()
         except SetpointError as exc:
             v.say(4, f"Offboard setpoint rejected: {exc}; keeping the last good target")
             return
