@@ -188,6 +188,16 @@ def thrust_torque(alpha, w, P, f_out, tau_out):
 
 
 @njit(cache=True)
+def body_wrench(X, P, w, f_out, tau_out):
+    """f_B and tau_B of the rotor speeds and tilts in the state X (w: scratch for
+    w_i = varpi_i |varpi_i|, paper eq. 1)."""
+    for i in range(4):
+        om = X[X_ROT + i]
+        w[i] = om * abs(om)
+    thrust_torque(X[X_TILT:X_TILT + 4], w, P, f_out, tau_out)
+
+
+@njit(cache=True)
 def fill_F_tau(alpha, P, F, TAU):
     """The 3x4 matrices of paper eqs. (2) and (4), written out."""
     kf, km, L = P[P_KF], P[P_KM], P[P_L]
@@ -338,13 +348,9 @@ def control(X, t_s, P, G, Rf, rotor_cmd, D, S):
     # ---- modified attitude-position decoupler (model-notes §6).
     # f_B = F(alpha) w with the rotor speeds now applied: it includes the lateral force of
     # the tilted rotors, which a plain quadrotor decoupler would ignore.
-    w_now = S[2, :4]
-    for i in range(4):
-        om = X[X_ROT + i]
-        w_now[i] = om * abs(om)
     fB = S[3, :3]
     tB = S[4, :3]
-    thrust_torque(alpha, w_now, P, fB, tB)
+    body_wrench(X, P, S[2, :4], fB, tB)
     rho = math.sqrt(fB[1] * fB[1] + fB[2] * fB[2])
     if rho < 1e-6 * m * g or fB[2] <= 0.0:
         # rotors stopped or thrusting downward: plan as if hovering level on pure lift
@@ -555,13 +561,9 @@ def ground_contact(X, P, S):
     if P[P_GROUND] <= 0.0 or X[X_P + 2] > 0.0:
         return 0.0
     X[X_P + 2] = 0.0
-    w = S[44, :4]
-    for i in range(4):
-        om = X[X_ROT + i]
-        w[i] = om * abs(om)
     fB = S[45, :3]
     tB = S[46, :3]
-    thrust_torque(X[X_TILT:X_TILT + 4], w, P, fB, tB)
+    body_wrench(X, P, S[44, :4], fB, tB)
     Rm = S[47:50, :3]
     rotation_matrix(X[X_Q:X_Q + 4], Rm)
     lift = (Rm[2, 0] * fB[0] + Rm[2, 1] * fB[1] + Rm[2, 2] * fB[2]) / P[P_M]
@@ -623,11 +625,9 @@ def snapshot_values(X, D, P):
     out[12] = psi
     for i in range(3):
         out[13 + i] = X[X_W + i]
-    w = np.empty(4)
     for i in range(4):
         out[16 + i] = X[X_ROT + i]
         out[20 + i] = X[X_TILT + i]
-        w[i] = X[X_ROT + i] * abs(X[X_ROT + i])
     e2 = 0.0
     for i in range(3):
         out[24 + i] = D[D_REF_PX + i]
@@ -642,7 +642,7 @@ def snapshot_values(X, D, P):
     out[35] = D[D_PHASE]
     fB = np.empty(3)
     tB = np.empty(3)
-    thrust_torque(X[X_TILT:X_TILT + 4], w, P, fB, tB)
+    body_wrench(X, P, np.empty(4), fB, tB)
     for i in range(3):
         out[41 + i] = fB[i] / P[P_M]
     return out
