@@ -4,31 +4,35 @@ PYTHON ?= python3
 VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
+WARM   := $(VENV)/.warm
 
-.PHONY: setup run simulate figures test bench clean
+.PHONY: setup run simulate test bench clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install --quiet --upgrade pip
 	$(BIN)/pip install --quiet -e '.[dev]'
-	# Compile and cache the numba kernels once, so no later run pays for it.
-	$(BIN)/tiltrotor-sitl warmup
 	touch $(STAMP)
 
-setup: $(STAMP)
+# Compile and cache the numba kernels once (again whenever the kernel changes), so no run pays for it.
+$(WARM): $(STAMP) tiltrotor_sitl/kernel.py
+	$(BIN)/tiltrotor-sitl warmup
+	touch $(WARM)
+
+setup: $(WARM)
 
 # The main job on embedded defaults.
-run: $(STAMP)
+run: $(WARM)
 	$(BIN)/tiltrotor-sitl run
 
-simulate: $(STAMP)
+simulate: $(WARM)
 	$(BIN)/tiltrotor-sitl simulate --out runs/simulate
 	$(BIN)/tiltrotor-sitl figures --out runs/figures
 
-test: $(STAMP)
+test: $(WARM)
 	$(BIN)/python -m pytest -q
 
-bench: $(STAMP)
+bench: $(WARM)
 	$(BIN)/pip install --quiet -e '.[dev,bench]'
 	$(BIN)/python -m pytest -q -s tests/benchmarks -p no:cacheprovider
 

@@ -24,6 +24,7 @@ from .gait import GaitError, check_gait, get_gait
 from .geodesy import Home
 from .params import ConfigError, SimConfig, config_from_mapping, key_line
 from .signing import KEY_ENV, SigningPolicy, load_key, timestamp_from_unix
+from .sim import Simulation
 from .vehicle_params import ParamStore, Settings
 
 GCS_PORT = 14550
@@ -245,6 +246,9 @@ def run_command(args) -> int:
         print(line, flush=True)
 
     vehicle = Vehicle(settings, home, system_id, console=console)
+    # Compile (or load from numba's cache) the stepping kernel now, before any link opens and
+    # the pacer starts: a stale cache (after a code change) would otherwise freeze the loop.
+    Simulation(settings.sim, armed=False).advance(1)
     recorder.set_on_error(lambda text: vehicle.say(3, text))  # MAV_SEVERITY_ERROR
     endpoint = MavlinkEndpoint(vehicle, links, vehicle.t_us, epoch_us, record=recorder.tlog.write, signing=policy)
     if args.speedup is None:
