@@ -55,7 +55,12 @@ class Flying:
 def flying(tmp_path_factory):
     # PX4's "minimal" link profile plus what the pilot reads: a client that parses 7000 messages
     # a second (the full API link at 5x) falls behind on a loaded machine, and its setpoints with it
-    svc = ServiceProc(tmp_path_factory.mktemp("fuzz"), speedup=SPEEDUP, profile="minimal")
+    # The flood senders run in this test process and can starve the pilot thread's setpoint stream
+    # for longer than PX4's default 1 s offboard-loss timeout; the campaigns test input robustness
+    # (the failsafe has its own tests), so the timeout is widened to keep the pilot's own hiccups
+    # from being blamed on the vehicle.
+    svc = ServiceProc(tmp_path_factory.mktemp("fuzz"), "--param", "COM_OF_LOSS_T=5", speedup=SPEEDUP,
+                      profile="minimal")
     c = svc.client
     c.wait_type("HEARTBEAT", 10)
     c.set_interval(M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 50)

@@ -114,6 +114,12 @@ def test_offboard_circle_tracks_within_5_cm_and_survives_bad_input(svc):
     lpn = c.last["LOCAL_POSITION_NED"]
     radius, omega, alt = 5.0, 0.1, 3.0
     center_enu = (lpn.y - radius, lpn.x)  # the circle starts where the vehicle hovers
+    # At --speedup 25 the 1 s offboard-loss timeout is 40 ms of wall time, which a Python client on a
+    # shared 2-core machine can miss between two setpoints; this test is about tracking (the failsafe
+    # has its own test below), so it widens the timeout for its flight and restores it after.
+    c.mav.param_set_send(c.target, 1, b"COM_OF_LOSS_T", 3.0, M.MAV_PARAM_TYPE_REAL32)
+    c.wait(lambda m: m.get_type() == "PARAM_VALUE" and m.param_id == "COM_OF_LOSS_T" and m.param_value == 3.0,
+           5, "COM_OF_LOSS_T = 3")
     # PX4's rule: setpoints must be streaming before OFFBOARD is accepted
     assert c.set_mode("OFFBOARD").result == M.MAV_RESULT_DENIED
     t_start_ms = c.t_ms + 500
@@ -164,6 +170,9 @@ def test_offboard_circle_tracks_within_5_cm_and_survives_bad_input(svc):
         if m is not None and m.get_type() == "LOCAL_POSITION_NED" and m.time_boot_ms >= t_start_ms:
             samples.append(m)
     assert bad_done == {"nan", "frame", "command", "param", "random"}
+    c.mav.param_set_send(c.target, 1, b"COM_OF_LOSS_T", 1.0, M.MAV_PARAM_TYPE_REAL32)  # PX4's default again
+    c.wait(lambda m: m.get_type() == "PARAM_VALUE" and m.param_id == "COM_OF_LOSS_T" and m.param_value == 1.0,
+           5, "COM_OF_LOSS_T = 1")
 
     # ---- the documented answers to the bad input
     texts = [t for _, _, t in c.texts]
