@@ -581,7 +581,7 @@ def ground_contact(X, P, S):
 
 
 @njit(cache=True)
-def write_log_row(row, t_s, X, D, err_limit):
+def write_log_row(row, t_s, X, D):
     row[0] = t_s
     for i in range(6):
         row[1 + i] = X[i]
@@ -613,38 +613,18 @@ def write_log_row(row, t_s, X, D, err_limit):
 
 @njit(cache=True)
 def snapshot_values(X, D, P):
-    """Every number of a sim.Snapshot in one array: p(3) v(3) q(4) euler(3) omega(3) rotors(4)
-    tilts(4) ref_p(3) ref_v(3) ref_yaw error det_ratio clipped clamped phase, pad(5),
-    specific force f_B / m in FLU (3) at [41:44]."""
-    out = np.zeros(44)
-    for i in range(10):
-        out[i] = X[i]
-    phi, theta, psi = euler_zyx(X[X_Q:X_Q + 4])
-    out[10] = phi
-    out[11] = theta
-    out[12] = psi
-    for i in range(3):
-        out[13 + i] = X[X_W + i]
-    for i in range(4):
-        out[16 + i] = X[X_ROT + i]
-        out[20 + i] = X[X_TILT + i]
-    e2 = 0.0
-    for i in range(3):
-        out[24 + i] = D[D_REF_PX + i]
-        out[27 + i] = D[D_REF_VX + i]
-        e = D[D_REF_PX + i] - X[X_P + i]
-        e2 += e * e
-    out[30] = D[D_REF_YAW]
-    out[31] = math.sqrt(e2)
-    out[32] = D[D_DET_RATIO]
-    out[33] = D[D_CLIPPED]
-    out[34] = D[D_REF_CLAMPED]
-    out[35] = D[D_PHASE]
+    """Every number of a sim.Snapshot in one array: the state-table row (LOG_COLUMNS, with
+    t_s left 0) at [0:40], then ref_yaw [40], reference clamped [41], and the specific force
+    f_B / m in FLU [42:45]."""
+    out = np.zeros(N_LOG + 5)
+    write_log_row(out, 0.0, X, D)
+    out[N_LOG] = D[D_REF_YAW]
+    out[N_LOG + 1] = D[D_REF_CLAMPED]
     fB = np.empty(3)
     tB = np.empty(3)
     body_wrench(X, P, np.empty(4), fB, tB)
     for i in range(3):
-        out[41 + i] = fB[i] / P[P_M]
+        out[N_LOG + 2 + i] = fB[i] / P[P_M]
     return out
 
 
@@ -703,7 +683,7 @@ def advance(X, t_us, dt_us, n_steps, P, G, Rf, D, C, log, log_interval_us):
         for i in range(4):
             D[D_CMD1 + i] = rotor_cmd[i]
         if log_interval_us > 0 and rows < max_rows and t_us % log_interval_us == 0:
-            write_log_row(log[rows], t_s, X, D, 0.0)
+            write_log_row(log[rows], t_s, X, D)
             rows += 1
         for i in range(N_X):
             backup[i] = X[i]

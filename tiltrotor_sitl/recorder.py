@@ -133,7 +133,7 @@ class StateTableWriter(_Guarded):
             self.dropped += 1
             self.next_us = (t_us // self.interval_us + 1) * self.interval_us
             return
-        kernel.write_log_row(self._buf[self._n], t_us * 1e-6, X, D, 0.0)
+        kernel.write_log_row(self._buf[self._n], t_us * 1e-6, X, D)
         self._n += 1
         self.rows += 1
         self.next_us = (t_us // self.interval_us + 1) * self.interval_us

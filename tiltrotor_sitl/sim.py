@@ -350,7 +350,7 @@ class Simulation:
                 progress(self.t_us)
         # the final instant gets its row too, with the diagnostics of the last step
         if not self.exit_reason.failed and self.t_us % log_interval_us == 0 and rows < table.shape[0]:
-            kernel.write_log_row(table[rows], self.t_us * 1e-6, self.X, self.D, 0.0)
+            kernel.write_log_row(table[rows], self.t_us * 1e-6, self.X, self.D)
             rows += 1
         if self.exit_reason == ExitReason.RUNNING:
             self.exit_reason = ExitReason.COMPLETED
@@ -360,11 +360,11 @@ class Simulation:
     def snapshot(self) -> Snapshot:
         # One compiled call gathers every number (adapters snapshot thousands of times per
         # wall second at high speed-up), then one tolist() and slicing build the tuples.
-        v = kernel.snapshot_values(self.X, self.D, self._P).tolist()
-        on_ground = bool(self.config.plant.ground and v[2] <= 0.0 and v[3] == v[4] == v[5] == 0.0)
-        acc = (0.0, 0.0, self.config.vehicle.gravity_m_s2) if on_ground else tuple(v[41:44])  # the floor pushes up
-        gyro = tuple(v[13:16])
-        gps = tuple(v[0:3])
+        v = kernel.snapshot_values(self.X, self.D, self._P).tolist()  # LOG_COLUMNS + extras
+        on_ground = bool(self.config.plant.ground and v[3] <= 0.0 and v[4] == v[5] == v[6] == 0.0)
+        acc = (0.0, 0.0, self.config.vehicle.gravity_m_s2) if on_ground else tuple(v[42:45])  # the floor pushes up
+        gyro = tuple(v[14:17])
+        gps = tuple(v[1:4])
         sim = self.config.simulation
         if sim.accel_noise_m_s2 > 0:
             acc = tuple((np.asarray(acc) + self._rng.normal(0.0, sim.accel_noise_m_s2, 3)).tolist())
@@ -374,22 +374,22 @@ class Simulation:
             gps = tuple((np.asarray(gps) + self._rng.normal(0.0, sim.gps_noise_m, 3)).tolist())
         return Snapshot(
             t_us=self.t_us,
-            position_enu_m=tuple(v[0:3]),
-            velocity_enu_m_s=tuple(v[3:6]),
-            quat_enu_flu=tuple(v[6:10]),
-            euler_rad=tuple(v[10:13]),
-            omega_flu_rad_s=tuple(v[13:16]),
-            rotor_speed_rad_s=tuple(v[16:20]),
-            tilt_rad=tuple(v[20:24]),
-            reference_position_enu_m=tuple(v[24:27]),
-            reference_velocity_enu_m_s=tuple(v[27:30]),
-            reference_yaw_rad=v[30],
-            error_m=v[31],
-            det_ratio=v[32],
-            clipped=v[33] > 0.0,
-            reference_clamped=v[34] > 0.0,
+            position_enu_m=tuple(v[1:4]),
+            velocity_enu_m_s=tuple(v[4:7]),
+            quat_enu_flu=tuple(v[10:14]),
+            euler_rad=tuple(v[7:10]),
+            omega_flu_rad_s=tuple(v[14:17]),
+            rotor_speed_rad_s=tuple(v[17:21]),
+            tilt_rad=tuple(v[21:25]),
+            reference_position_enu_m=tuple(v[25:28]),
+            reference_velocity_enu_m_s=tuple(v[28:31]),
+            reference_yaw_rad=v[40],
+            error_m=v[34],
+            det_ratio=v[35],
+            clipped=v[36] > 0.0,
+            reference_clamped=v[41] > 0.0,
             saturated_steps=int(self.C[kernel.C_SAT_STEPS]),
-            gait_phase=v[35],
+            gait_phase=v[37],
             armed=self.armed,
             on_ground=on_ground,
             exit_reason=self.exit_reason,
