@@ -24,6 +24,7 @@ from .argtypes import positive_float as _positive_float
 from .errors import CliError
 from .gait import GaitError, resolve_gait
 from .params import ConfigError, SimConfig, load_config
+from .presets import PAPER, describe, load_preset, preset_config, preset_names
 
 PAPER_OMEGA_RAD_S = 0.1
 PAPER_RADIUS_M = 5.0
@@ -45,7 +46,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="feed the reference acceleration forward (the paper feeds zero)")
     p.add_argument("--reversible-motors", action="store_true",
                    help="let each rotor reverse its spin (beyond the paper)")
-    p.add_argument("--config", type=Path, default=None, help="TOML file overriding the parameters")
+    _add_config_arguments(p, default_preset=None)
+    p.add_argument("--list-presets", action="store_true", help="list the shipped presets and exit")
     p.add_argument("--out", type=Path, default=Path("runs/simulate"), help="output folder (default runs/simulate)")
     p.add_argument("--log-rate", type=_positive_float, default=100.0, metavar="HZ",
                    help="state-table rows per simulated second (default 100)")
@@ -56,18 +58,34 @@ def register(sub: argparse._SubParsersAction) -> None:
 
     f = sub.add_parser("figures", help="regenerate the paper's figures (PNG) and summary.json")
     f.add_argument("--out", type=Path, default=Path("runs/figures"), help="output folder (default runs/figures)")
-    f.add_argument("--config", type=Path, default=None, help="TOML file overriding the parameters")
+    _add_config_arguments(f, default_preset=PAPER)
     f.set_defaults(func=figures_main)
 
     w = sub.add_parser("warmup", help="compile and cache the numba kernels (run once after installing)")
     w.set_defaults(func=warmup_main)
 
 
-def _load_config(path: Path | None) -> SimConfig:
+def _add_config_arguments(p: argparse.ArgumentParser, default_preset: str | None) -> None:
+    """--preset and --config; the precedence is presets.py's (defaults < preset < config < flags)."""
+    p.add_argument("--preset", default=default_preset, metavar="NAME",
+                   help="a shipped configuration (see simulate --list-presets; default "
+                        + (f"{default_preset}" if default_preset else "none: the package defaults, = tuned") + ")")
+    p.add_argument("--config", type=Path, default=None,
+                   help="TOML file overriding the parameters (read on top of --preset)")
+
+
+def _load_config(path: Path | None, preset: str | None = None) -> SimConfig:
     try:
-        return load_config(path) if path is not None else SimConfig()
+        base = preset_config(preset)
+        return load_config(path, base) if path is not None else base
     except ConfigError as exc:
         raise CliError(f"bad config: {exc}") from None
+
+
+def list_presets() -> int:
+    for name in preset_names():
+        print("\n".join(describe(load_preset(name))))
+    return 0
 
 
 def _prepare_out(path: Path) -> Path:
@@ -85,7 +103,7 @@ def build_run(args: argparse.Namespace):
     """(config, reference, lap_s) for a simulate invocation."""
     from .sim import CircleReference, SegmentReference
 
-    config = _load_config(args.config)
+    config = _load_config(args.config, args.preset)
     if args.gait is not None:
         config = dataclasses.replace(config, gait=args.gait)
     if args.feedforward:
@@ -108,6 +126,8 @@ def simulate_main(args: argparse.Namespace) -> int:
     from .analysis import tracking_summary
     from .sim import Simulation
 
+    if args.list_presets:
+        return list_presets()
     config, reference, lap_s = build_run(args)
     dt_us = config.simulation.dt_us
     interval_us = 1e6 / args.log_rate
@@ -157,6 +177,7 @@ def simulate_main(args: argparse.Namespace) -> int:
 
     summary = tracking_summary(columns, lap_s)
     summary.update({
+        "preset": args.preset,
         "gait": sim.gait.name,
         "reference": args.reference,
         "feedforward_acceleration": config.controller.feedforward_acceleration,
@@ -185,7 +206,7 @@ def _fmt(value, unit: str = "", scale: float = 1.0, digits: int = 4) -> str:
 
 def _print_summary(s: dict, written: list[Path]) -> None:
     lines = [
-        f"gait {s['gait']}, reference {s['reference']}, "
+        f"preset {s['preset'] or 'none (package defaults)'}, gait {s['gait']}, reference {s['reference']}, "
         f"feed-forward {'full' if s['feedforward_acceleration'] else 'velocity only (paper)'}, "
         f"motors {'reversible' if s['reversible_motors'] else 'sign-fixed'}",
         f"exit reason      : {s['exit_reason']} ({s['exit_message']}) at t = {s['t_end_s']:.3f} s",

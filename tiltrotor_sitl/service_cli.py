@@ -22,7 +22,8 @@ from .errors import CliError
 from .flight import FlightParams
 from .gait import GaitError, check_gait, get_gait
 from .geodesy import Home
-from .params import ConfigError, SimConfig, config_from_mapping, key_line
+from .params import ConfigError, config_from_mapping, key_line
+from .presets import preset_config
 from .signing import KEY_ENV, SigningPolicy, load_key, timestamp_from_unix
 from .sim import Simulation
 from .vehicle_params import ParamStore, Settings
@@ -96,6 +97,8 @@ def register(subparsers) -> None:
                    help="home latitude, longitude (deg) and altitude AMSL (m) (default PX4's 47.397742,8.545594,488)")
     p.add_argument("--config", default=None, metavar="FILE",
                    help="TOML with [vehicle] [plant] [limits] [controller] [simulation] [flight] tables and gait")
+    p.add_argument("--preset", default=None, metavar="NAME",
+                   help="a shipped configuration under --config (tiltrotor-sitl simulate --list-presets)")
     p.add_argument("--gait", default=None, help="gait name (overrides the config file)")
     p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
                    help="set a MAVLink parameter at start (validated like PARAM_SET); repeatable")
@@ -112,9 +115,9 @@ def register(subparsers) -> None:
 
 
 # ---------------------------------------------------------------- building blocks
-def load_settings(config_path: str | None, gait: str | None) -> Settings:
-    """SimConfig defaults + --config + --gait, then what the service requires: a ground plane,
-    rotors at rest, the vehicle at home."""
+def load_settings(config_path: str | None, gait: str | None, preset: str | None = None) -> Settings:
+    """SimConfig defaults + --preset + --config + --gait (presets.py's precedence), then what the
+    service requires: a ground plane, rotors at rest, the vehicle at home."""
     data: dict = {}
     text = ""
     if config_path:
@@ -132,7 +135,7 @@ def load_settings(config_path: str | None, gait: str | None) -> Settings:
                            f"0x{exc.object[exc.start]:02x})") from None
     flight_tbl = data.pop("flight", {})
     try:
-        sim = config_from_mapping(data, SimConfig())
+        sim = config_from_mapping(data, preset_config(preset))
         if not isinstance(flight_tbl, dict):
             raise ConfigError("flight", f"must be a table, got {flight_tbl!r}")
         known = {f.name for f in dataclasses.fields(FlightParams)}
@@ -212,7 +215,7 @@ def run_command(args) -> int:
         raise CliError(f"--duration {args.duration}: must be > 0 simulated seconds")
     if not (math.isfinite(args.state_rate) and args.state_rate >= 0):
         raise CliError(f"--state-rate {args.state_rate}: must be >= 0")
-    settings = load_settings(args.config, args.gait)
+    settings = load_settings(args.config, args.gait, args.preset)
     settings = apply_params(settings, args.param, system_id)
     specs = link_specs(args)
     if not specs:
