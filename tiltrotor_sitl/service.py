@@ -13,7 +13,11 @@
 
 Every input handler, sink and the flight logic run under a guard: an exception is
 reported (STATUSTEXT ERROR, and the traceback on stderr) and the loop carries on with the
-vehicle's last good state.  SIGINT and SIGTERM stop the loop at once (a wake-up socket in
+vehicle's last good state.  The core must never raise (issue 8), but if a simulation step
+ever does, that flight ends as a crash exactly like a failed run (ExitReason): STATUSTEXT
+CRITICAL naming the exception, respawn landed and disarmed at home (``Vehicle.respawn``,
+the one crash path).  Whatever else raises inside an iteration is reported and the next
+iteration runs: only a signal (or --duration) ends the loop.  SIGINT and SIGTERM stop the loop at once (a wake-up socket in
 the select set) and close everything: links, sinks, the .tlog and the state table.
 """
 
@@ -39,6 +43,8 @@ from .vehicle_params import ParamStore, Settings
 MAX_CHUNK_US = 20_000
 #: flush the run folder this often (wall seconds)
 FLUSH_EVERY_S = 0.25
+#: wall pause after the same loop fault repeats (a persistent fault must not spin a core)
+LOOP_FAULT_PAUSE_S = 0.01
 SEVERITY_NAMES = ("EMERGENCY", "ALERT", "CRITICAL", "ERROR", "WARNING", "NOTICE", "INFO", "DEBUG")
 
 
@@ -146,16 +152,27 @@ class Vehicle:
         self.flight.set_mission(items)
 
     def respawn(self, reason: str) -> None:
-        """A failed run (a crash): report it and reset the vehicle landed and disarmed at home."""
+        """A failed run or a step that raised (a crash): report it and reset the vehicle
+        landed and disarmed at home, on the same simulation clock."""
         self.crashes += 1
-        snap = self.snapshot
-        self.say(CRITICAL, f"Crash: {reason}. Respawning landed and disarmed at home")
-        yaw = self.config.simulation.initial_yaw_rad
-        self.sim.apply([ResetState((0.0, 0.0, 0.0), yaw),
-                        SetReference(SegmentReference((0.0, 0.0, -GROUND_PUSH_M), yaw_rad=yaw, t0_us=snap.t_us))])
+        self.say(CRITICAL, f"Crash: {reason}. Respawning landed and disarmed at home"[:200])
+        t_us = self.sim.t_us
+        try:
+            self._reset_sim(self.sim, t_us)
+        except Exception as exc:  # the old simulation cannot even be reset: a fresh one, same clock
+            self.report_exception("the respawn (a fresh simulation replaces the old one)", exc)
+            sim = Simulation(self.config, reference=SegmentReference((0.0, 0.0, -GROUND_PUSH_M)), armed=False)
+            sim.t_us = t_us
+            self._reset_sim(sim, t_us)
+            self.sim = sim
         self.snapshot = self.sim.snapshot()
         self.flight.reset(self.snapshot)
         self.events = []
+
+    def _reset_sim(self, sim: Simulation, t_us: int) -> None:
+        yaw = self.config.simulation.initial_yaw_rad
+        sim.apply([ResetState((0.0, 0.0, 0.0), yaw),
+                   SetReference(SegmentReference((0.0, 0.0, -GROUND_PUSH_M), yaw_rad=yaw, t0_us=t_us))])
 
 
 class Service:
@@ -177,6 +194,11 @@ class Service:
         self._last_flush = time.monotonic()
         self._busy_since = time.monotonic()
         self._mission_key = None
+        #: exceptions the loop itself caught (see _iteration_failed)
+        self.loop_faults = 0
+        self._fault_key = None
+        self._fault_said = 0.0
+        self._fault_repeats = 0
 
     # ---------------------------------------------------------------- signals
     def request_stop(self, *_args) -> None:
@@ -221,15 +243,23 @@ class Service:
         if n <= 0:
             return
         events, v.events = v.events, []
+        for ev in events:  # one at a time: a refused event (a SetConfig the core refused) is the only one lost
+            try:
+                sim.apply((ev,))
+            except Exception as exc:
+                v.report_exception(f"applying {type(ev).__name__} (dropped; the vehicle keeps the old one)", exc)
+        t0_us = sim.t_us
         try:
-            snap = sim.advance(n, events)
-        except Exception as exc:  # e.g. a SetConfig the core refused: keep flying on the old one
-            v.report_exception("the simulation step (events dropped)", exc)
             snap = sim.advance(n)
-        v.snapshot = snap
-        if snap.exit_reason.failed:
-            v.respawn(f"{snap.exit_reason.name}: {snap.exit_reason.value} at t = {snap.t_us / 1e6:.3f} s")
+        except Exception as exc:  # defence in depth: the core must not raise; if it does, the flight crashed
+            traceback.print_exception(exc, file=sys.stderr)
+            v.respawn(f"the simulation step at t = {t0_us / 1e6:.3f} s raised {type(exc).__name__}: {exc}")
             snap = v.snapshot
+        else:
+            v.snapshot = snap
+            if snap.exit_reason.failed:
+                v.respawn(f"{snap.exit_reason.name}: {snap.exit_reason.value} at t = {snap.t_us / 1e6:.3f} s")
+                snap = v.snapshot
         t = snap.t_us
         try:
             v.flight.tick(t, snap)
@@ -239,6 +269,12 @@ class Service:
         self._publish(snap)
 
     def _drain_flight(self) -> None:
+        try:
+            self._drain_flight_unguarded()
+        except Exception as exc:
+            self.vehicle.report_exception("the flight logic's output", exc)
+
+    def _drain_flight_unguarded(self) -> None:
         v = self.vehicle
         events, texts, reached = v.flight.drain()
         v.events.extend(events)
@@ -263,7 +299,10 @@ class Service:
                 v.report_exception(f"sink {type(sink).__name__}", exc)
         rec = self.recorder
         if rec is not None and rec.state is not None and rec.state.due(snap.t_us):
-            rec.state.record(snap.t_us, v.sim.X, v.sim.D)
+            try:
+                rec.state.record(snap.t_us, v.sim.X, v.sim.D)
+            except Exception as exc:
+                v.report_exception("the state table", exc)
 
     def _handle_input(self, readable, wall: float) -> None:
         v = self.vehicle
@@ -288,51 +327,72 @@ class Service:
     # ---------------------------------------------------------------- run
     def run(self) -> int:
         v = self.vehicle
-        sim = v.sim
-        dt = sim.dt_us
+        dt = v.sim.dt_us
         old = self._install_signals()
         pacer = self.pacer
-        pacer.start(sim.t_us)
+        pacer.start(v.sim.t_us)
         sockets = [self._wake_r, *self.endpoint.sockets]
         waited = 0.0
         load_t0 = self.wall_start = time.monotonic()
-        self.sim_start_us = sim.t_us
+        self.sim_start_us = v.sim.t_us
         try:
             self._publish(v.snapshot)  # the first HEARTBEAT goes out at t = 0
             while not self.stop_requested:
-                t = sim.t_us
-                if self.duration_us is not None and t >= self.duration_us:
-                    break
-                deadline = self._deadline(t, dt)
-                w0 = time.monotonic()
-                readable = pacer.wait(deadline, sockets)
-                wall = time.monotonic()
-                waited += wall - w0
-                if readable:
-                    if pacer.speedup is not None:
-                        present = min(deadline, int(pacer.sim_now_us()) // dt * dt)
-                        if present > sim.t_us:
-                            self._advance_to(present)
-                    self._handle_input(readable, wall)
+                try:
+                    sim = v.sim  # a respawn may replace it
+                    t = sim.t_us
+                    if self.duration_us is not None and t >= self.duration_us:
+                        break
+                    deadline = self._deadline(t, dt)
+                    w0 = time.monotonic()
+                    readable = pacer.wait(deadline, sockets)
+                    wall = time.monotonic()
+                    waited += wall - w0
+                    if readable:
+                        if pacer.speedup is not None:
+                            present = min(deadline, int(pacer.sim_now_us()) // dt * dt)
+                            if present > sim.t_us:
+                                self._advance_to(present)
+                        self._handle_input(readable, wall)
+                        sockets = [self._wake_r, *self.endpoint.sockets]
+                        if pacer.speedup is not None and v.sim.t_us < deadline:
+                            continue  # not yet due: wait again for the rest of the chunk
+                    self._advance_to(deadline)
+                    self.iterations += 1
+                    if wall - self._last_flush >= FLUSH_EVERY_S:
+                        self._last_flush = wall
+                        span = wall - load_t0
+                        if span > 0:
+                            v.load_permille = int(max(0.0, min(1.0, 1.0 - waited / span)) * 1000)
+                        waited, load_t0 = 0.0, wall
+                        if self.recorder is not None:
+                            self.recorder.flush()
+                except Exception as exc:  # nothing but a signal or --duration ends the loop
+                    self._iteration_failed(exc)
                     sockets = [self._wake_r, *self.endpoint.sockets]
-                    if pacer.speedup is not None and sim.t_us < deadline:
-                        continue  # not yet due: wait again for the rest of the chunk
-                self._advance_to(deadline)
-                self.iterations += 1
-                if wall - self._last_flush >= FLUSH_EVERY_S:
-                    self._last_flush = wall
-                    span = wall - load_t0
-                    if span > 0:
-                        v.load_permille = int(max(0.0, min(1.0, 1.0 - waited / span)) * 1000)
-                    waited, load_t0 = 0.0, wall
-                    if self.recorder is not None:
-                        self.recorder.flush()
         finally:
             self.wall_end = time.monotonic()
             self.close()
             for sig, handler in old.items():
                 signal.signal(sig, handler)
         return 0
+
+    def _iteration_failed(self, exc: Exception) -> None:
+        """An exception no inner guard caught: report it (the same one at most once a wall
+        second, counted), and pause briefly when it repeats so a persistent fault cannot spin
+        a core; the next iteration then runs as usual."""
+        key = (type(exc).__name__, str(exc))
+        now = time.monotonic()
+        self.loop_faults += 1
+        if key != self._fault_key or now - self._fault_said >= 1.0:
+            repeats = f" (x{self._fault_repeats + 1})" if key == self._fault_key and self._fault_repeats else ""
+            self.vehicle.report_exception(f"the service loop{repeats}", exc)
+            self._fault_said = now
+            self._fault_repeats = 0
+        else:
+            self._fault_repeats += 1
+            time.sleep(LOOP_FAULT_PAUSE_S)
+        self._fault_key = key
 
     def close(self) -> None:
         v = self.vehicle
