@@ -3,67 +3,15 @@ in simulation time, pre-arm checks, setpoint limits, and setpoint -> control at 
 
 from __future__ import annotations
 
-import dataclasses
 import math
 
 import pytest
 
-from tiltrotor_sitl.flight import (ACCEPTED, DENIED, GROUND_PUSH_M, FlightLogic, FlightParams, MissionItem,
+from tiltrotor_sitl.flight import (ACCEPTED, DENIED, FlightParams, MissionItem,
                                    NAV_LAND, NAV_TAKEOFF, NAV_WAYPOINT, Setpoint)
-from tiltrotor_sitl.gait import check_gait, get_gait
-from tiltrotor_sitl.params import SimConfig
-from tiltrotor_sitl.sim import SegmentReference, Simulation
+from support.flight_driver import Driver
 
 NAN3 = (math.nan,) * 3
-
-
-def _config(gait="gait1") -> SimConfig:
-    c = SimConfig(gait=gait)
-    return c.replace(plant=dataclasses.replace(c.plant, ground=True),
-                     simulation=dataclasses.replace(c.simulation, initial_rotor_speed_rad_s=0.0))
-
-
-class Driver:
-    """Drives sim + flight the way the service does: advance to the flight's deadline or 10 ms."""
-
-    def __init__(self, gait="gait1", params=None):
-        cfg = _config(gait)
-        self.sim = Simulation(cfg, reference=SegmentReference((0, 0, -GROUND_PUSH_M)), armed=False)
-        self.fl = FlightLogic(params or FlightParams(),
-                              gait_predicts_saturation=check_gait(get_gait(gait), cfg).predicts_saturation,
-                              gait_name=gait)
-        self.snap = self.sim.snapshot()
-        self.events = []
-        self.texts = []
-        self.modes = []  # (t_us, mode) at every change
-
-    @property
-    def t(self):
-        return self.sim.t_us
-
-    def _drain(self):
-        ev, tx, _ = self.fl.drain()
-        self.events += ev
-        self.texts += tx
-
-    def run_until(self, t_end_us, step_us=10_000, on_step=None):
-        while self.sim.t_us < t_end_us:
-            d = self.fl.next_deadline(self.sim.t_us)
-            target = min(x for x in (self.sim.t_us + step_us, d, t_end_us) if x is not None)
-            target = -(-target // 1000) * 1000
-            self.snap = self.sim.advance((target - self.sim.t_us) // 1000, self.events)
-            self.events = []
-            self.fl.tick(self.sim.t_us, self.snap)
-            self._drain()
-            if not self.modes or self.modes[-1][1] != self.fl.mode:
-                self.modes.append((self.sim.t_us, self.fl.mode))
-            if on_step:
-                on_step(self)
-
-    def do(self, fn, *args):
-        res = fn(self.sim.t_us, self.snap, *args)
-        self._drain()
-        return res
 
 
 def _fly_to(d: Driver, alt=3.0):

@@ -32,6 +32,9 @@ PAPER_RADIUS_M = 5.0
 DEFAULT_DURATION_S = 2 * (2 * math.pi / PAPER_OMEGA_RAD_S)
 #: the "last lap" of a non-periodic reference is its last 2 pi / 0.1 s, like the circle's
 LINE_SPEED_M_S = 0.5
+#: the state table is held in memory (N_LOG float64 per row): 10 million rows is 3.2 GB, a
+#: day at the default 100 Hz.  A longer table is refused up front (exit 2), not run out of memory.
+MAX_TABLE_ROWS = 10_000_000
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -135,6 +138,10 @@ def simulate_main(args: argparse.Namespace) -> int:
         raise CliError(f"--log-rate {args.log_rate:g} Hz must divide the physics rate "
                        f"{config.simulation.physics_rate_hz:g} Hz (a whole number of {dt_us} us steps)")
     interval_us = int(round(interval_us))
+    rows = args.duration * 1e6 / interval_us
+    if rows > MAX_TABLE_ROWS:
+        raise CliError(f"--duration {args.duration:g} s at --log-rate {args.log_rate:g} Hz is {rows:.3g} table rows, "
+                       f"beyond the {MAX_TABLE_ROWS:,} the table holds in memory: lower one of them")
     out = _prepare_out(args.out)
     try:
         resolve_gait(config.gait)

@@ -409,7 +409,13 @@ def hover_rotor_speeds(alpha: np.ndarray, vehicle: VehicleParams) -> np.ndarray:
     A = np.concatenate([torque_matrix(a, vehicle), thrust_matrix(a, vehicle)[:, 2:3, :]], axis=1)
     rhs = np.zeros((a.shape[0], 4))
     rhs[:, 3] = vehicle.mass_kg * vehicle.gravity_m_s2
-    w = np.linalg.solve(A, rhs[..., None])[..., 0]
+    try:
+        w = np.linalg.solve(A, rhs[..., None])[..., 0]
+    except np.linalg.LinAlgError:
+        # an exactly singular [tau; F_z] somewhere on the period: no finite hover there, which
+        # the feasibility check reads as "out of the saturation's reach" (row by row would name it)
+        w = np.array([np.linalg.lstsq(a_i, r_i, rcond=None)[0] if abs(np.linalg.det(a_i)) > 0 else
+                      np.full(4, np.inf) for a_i, r_i in zip(A, rhs)])
     return np.sign(w) * np.sqrt(np.abs(w))
 
 

@@ -11,6 +11,23 @@ Frames: world ENU (Z up), body FLU, R = R_z(psi) R_y(theta) R_x(phi), quaternion
 
 Why numba: the loop is ~60 small 4x4/3x4 operations per RK4 stage; in NumPy each
 costs a microsecond of dispatch, which caps a Python simulator near 10x real time.
+
+Totality: no state, parameter, gait or reference makes :func:`advance` raise.  numba keeps
+Python's semantics for float ``/`` and ``%`` (error_model='python': division by exactly
+0.0 raises ZeroDivisionError), and we keep that model on purpose, so that a division left
+unguarded raises in the property tests (tests/test_kernel_properties.py) instead of hiding as
+a NaN.  Every divisor below is therefore one of:
+
+* a parameter that params.py validates as > 0 (mass, inertia, K_f, K_m, arm, gait period,
+  det Delta at hover), or a constant;
+* tested first, with the meaning of the guarded case stated where it is (``rho``, ``mu``,
+  ``cos theta``, the lag time constants, the quaternion norm, det Delta's pivots);
+* never zero by construction (``qn`` after the finiteness test).
+
+``math.sqrt``/``asin``/``acos`` in numba return NaN rather than raise; their arguments are
+clamped or made non-negative all the same, and whatever is left non-finite (an overflow from
+absurd gains, say) ends the run as EXIT_NONFINITE with the last finite state and diagnostics
+kept, so that nothing non-finite is ever logged or reported.
 """
 
 from __future__ import annotations
@@ -75,13 +92,16 @@ LOG_COLUMNS = (
 N_LOG = len(LOG_COLUMNS)
 
 # Scratch rows handed down from advance(): control 0-30, derivative 31-38, rk4 39-43,
-# ground_contact 44-49, advance 50-53.
-SCRATCH_ROWS, SCRATCH_COLS = 54, 24
+# ground_contact 44-49, advance 50-54.
+SCRATCH_ROWS, SCRATCH_COLS = 55, 24
 
 # A clip within this window before a singular Delta names the failure SATURATED_SINGULAR.
 SATURATION_BLAME_WINDOW_US = 1_000_000
 # Beyond this pitch the Euler-rate map T(eta) (1/cos theta) is unusable.
 PITCH_LIMIT_RAD = math.radians(85.0)
+# |cos theta| is never taken below this in T(eta): the controller never sees |theta| > 85 deg
+# (advance ends the run DIVERGED first), so the floor only keeps the arithmetic total.
+COS_THETA_FLOOR = 1e-9
 
 
 @njit(cache=True)
@@ -253,6 +273,24 @@ def euler_zyx(q):
 
 
 @njit(cache=True)
+def all_finite(a):
+    for i in range(a.shape[0]):
+        if not math.isfinite(a[i]):
+            return False
+    return True
+
+
+@njit(cache=True)
+def chart_cos(theta):
+    """cos theta for the 1/cos theta of T(eta), kept at least COS_THETA_FLOOR in magnitude
+    (pitch at +-90 deg, the edge of the Euler chart: evaluate T at the edge, keeping the sign)."""
+    ct = math.cos(theta)
+    if abs(ct) < COS_THETA_FLOOR:
+        return COS_THETA_FLOOR if ct >= 0.0 else -COS_THETA_FLOOR
+    return ct
+
+
+@njit(cache=True)
 def clamp(x, limit):
     """(x clipped to [-limit, limit], 1.0 if it was clipped else 0.0)."""
     if x > limit:
@@ -282,6 +320,8 @@ def solve4(A, b, x, M, r):
                 best = abs(M[i, k])
                 piv = i
         if best == 0.0:
+            # exactly singular: no pivot to divide by.  Every divisor below is a pivot that
+            # passed this test (a NaN pivot divides quietly and ends the run NONFINITE).
             return 0.0
         if piv != k:
             for j in range(4):
@@ -320,7 +360,7 @@ def control(X, t_s, P, G, Rf, rotor_cmd, D, S):
     alpha = X[X_TILT:X_TILT + 4]
     phi, theta, psi = euler_zyx(q)
     sf, cf = math.sin(phi), math.cos(phi)
-    st, ct = math.sin(theta), math.cos(theta)
+    st, ct = math.sin(theta), chart_cos(theta)
     tt = st / ct
     p_, q_, r_ = X[X_W], X[X_W + 1], X[X_W + 2]
 
@@ -367,7 +407,14 @@ def control(X, t_s, P, G, Rf, rotor_cmd, D, S):
     phi_d = math.atan2(fB[1], fB[2]) - math.asin(arg)
     vv = math.sin(phi_d) * fB[1] + math.cos(phi_d) * fB[2]
     mu = math.sqrt(fB[0] * fB[0] + vv * vv)
-    arg, c2 = clamp(hx / mu, 1.0)
+    if mu > 0.0:
+        arg, c2 = clamp(hx / mu, 1.0)
+    else:
+        # no force left in the pitch plane (the roll demand took all the thrust, vv = 0, and
+        # the body x-force is 0): demand beyond thrust, so tilt as far as the limit allows
+        # toward h_x -- the limit of clamp(h_x / mu) as mu -> 0+ (level when h_x = 0 too)
+        arg = 1.0 if hx > 0.0 else (-1.0 if hx < 0.0 else 0.0)
+        c2 = 1.0
     theta_d = math.asin(arg) - math.atan2(fB[0], vv)
     lim = P[P_TILT_REF_MAX]
     phi_d, c3 = clamp(phi_d, lim)
@@ -435,7 +482,8 @@ def control(X, t_s, P, G, Rf, rotor_cmd, D, S):
     w_cmd = S[25, :4]
     w_cmd[:] = 0.0
     det = solve4(Delta, rhs, w_cmd, S[26:30, :4], S[30, :4])
-    D[D_DET_RATIO] = abs(det) / P[P_DET_HOVER]
+    # P_DET_HOVER > 0 for every valid vehicle (model.hover_det); 0 would read as "no margin"
+    D[D_DET_RATIO] = abs(det) / P[P_DET_HOVER] if P[P_DET_HOVER] > 0.0 else 0.0
 
     # ---- rotor speeds varpi_i = sign(w_i) sqrt|w_i|, then the non-zero saturation:
     # each rotor keeps its spin sign and min <= |varpi| <= max (model-notes §3).
@@ -643,31 +691,35 @@ def advance(X, t_us, dt_us, n_steps, P, G, Rf, D, C, log, log_interval_us):
     rotor_cmd = S[50, :4]
     alpha = S[51, :4]
     backup = S[52, :N_X]
+    d_backup = S[54, :N_D]
     rows = 0
     max_rows = log.shape[0]
+    # a state handed in from outside (initial condition, an adapter) must be usable at all
+    qn0 = X[X_Q] ** 2 + X[X_Q + 1] ** 2 + X[X_Q + 2] ** 2 + X[X_Q + 3] ** 2
+    if n_steps > 0 and not (all_finite(X) and qn0 > 0.0):
+        return t_us, EXIT_NONFINITE, rows
     for _ in range(n_steps):
         t_s = t_us * 1e-6
+        for i in range(N_D):
+            d_backup[i] = D[i]
         D[D_PHASE] = gait_alpha(t_s, G, alpha)
         if P[P_TAU_TILT] <= 0.0:
             for i in range(4):
                 X[X_TILT + i] = alpha[i]
+        det = 1.0
         if P[P_ARMED] > 0.0:
+            # the controller works in the Euler chart, where |theta| <= 85 deg (T(eta) has
+            # 1/cos theta): a state beyond it (only possible as a state handed in; steps end the
+            # run before) is not controlled
+            phi, theta, psi = euler_zyx(X[X_Q:X_Q + 4])
+            if abs(theta) > PITCH_LIMIT_RAD:
+                return t_us, EXIT_DIVERGED, rows
             det = control(X, t_s, P, G, Rf, rotor_cmd, D, S)
             if D[D_CLIPPED] > 0.0:
                 C[C_SAT_STEPS] += 1.0
                 C[C_LAST_CLIP_US] = t_us
             if D[D_REF_CLAMPED] > 0.0:
                 C[C_CLAMP_STEPS] += 1.0
-            finite = math.isfinite(det)
-            for i in range(4):
-                if not math.isfinite(rotor_cmd[i]):
-                    finite = False
-            if not finite:
-                return t_us, EXIT_NONFINITE, rows
-            if D[D_DET_RATIO] < P[P_SINGULAR]:
-                if C[C_SAT_STEPS] > 0.0 and t_us - C[C_LAST_CLIP_US] <= SATURATION_BLAME_WINDOW_US:
-                    return t_us, EXIT_SATURATED_SINGULAR, rows
-                return t_us, EXIT_SINGULAR, rows
         else:
             # disarmed: rotors stopped; the controller is idle but the references still report
             ref = S[53, :11]
@@ -680,6 +732,15 @@ def advance(X, t_us, dt_us, n_steps, P, G, Rf, D, C, log, log_interval_us):
             D[D_REF_CLAMPED] = 0.0
             for i in range(4):
                 rotor_cmd[i] = 0.0
+        if not (math.isfinite(det) and all_finite(rotor_cmd) and all_finite(D)):
+            # drop the failed step's diagnostics with its command: nothing non-finite is reported
+            for i in range(N_D):
+                D[i] = d_backup[i]
+            return t_us, EXIT_NONFINITE, rows
+        if P[P_ARMED] > 0.0 and D[D_DET_RATIO] < P[P_SINGULAR]:
+            if C[C_SAT_STEPS] > 0.0 and t_us - C[C_LAST_CLIP_US] <= SATURATION_BLAME_WINDOW_US:
+                return t_us, EXIT_SATURATED_SINGULAR, rows
+            return t_us, EXIT_SINGULAR, rows
         for i in range(4):
             D[D_CMD1 + i] = rotor_cmd[i]
         if log_interval_us > 0 and rows < max_rows and t_us % log_interval_us == 0:
@@ -693,11 +754,7 @@ def advance(X, t_us, dt_us, n_steps, P, G, Rf, D, C, log, log_interval_us):
         rk4(X, t_s, h, rotor_cmd, G, P, S)
         # keep the attitude orthonormal: renormalise the quaternion
         qn = math.sqrt(X[X_Q] ** 2 + X[X_Q + 1] ** 2 + X[X_Q + 2] ** 2 + X[X_Q + 3] ** 2)
-        ok = math.isfinite(qn) and qn > 0.0
-        for i in range(N_X):
-            if not math.isfinite(X[i]):
-                ok = False
-        if not ok:
+        if not (all_finite(X) and qn > 0.0):
             for i in range(N_X):
                 X[i] = backup[i]
             return t_us, EXIT_NONFINITE, rows

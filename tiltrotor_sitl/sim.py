@@ -275,7 +275,11 @@ class Simulation:
         self.D[kernel.D_DET_RATIO] = 1.0
 
     def apply(self, events: Iterable[Event]) -> None:
-        """Apply events; they take effect at the next control step."""
+        """Apply events; they take effect at the next control step.
+
+        A malformed event (a non-finite reference or reset, a refused gait, a new physics rate)
+        raises ValueError/GaitError before it changes anything; every well-formed event, like
+        every state, is flown (see kernel.py, Totality)."""
         repack = False
         for ev in events:
             if isinstance(ev, SetReference):  # the common case (setpoint streams): no repack
@@ -288,6 +292,9 @@ class Simulation:
             elif isinstance(ev, Disarm):
                 self.armed = False
             elif isinstance(ev, SetConfig):
+                # refused before anything changes: the running configuration stays whole
+                if ev.config.simulation.dt_us != self.dt_us:
+                    raise ValueError("the physics rate cannot change while running")
                 if ev.config.gait != self.config.gait:
                     old = self.config
                     self.config = ev.config
@@ -297,9 +304,9 @@ class Simulation:
                         self.config = old
                         raise
                 self.config = ev.config
-                if ev.config.simulation.dt_us != self.dt_us:
-                    raise ValueError("the physics rate cannot change while running")
             elif isinstance(ev, ResetState):
+                if not all(math.isfinite(float(c)) for c in (*ev.position_enu_m, ev.yaw_rad)):
+                    raise ValueError(f"reset state has a non-finite field: {ev!r}")
                 self.armed = False
                 self.exit_reason = ExitReason.RUNNING
                 self.C[:] = 0.0
