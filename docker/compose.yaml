@@ -54,6 +54,7 @@ services:
       - "--out"
       - "/home/sitl/runs/flight.parquet"
       - "--until-gone"
+      - "--resume"  # a restarted logger container continues its log instead of being refused
     depends_on:
       sitl:
         condition: service_healthy

@@ -21,7 +21,7 @@ import zenoh
 from tiltrotor_sitl import zenoh_pub as zp
 from tiltrotor_sitl.adapters import VehicleStatus
 from tiltrotor_sitl.sim import Simulation
-from tiltrotor_sitl.telemetry_log import SequenceTracker
+from tiltrotor_sitl.telemetry_log import SequenceTracker, Verdict
 
 SITL = str(Path(sys.executable).parent / "tiltrotor-sitl")
 STATUS = VehicleStatus(system_id=1, mode="OFFBOARD", armed=True, landed_state="IN_AIR", gait="gait1")
@@ -43,7 +43,8 @@ def sink():
 
 
 def start_logger(port: int, out: Path, *extra: str) -> subprocess.Popen:
-    proc = subprocess.Popen([SITL, "log", "--zenoh-connect", f"tcp/127.0.0.1:{port}", "--out", str(out), *extra],
+    proc = subprocess.Popen([SITL, "log", "--zenoh-connect", f"tcp/127.0.0.1:{port}", "--out", str(out), "--wait", "120",
+                             *extra],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     # wait until its subscription reaches the sink (the publisher's matching status)
     deadline = time.monotonic() + 20
@@ -123,12 +124,22 @@ def test_csv_log_stops_after_n_samples_and_flushes_while_running(sink, tmp_path)
 
 def test_gaps_are_counted_by_sequence_number():
     tr = SequenceTracker()
-    for seq in [5, 6, 7, 10, 11, 11, 15, 2, 3]:
+    for seq in [5, 6, 7, 10, 11, 11, 15]:
         tr.add(seq)
     d = tr.as_dict()
     assert d["first_seq"] == 5 and d["missing"] == 2 + 3 and d["gaps"] == [
         {"after_seq": 7, "missing": 2}, {"after_seq": 11, "missing": 3}]
-    assert d["duplicates"] == 1 and d["restarts"] == 1 and d["received"] == 8
+    assert d["duplicates"] == 1 and d["received"] == 6
+    # late samples fill their gap; one from before the first widens the range
+    assert tr.add(9) is Verdict.NEW and tr.add(3) is Verdict.NEW
+    d = tr.as_dict()
+    assert d["missing"] == 1 + 3 + 1 and d["late"] == 2 and d["first_seq"] == 3
+    # a restart of the publisher (its liveliness token came back): seq from 0 again, no conflict
+    tr.new_epoch()
+    assert [tr.add(s, 7) for s in (0, 1)] == [Verdict.NEW, Verdict.NEW]
+    assert tr.add(1, 8) is Verdict.CONFLICT and tr.add(1, 7) is Verdict.DUPLICATE
+    d = tr.as_dict()
+    assert d["restarts"] == 1 and d["missing"] == 5 and d["seq_conflicts"] == 1 and d["received"] == 10
 
 
 def test_logger_reports_gaps_from_the_stream(sink, tmp_path):

@@ -1,7 +1,11 @@
 """``tiltrotor-sitl analyze LOG``: plots and ``summary.json`` of a logged flight.
 
 LOG is a Parquet or CSV table with the core's state-table column names: a log written by
-``tiltrotor-sitl log`` or the state table of ``tiltrotor-sitl simulate``.  The plots are the
+``tiltrotor-sitl log`` (also while it records, or after a kill or a full disk: then a Parquet
+log is a directory of part files), the state table of ``tiltrotor-sitl simulate``, or a run
+folder of ``run --out``/``simulate`` (its ``state.parquet`` or ``state.csv``).  A CSV's torn
+last line (a write cut by a kill or a full disk) is skipped with a note, as is any row with
+the wrong number of fields, rather than refusing the whole table.  The plots are the
 core's own (``figures.plot_tracking_figures``: trajectory against reference, error over
 time, rotor speeds, tilts, decoupling margin, per-lap RMS) and the numbers come from
 ``analysis.tracking_summary``, so a logged SITL flight compares directly with the headless
@@ -34,20 +38,60 @@ from .errors import CliError
 
 
 # ------------------------------------------------------------------ reading
-def read_log(path: Path) -> dict[str, np.ndarray]:
-    """A Parquet or CSV table as ``{column: array}`` (strings stay object arrays)."""
-    if not path.is_file():
-        raise CliError(f"{path}: no such file")
+def find_table(path: Path) -> Path:
+    """The table a LOG argument names: a Parquet or CSV file; a Parquet *directory* of part
+    files (what ``log`` leaves while recording, after a SIGKILL or on a full disk); or a run
+    folder of ``run``/``simulate`` holding ``state.parquet`` or ``state.csv``."""
+    if path.is_file():
+        return path
+    if not path.is_dir():
+        raise CliError(f"{path}: no such file or folder")
+    if path.suffix.lower() == ".parquet" or any(path.glob("part-*.parquet")):
+        return path
+    for name in ("state.parquet", "state.csv"):
+        if (path / name).is_file():
+            return path / name
+    raise CliError(f"{path}: a folder without a log (expected Parquet part files, state.parquet or state.csv)")
+
+
+def _read_csv(path: Path, notes: list[str]):
+    """A CSV table, tolerating what a kill or a full disk leaves: a torn last line (no newline)
+    is skipped with a note, and so is any row with the wrong number of fields."""
+    import io
+
+    import pyarrow.csv as pcsv
+    data = path.read_bytes()
+    end = data.rfind(b"\n") + 1
+    if end < len(data) and end > 0:
+        notes.append(f"skipped a torn last line ({len(data) - end} bytes without a newline)")
+        data = data[:end]
+    bad: list[int] = []
+
+    def skip(row) -> str:
+        bad.append(row.number if row.number is not None else -1)
+        return "skip"
+
+    table = pcsv.read_csv(io.BytesIO(data), parse_options=pcsv.ParseOptions(invalid_row_handler=skip))
+    if bad:
+        notes.append(f"skipped {len(bad)} row(s) with the wrong number of fields (first at line {bad[0]})")
+    return table
+
+
+def read_log(path: Path, notes: list[str] | None = None) -> dict[str, np.ndarray]:
+    """A log (see :func:`find_table`) as ``{column: array}`` (strings stay object arrays);
+    what had to be skipped to read it is appended to ``notes``."""
+    notes = [] if notes is None else notes
+    table_path = find_table(path)
+    is_csv = table_path.is_file() and table_path.suffix.lower() == ".csv"
     try:
-        if path.suffix.lower() == ".csv":
-            import pyarrow.csv as pcsv
-            table = pcsv.read_csv(str(path))
+        if is_csv:
+            table = _read_csv(table_path, notes)
         else:
             import pyarrow.parquet as pq
-            table = pq.read_table(str(path))
+            table = pq.read_table(str(table_path))
     except Exception as exc:  # pyarrow.ArrowInvalid and friends
-        raise CliError(f"{path}: not a readable {'CSV' if path.suffix.lower() == '.csv' else 'Parquet'} "
-                       f"table: {exc}") from None
+        raise CliError(f"{table_path}: not a readable {'CSV' if is_csv else 'Parquet'} table: "
+                       f"{' '.join(str(exc).split())}") from None
     cols: dict[str, np.ndarray] = {}
     for name in table.column_names:
         col = table.column(name)
@@ -60,7 +104,7 @@ def read_log(path: Path) -> dict[str, np.ndarray]:
     if "t_s" not in cols and "t_us" in cols:
         cols["t_s"] = cols["t_us"].astype(float) * 1e-6
     if "t_s" not in cols:
-        raise CliError(f"{path}: no time column (t_s or t_us)")
+        raise CliError(f"{table_path}: no time column (t_s or t_us)")
     return cols
 
 
@@ -166,7 +210,8 @@ def analyze(log: Path, out_dir: Path, *, lap_s: float | None = None, window: str
             prefix: str = "") -> dict[str, Any]:
     """Plots into ``out_dir`` and the summary (also written as ``out_dir/summary.json``)."""
     from . import analysis, figures
-    cols = read_log(log)
+    notes: list[str] = []
+    cols = read_log(log, notes)
     sel, info = select_window(cols, window)
     lap_source = "given (--lap-s)"
     if lap_s is None:
@@ -177,11 +222,12 @@ def analyze(log: Path, out_dir: Path, *, lap_s: float | None = None, window: str
     paths = figures.plot_tracking_figures(numeric, out_dir, prefix=prefix, lap_s=lap_s, skipped=skipped,
                                           title=log.stem)
     summary = {
-        "log": str(log), "rows_in_log": int(np.asarray(cols["t_s"]).size), "window": info,
+        "log": str(log), "table": str(find_table(log)), "read_notes": notes,
+        "rows_in_log": int(np.asarray(cols["t_s"]).size), "window": info,
         "lap_s": lap_s, "lap_source": lap_source,
         "tracking": analysis.tracking_summary(numeric, lap_s),
         "plots": [p.name for p in paths], "skipped_plots": skipped,
-        "log_meta": read_sidecar(log),
+        "log_meta": read_sidecar(log) or read_sidecar(find_table(log)),
     }
     out_dir.mkdir(parents=True, exist_ok=True)
     (out_dir / f"{prefix}summary.json").write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
@@ -191,7 +237,8 @@ def analyze(log: Path, out_dir: Path, *, lap_s: float | None = None, window: str
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("analyze", help="plots and summary.json of a logged flight (or a simulate table)",
                        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("log", type=Path, metavar="LOG", help="a .parquet or .csv log")
+    p.add_argument("log", type=Path, metavar="LOG",
+                   help="a .parquet or .csv log, a Parquet part directory, or a run folder (state.parquet/state.csv)")
     p.add_argument("--out", type=Path, default=None, help="output folder (default: <LOG without suffix>-analysis)")
     p.add_argument("--lap-s", type=_positive_float, default=None, metavar="S",
                    help="lap length in seconds (default: inferred from a circular reference)")
@@ -209,6 +256,8 @@ def analyze_main(args: argparse.Namespace) -> int:
     out = args.out or args.log.with_name(args.log.stem + "-analysis")
     s = analyze(args.log, out, lap_s=args.lap_s, window=args.window, prefix=args.prefix)
     tr, w = s["tracking"], s["window"]
+    for note in s["read_notes"]:
+        print(f"analyze: note: {s['table']}: {note}")
     print(f"analyze: {args.log}: {w['rows']} of {s['rows_in_log']} rows ({w['kind']}, "
           f"{w['t_start_logged_s']:.2f}..{w['t_end_logged_s']:.2f} s as logged)")
     if s["lap_s"]:

@@ -73,9 +73,14 @@ STATE_FIELDS = (
     "err_x_m", "err_y_m", "err_z_m", "err_m",
     "det_ratio", "saturated", "saturated_steps", "gait_phase",
 )
-#: non-numeric fields of a state sample
-STATE_META_FIELDS = ("schema", "seq", "t_us", "sysid", "mode", "armed", "landed_state",
-                     "on_ground", "failsafe", "exit_reason")
+#: the numeric fields above that are integers (the others are floats; null = not finite)
+STATE_INT_FIELDS = frozenset({"saturated_steps"})
+#: non-numeric fields of a state sample and their JSON types (what a subscriber checks)
+STATE_META_TYPES: Mapping[str, type] = {
+    "schema": str, "seq": int, "t_us": int, "sysid": int, "mode": str, "armed": bool,
+    "landed_state": str, "on_ground": bool, "failsafe": str, "exit_reason": str,
+}
+STATE_META_FIELDS = tuple(STATE_META_TYPES)
 
 SEVERITY_NAMES = ("EMERGENCY", "ALERT", "CRITICAL", "ERROR", "WARNING", "NOTICE", "INFO", "DEBUG")
 

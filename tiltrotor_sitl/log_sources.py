@@ -1,0 +1,158 @@
+"""Where the logger's samples come from: Zenoh (the default), a live MAVLink link or a .tlog.
+
+Each source is a generator that feeds the :class:`~tiltrotor_sitl.log_recorder.Recorder`
+and yields after each batch, so the caller can flush and stop between batches.  Nothing a
+publisher sends can raise out of here: every Zenoh payload goes through the recorder's
+checks (``log_schema``), which count a bad one and move on.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import time
+from typing import Any, Callable, Iterator
+
+from .errors import CliError
+from .log_recorder import Recorder
+
+DEFAULT_CONNECT = "tcp/127.0.0.1:7447"
+#: samples queued between Zenoh's network thread and the logger (a full queue makes the
+#: network thread wait, and the publisher's DROP congestion control drop: counted as gaps)
+STATE_QUEUE = 1 << 14
+STATUS_QUEUE = 1 << 10
+#: the largest message the default logger session reassembles (Zenoh's default is 1 GiB);
+#: unfragmented messages are at most one batch (64 KiB) anyway
+MAX_MESSAGE_BYTES = 1 << 16
+#: state samples taken from the queue per batch, between flush checks
+BATCH = 5000
+
+
+def _key_sysid(key: str) -> int | None:
+    """The ``<sysid>`` chunk of ``<prefix>/<sysid>/state`` (None if it is not 1..255)."""
+    parts = key.rsplit("/", 2)
+    chunk = parts[-2] if len(parts) >= 2 else ""
+    return int(chunk) if chunk.isdigit() and 1 <= int(chunk) <= 255 else None
+
+
+def zenoh_samples(args: argparse.Namespace, recorder: Recorder, stop: Callable[[], bool]) -> Iterator[None]:
+    """Receive Zenoh samples into the recorder; yields after each batch so the caller can stop."""
+    import orjson
+    import zenoh
+
+    from .zenoh_pub import build_config, check_prefix, open_session
+    prefix = check_prefix(args.prefix)
+    sysid = str(args.sysid)
+    if args.zenoh_config:
+        config = build_config(config_file=args.zenoh_config, connect=args.zenoh_connect)
+    else:
+        config = build_config(mode="client", connect=args.zenoh_connect or [DEFAULT_CONNECT])
+        config.insert_json5("transport/link/rx/max_message_size", str(MAX_MESSAGE_BYTES))
+    session = open_session(config, "logger")
+    try:
+        state_sub = session.declare_subscriber(f"{prefix}/{sysid}/state", zenoh.handlers.FifoChannel(STATE_QUEUE))
+        status_sub = session.declare_subscriber(f"{prefix}/{sysid}/status", zenoh.handlers.FifoChannel(STATUS_QUEUE))
+        alive_sub = session.liveliness().declare_subscriber(f"{prefix}/{sysid}/alive", history=True)
+        seen_alive = False
+        loads = orjson.loads
+        while not stop():
+            got = 0
+            while got < BATCH and (s := state_sub.try_recv()) is not None:
+                got += 1
+                recorder.add_state_payload(s.payload.to_bytes(), _key_sysid(str(s.key_expr)), loads)
+            while (s := status_sub.try_recv()) is not None:
+                recorder.add_event_payload(s.payload.to_bytes(), loads)
+            while (a := alive_sub.try_recv()) is not None:
+                alive = a.kind == zenoh.SampleKind.PUT
+                key = str(a.key_expr)
+                vehicle = _key_sysid(key)
+                if vehicle is not None:
+                    recorder.vehicle_alive(vehicle, alive)
+                seen_alive = seen_alive or alive
+                recorder.add_event({"event": "liveliness", "key": key, "alive": alive, "wall_unix_s": time.time()})
+                if not alive and args.until_gone and seen_alive:
+                    recorder.vehicle_gone = True
+            yield
+            if got == 0:
+                time.sleep(0.002)
+    finally:
+        try:
+            session.close()
+        except Exception:
+            pass
+
+
+def _mavlink_rows(conn, sysid: int | None, is_file: bool) -> Iterator[dict[str, Any] | None]:
+    """Rows from a pymavlink connection: one per LOCAL_POSITION_NED, the other fields the
+    latest of ATTITUDE, POSITION_TARGET_LOCAL_NED and HEARTBEAT (sample and hold).
+    Frames: MAVLink NED/FRD -> the state table's ENU/FLU via frames.py."""
+    from pymavlink import mavutil
+
+    from . import frames
+    from .mavlink import px4
+    latest: dict[str, Any] = {"mode": "", "armed": False}
+    seq = 0
+    while True:
+        msg = conn.recv_match() if is_file else conn.recv_match(blocking=False)
+        if msg is None:
+            if is_file:
+                return
+            yield None
+            continue
+        if sysid is not None and msg.get_srcSystem() != sysid:
+            continue
+        kind = msg.get_type()
+        if kind == "HEARTBEAT" and msg.get_srcComponent() == 1:
+            if msg.autopilot == mavutil.mavlink.MAV_AUTOPILOT_PX4:  # PX4 names, as the Zenoh state has
+                latest["mode"] = px4.decode(*px4.decode_custom_mode(msg.custom_mode)) or "UNKNOWN"
+            else:
+                latest["mode"] = mavutil.mode_string_v10(msg)
+            latest["armed"] = bool(msg.base_mode & mavutil.mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+        elif kind == "ATTITUDE":
+            q_ned = frames.matrix_to_quat(frames.matrix_from_euler_zyx(msg.roll, msg.pitch, msg.yaw))
+            q = frames.quat_ned_frd_to_enu_flu(q_ned)
+            phi, theta, psi = frames.euler_zyx_from_matrix(frames.quat_to_matrix(q))
+            p, qq, r = frames.frd_to_flu((msg.rollspeed, msg.pitchspeed, msg.yawspeed))
+            latest.update(roll_rad=phi, pitch_rad=theta, yaw_rad=psi, qw=q[0], qx=q[1], qy=q[2], qz=q[3],
+                          p_rad_s=p, q_rad_s=qq, r_rad_s=r)
+        elif kind == "POSITION_TARGET_LOCAL_NED":
+            rp = frames.ned_to_enu((msg.x, msg.y, msg.z))
+            rv = frames.ned_to_enu((msg.vx, msg.vy, msg.vz))
+            latest.update(ref_x_m=rp[0], ref_y_m=rp[1], ref_z_m=rp[2], ref_vx_m_s=rv[0], ref_vy_m_s=rv[1],
+                          ref_vz_m_s=rv[2], ref_yaw_rad=frames.yaw_ned_to_enu(msg.yaw))
+        elif kind == "LOCAL_POSITION_NED":
+            p = frames.ned_to_enu((msg.x, msg.y, msg.z))
+            v = frames.ned_to_enu((msg.vx, msg.vy, msg.vz))
+            row = dict(latest)
+            row.update(t_us=int(msg.time_boot_ms) * 1000, t_s=msg.time_boot_ms * 1e-3, seq=seq,
+                       sysid=msg.get_srcSystem(), x_m=float(p[0]), y_m=float(p[1]), z_m=float(p[2]),
+                       vx_m_s=float(v[0]), vy_m_s=float(v[1]), vz_m_s=float(v[2]))
+            if "ref_x_m" in latest:
+                ex, ey, ez = (latest["ref_x_m"] - p[0], latest["ref_y_m"] - p[1], latest["ref_z_m"] - p[2])
+                row.update(err_x_m=float(ex), err_y_m=float(ey), err_z_m=float(ez),
+                           err_m=math.sqrt(ex * ex + ey * ey + ez * ez))
+            seq += 1
+            yield {k: (float(x) if hasattr(x, "dtype") else x) for k, x in row.items()}
+
+
+def mavlink_samples(args: argparse.Namespace, recorder: Recorder, stop: Callable[[], bool]) -> Iterator[None]:
+    """A live link or a .tlog: rows built here (pymavlink has checked the CRC), each with the
+    logger's own seq, so the sequence accounting counts rows, not MAVLink packets."""
+    from pymavlink import mavutil
+    source = args.tlog or args.mavlink
+    try:
+        conn = mavutil.mavlink_connection(source, dialect="common", robust_parsing=True)
+    except Exception as exc:
+        raise CliError(f"cannot open {source}: {exc}") from None
+    try:
+        for row in _mavlink_rows(conn, args.sysid if args.sysid != "*" else None, bool(args.tlog)):
+            if stop():
+                return
+            if row is None:
+                time.sleep(0.002)
+            else:
+                recorder.add_state(row)
+            yield
+    finally:
+        recorder.mavlink_loss = int(getattr(conn, "mav_loss", 0))
+        conn.close()
