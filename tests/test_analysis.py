@@ -108,10 +108,20 @@ def test_residual_sign_curve_is_where_the_plane_a_residual_vanishes():
 
 
 # --------------------------------------------------------------------- unacceptable attitudes
-def test_on_surface_gaits_have_no_unacceptable_attitude():
+def test_on_surface_gaits_are_singular_only_at_roll_90_deg():
+    # det Delta = cos(phi) D_z / m on the gait surface: nothing within |phi| < 90 deg, and over the
+    # full roll range exactly the lines phi = +-90 deg, at every instant
     for name in ("gait1", "gait2", "gait3"):
-        u = analysis.unacceptable_attitudes(gait.get_gait(name), V)
-        assert u.empty, name
+        spec = gait.get_gait(name)
+        assert analysis.unacceptable_attitudes(spec, V, roll_limit_rad=np.radians(89.0)).empty, name
+        u = analysis.unacceptable_attitudes(spec, V)
+        assert not np.any(np.isfinite(u.theta_rad)), name
+        assert np.all(np.isfinite(u.line_phi_rad)), name
+        assert np.allclose(u.line_rolls(), [-np.pi / 2, np.pi / 2]), name
+        alpha, _ = gait.alpha_at(spec, u.t_s[:5], V)
+        for a in alpha:
+            for theta in (-1.2, 0.0, 0.9):
+                assert abs(model.det_delta(a, np.pi / 2, theta, V)) < 1e-9 * model.hover_det(V)
 
 
 def test_biased_gait_curves_are_where_det_delta_vanishes():
@@ -132,11 +142,15 @@ def test_line_case_when_only_d_x_vanishes():
     spec = gait.GaitSpec("line", gait.ConstantPath((0.3, 0.0)), 1.0, "blue", 1, bias=0.8)
     u = analysis.unacceptable_attitudes(spec, V, n_instants=4, n_roll=11)
     assert np.all(np.isnan(u.theta_rad)) and np.all(np.isfinite(u.line_phi_rad))
-    phi = u.line_phi_rad[0]
-    assert abs(phi) < np.pi / 2
+    first, second = u.line_phi_rad[0]
+    assert abs(first) < np.pi / 2 and abs(abs(first - second) - np.pi) < 1e-12  # the two roots, pi apart
     alpha, _ = gait.alpha_at(spec, [0.0], V)
-    for theta in (-1.0, 0.0, 0.7):  # singular at every pitch on that roll
-        assert abs(model.det_delta(alpha[0], phi, theta, V)) < 1e-9 * model.hover_det(V)
+    for phi in (first, second):
+        for theta in (-1.0, 0.0, 0.7):  # singular at every pitch on that roll
+            assert abs(model.det_delta(alpha[0], phi, theta, V)) < 1e-9 * model.hover_det(V)
+    # within |phi| < 90 deg only the first root remains
+    inner = analysis.unacceptable_attitudes(spec, V, n_instants=4, n_roll=11, roll_limit_rad=np.radians(89.0))
+    assert np.allclose(inner.line_rolls(), [first])
 
 
 # --------------------------------------------------------------------- acceptable fraction
@@ -154,7 +168,27 @@ def test_biased_red_gaits_have_unacceptable_attitudes_within_80_deg(name):
 def test_biased_gait1_has_unacceptable_attitudes_near_the_edge():
     spec = gait.get_gait("gait1-biased")
     assert analysis.acceptable_fraction(spec, V, 89.0, n_grid=179) < 1.0
-    assert not analysis.unacceptable_attitudes(spec, V).empty
+    assert not analysis.unacceptable_attitudes(spec, V, roll_limit_rad=np.radians(89.0)).empty
+
+
+def test_full_window_fraction_counts_every_attitude():
+    full = analysis.WINDOW_FULL
+    phi, theta = full.grid_rad()
+    assert phi[0] == -np.pi and phi[-1] == np.pi and np.degrees(theta[-1]) == pytest.approx(89.0)
+    assert np.degrees(np.diff(phi)) == pytest.approx(1.0) and np.degrees(np.diff(theta)) == pytest.approx(1.0)
+    # on the surface only the two columns phi = +-90 deg are lost; upside down (|phi| > 90 deg) det Delta keeps
+    # one sign (negative) over the period, so it is acceptable by the paper's definition
+    for name in ("gait1", "gait2", "gait3"):
+        _, _, ok = analysis.acceptable_mask(gait.get_gait(name), V, window=full, n_instants=50)
+        bad_cols = np.nonzero(~ok.all(axis=0))[0]
+        assert np.degrees(phi[bad_cols]) == pytest.approx([-90.0, 90.0]), name
+        assert ok[:, ~np.isin(np.arange(phi.size), bad_cols)].all()
+    # off the surface the full window is worse than the +-80 deg square for every biased gait
+    for name in ("gait1-biased", "gait2-biased", "gait3-biased"):
+        spec = gait.get_gait(name)
+        f80 = analysis.acceptable_fraction(spec, V, window=analysis.WINDOW_80, n_instants=50)
+        ffull = analysis.acceptable_fraction(spec, V, window=full, n_instants=50)
+        assert 0.0 < ffull < f80 <= 1.0, name
 
 
 def test_biased_gait1_has_unacceptable_attitudes_within_80_deg():

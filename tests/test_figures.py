@@ -10,7 +10,8 @@ import struct
 import numpy as np
 import pytest
 
-from tiltrotor_sitl import analysis, figures, kernel
+from tiltrotor_sitl import analysis, figures, gait, kernel, paper_figures, presets
+from tiltrotor_sitl.params import VehicleParams
 from tiltrotor_sitl.sim import Simulation
 
 PAPER_FIGURES = [
@@ -18,6 +19,9 @@ PAPER_FIGURES = [
     "fig05_unacceptable_gait1.png", "fig06_unacceptable_gait2.png", "fig07_unacceptable_gait3.png",
     "fig08_gait1_period.png", "fig09_rotor_speeds.png", "fig10_trajectory.png", "fig11_error.png",
 ]
+#: drawn for the tuned defaults beside the paper preset's
+BESIDE_FIGURES = ["fig09_rotor_speeds_tuned.png", "fig10_trajectory_tuned.png", "fig11_error_tuned.png",
+                  "fig12_tracking_outcomes_tuned.png"]
 
 
 def png_size(path):
@@ -33,13 +37,13 @@ def png_size(path):
 def made(tmp_path_factory):
     out = tmp_path_factory.mktemp("figures")
     messages = []
-    summary = figures.make_figures(out, progress=messages.append)
+    summary = paper_figures.make_figures(out, progress=messages.append)
     return out, summary, messages
 
 
 def test_every_paper_figure_is_a_real_png(made):
     out, summary, messages = made
-    for name in PAPER_FIGURES + ["fig12_tracking_outcomes.png"]:
+    for name in PAPER_FIGURES + ["fig12_tracking_outcomes.png"] + BESIDE_FIGURES:
         p = out / name
         assert p.exists(), name
         w, h = png_size(p)
@@ -58,47 +62,104 @@ def test_summary_json_is_written_and_matches_the_returned_summary(made):
 
 
 def test_on_surface_gaits_are_fully_acceptable_and_biased_ones_are_not(made):
-    # issue 2 must-hold #3
+    # issue 2 must-hold #3; issue 8: the fraction for the +-80 deg square and for every attitude
     g = made[1]["gaits"]
+    full = analysis.WINDOW_FULL
     for name in ("gait1", "gait2", "gait3"):
         assert g[name]["acceptable_fraction_80deg"] == 1.0, name
-        assert g[name]["acceptable_fraction_89deg"] == 1.0, name
-        assert g[name]["no_unacceptable_attitude"], name
-    for name in ("gait1-biased", "gait2-biased", "gait3-biased"):
+        # over all attitudes, det Delta = cos(phi) D_z / m loses exactly the grid's columns phi = +-90 deg
+        assert g[name]["acceptable_fraction_full"] == pytest.approx(1 - 2 / full.n_roll), name
+        assert g[name]["no_unacceptable_attitude_within_80deg"], name
         assert not g[name]["no_unacceptable_attitude"], name
-        assert g[name]["acceptable_fraction_89deg"] < 1.0, name
+        assert g[name]["unacceptable_line_rolls_deg"] == pytest.approx([-90.0, 90.0]), name
+        assert g[name]["unacceptable_curve_points"] == 0, name
+    for name in ("gait1-biased", "gait2-biased", "gait3-biased"):
+        assert not g[name]["no_unacceptable_attitude_within_80deg"], name
+        assert g[name]["acceptable_fraction_full"] < g[name.replace("-biased", "")]["acceptable_fraction_full"], name
     # the paper: biased Gait 2 is very sensitive to the attitude (inside the 80 deg square too)
     assert g["gait2-biased"]["acceptable_fraction_80deg"] < 0.9
     assert g["gait3-biased"]["acceptable_fraction_80deg"] < 0.95
     assert g["gait2-biased"]["acceptable_fraction_80deg"] <= g["gait3-biased"]["acceptable_fraction_80deg"]
 
 
-def test_gait1_tracks_the_circle(made):
-    # issue 2 must-hold #4
+def _coloured_lines(fig, colour: str):
+    """The Line2D artists of ``colour`` that carry at least one finite point (legend proxies are empty)."""
+    ax = fig.axes[0]
+    return [ln for ln in ax.lines if ln.get_color() == colour
+            and np.any(np.isfinite(np.asarray(ln.get_xdata(), float)) & np.isfinite(np.asarray(ln.get_ydata(), float)))]
+
+
+@pytest.mark.parametrize("name", ["gait1", "gait2", "gait3"])
+def test_figs_5_to_7_draw_red_and_blue_sets_over_the_full_window(made, name):
+    g = made[1]["gaits"]
+    spec = gait.get_gait(name)
+    fractions = {n: {w.name: g[n][f"acceptable_fraction_{w.name}"] for w in analysis.WINDOWS}
+                 for n in (name, f"{name}-biased")}
+    fig = paper_figures.unacceptable_figure(spec, spec.biased(0.8), VehicleParams(), fractions)
+    ax = fig.axes[0]
+    assert ax.get_xlim() == (-180.0, 180.0) and ax.get_ylim() == (-90.0, 90.0)
+    red = _coloured_lines(fig, paper_figures.PLOT_COLOUR["red"])
+    blue = _coloured_lines(fig, paper_figures.PLOT_COLOUR["blue"])
+    assert red and blue
+    # on the gait surface the red set is the two vertical lines roll = +-90 deg
+    red_x = sorted({float(x) for ln in red for x in ln.get_xdata()})
+    assert red_x == pytest.approx([-90.0, 90.0])
+    # the blue curves are det Delta = 0 of the biased gait, over the whole roll range
+    pts = np.concatenate([np.c_[ln.get_xdata(), ln.get_ydata()] for ln in blue])
+    pts = pts[np.all(np.isfinite(pts), axis=1)]
+    assert pts[:, 0].min() < -170 and pts[:, 0].max() > 170
+    # the legend gives both fractions for both sets
+    text = " ".join(t.get_text() for t in ax.get_legend().get_texts())
+    for n in fractions:
+        for w in analysis.WINDOWS:
+            assert f"{100 * fractions[n][w.name]:.1f} %" in text
+    assert "of the ±80° square" in text and "of all attitudes" in text
+
+
+def test_gait1_tracks_the_circle_with_both_presets(made):
+    # issue 2 must-hold #4; issue 8: the paper preset tracks too, and its README number
     tr = made[1]["tracking"]
-    paper, ff = tr["gait1_paper"], tr["gait1_feedforward"]
-    for run in (paper, ff):
-        assert run["exit_reason"] == "COMPLETED"
-        assert run["laps_complete"] == 2
-        assert run["saturated_rows_after_10s"] == 0
-    assert paper["last_lap_rms_m"] <= 0.03
-    assert ff["last_lap_rms_m"] <= 0.002
-    assert not paper["feedforward_acceleration"] and ff["feedforward_acceleration"]
+    assert list(tr) == ["paper", "tuned"]
+    for set_name, bound, ff_bound in (("paper", 0.11, 0.02), ("tuned", 0.03, 0.002)):
+        run, ff = tr[set_name]["gait1"], tr[set_name]["gait1_feedforward"]
+        for r in (run, ff):
+            assert r["exit_reason"] == "COMPLETED", set_name
+            assert r["laps_complete"] == 2
+            assert r["saturated_rows_after_10s"] == 0
+        assert run["last_lap_rms_m"] <= bound, set_name
+        assert ff["last_lap_rms_m"] <= ff_bound, set_name
+        assert not run["feedforward_acceleration"] and ff["feedforward_acceleration"]
 
 
-@pytest.mark.parametrize("gait", ["gait2", "gait3"])
-def test_red_gaits_fail_with_sign_fixed_rotors_and_track_with_reversible_ones(made, gait):
+def test_fig9_paper_run_dips_and_its_inputs_are_continuous(made):
+    # issue 8: the paper preset's rotors spin up through a lag (no jump at t = 0) and the altitude dips;
+    # the tuned defaults' instantaneous rotors jump at the first command
+    tr = made[1]["tracking"]
+    paper, tuned = tr["paper"]["gait1"], tr["tuned"]["gait1"]
+    c = presets.load_preset("paper").config
+    row_s = paper_figures.LOG_INTERVAL_US * 1e-6
+    span = c.limits.rotor_speed_max_rad_s - c.limits.rotor_speed_min_rad_s
+    lag_bound = span * (1 - math.exp(-row_s / c.plant.rotor_time_constant_s))
+    assert paper["max_rotor_step_rad_s"] <= lag_bound
+    assert tuned["max_rotor_step_rad_s"] > lag_bound
+    assert paper["lowest_z_m"] <= -0.005 and 0.0 < paper["lowest_z_t_s"] < 1.0
+    assert made[1]["tracking_scenario"]["sets"]["paper"]["rotor_time_constant_s"] == c.plant.rotor_time_constant_s
+
+
+@pytest.mark.parametrize("set_name", ["paper", "tuned"])
+@pytest.mark.parametrize("gait_name", ["gait2", "gait3"])
+def test_red_gaits_fail_with_sign_fixed_rotors_and_track_with_reversible_ones(made, gait_name, set_name):
     # issue 2 must-hold #5
-    tr = made[1]["tracking"]
-    fixed, rev = tr[f"{gait}_sign_fixed"], tr[f"{gait}_reversible"]
-    assert fixed["failed"] and fixed["exit_reason"] == "SATURATED_SINGULAR"
-    assert "saturation" in fixed["exit_message"]
+    tr = made[1]["tracking"][set_name]
+    fixed, rev = tr[f"{gait_name}_sign_fixed"], tr[f"{gait_name}_reversible"]
+    assert fixed["failed"] and fixed["exit_reason"] in ("SATURATED_SINGULAR", "LOST_CONTROL")
+    assert "saturat" in fixed["exit_message"]
     assert fixed["saturated_steps"] > 0
     assert fixed["gait_predicts_saturation"]
-    assert fixed["t_end_s"] < figures.PAPER_DURATION_US / 1e6
+    assert fixed["t_end_s"] < paper_figures.PAPER_DURATION_US / 1e6
     assert math.isfinite(fixed["final_error_m"])
     assert rev["exit_reason"] == "COMPLETED" and rev["reversible_motors"]
-    assert rev["last_lap_rms_m"] <= 0.03
+    assert rev["last_lap_rms_m"] <= tr["gait1"]["last_lap_rms_m"] * 1.05
 
 
 def test_summary_has_no_nan(made):

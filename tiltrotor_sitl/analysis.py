@@ -88,7 +88,10 @@ def tracking_summary(table_columns: Mapping[str, Any], lap_s: float | None) -> d
     * ``saturated_rows``: rows in which any rotor was clipped; ``last_saturated_t_s``;
       ``saturated_rows_after_10s``
     * ``min_det_ratio``: the smallest |det Delta| / |det Delta_hover| seen
-    * ``max_rotor_speed_rad_s``, ``min_rotor_speed_abs_rad_s`` over all rotors
+    * ``max_rotor_speed_rad_s``, ``min_rotor_speed_abs_rad_s`` over all rotors;
+      ``max_rotor_step_rad_s``: the largest change of one rotor's speed between consecutive rows
+      (a jump in an input shows here; it scales with the row interval)
+    * ``lowest_z_m``, ``lowest_z_t_s``: the lowest altitude and when (the start's dip)
 
     Plain floats and ints, so the result is JSON-ready."""
     cols = {k: np.asarray(v) for k, v in table_columns.items()}
@@ -98,7 +101,8 @@ def tracking_summary(table_columns: Mapping[str, Any], lap_s: float | None) -> d
                            "max_error_m": None, "max_error_after_first_lap_m": None,
                            "saturated_rows": None, "saturated_rows_after_10s": None,
                            "last_saturated_t_s": None, "min_det_ratio": None,
-                           "max_rotor_speed_rad_s": None, "min_rotor_speed_abs_rad_s": None}
+                           "max_rotor_speed_rad_s": None, "min_rotor_speed_abs_rad_s": None,
+                           "max_rotor_step_rad_s": None, "lowest_z_m": None, "lowest_z_t_s": None}
     t = np.asarray(cols["t_s"], float) if "t_s" in cols else None
     n = len(t) if t is not None else (len(next(iter(cols.values()))) if cols else 0)
     out["rows"] = int(n)
@@ -127,11 +131,17 @@ def tracking_summary(table_columns: Mapping[str, Any], lap_s: float | None) -> d
             out["last_saturated_t_s"] = float(t[sat][-1]) if np.any(sat) else None
     if "det_ratio" in cols:
         out["min_det_ratio"] = float(np.nanmin(np.asarray(cols["det_ratio"], float)))
-    rotors = [np.abs(np.asarray(cols[f"rotor{i}_rad_s"], float)) for i in range(1, 5) if f"rotor{i}_rad_s" in cols]
+    rotors = [np.asarray(cols[f"rotor{i}_rad_s"], float) for i in range(1, 5) if f"rotor{i}_rad_s" in cols]
     if rotors:
-        r = np.stack(rotors)
-        out["max_rotor_speed_rad_s"] = float(np.nanmax(r))
-        out["min_rotor_speed_abs_rad_s"] = float(np.nanmin(r))
+        signed = np.stack(rotors)
+        out["max_rotor_speed_rad_s"] = float(np.nanmax(np.abs(signed)))
+        out["min_rotor_speed_abs_rad_s"] = float(np.nanmin(np.abs(signed)))
+        if n > 1:
+            out["max_rotor_step_rad_s"] = float(np.nanmax(np.abs(np.diff(signed, axis=1))))
+    if "z_m" in cols and t is not None:
+        z = np.asarray(cols["z_m"], float)
+        k = int(np.nanargmin(z))
+        out["lowest_z_m"], out["lowest_z_t_s"] = float(z[k]), float(t[k])
     return out
 
 
@@ -226,12 +236,18 @@ D_ZERO_RTOL = 1e-9
 
 @dataclass(frozen=True)
 class UnacceptableSet:
-    """The singular attitudes of a gait over one period (model-notes §5).
+    """The singular attitudes of a gait over one period (model-notes §5), roll over
+    [-roll_limit, roll_limit] and pitch over the Euler chart's (-pi/2, pi/2).
 
     ``phi_rad``/``theta_rad`` (n_instants, n_roll): the curve theta_s(phi) of each instant,
-    NaN where |theta_s| >= pi/2 or where that instant has D_x = 0; ``line_phi_rad``
-    (n_instants,): the roll of the line phi = const of an instant with D_x = 0 and D_y != 0
-    (NaN otherwise).  An on-surface gait (D_x = D_y = 0) has none: ``empty`` is True."""
+    NaN where |theta_s| >= pi/2 or where that instant has D_x = 0.  ``line_phi_rad``
+    (n_instants, 2): the rolls phi = const at which an instant with D_x = 0 is singular at every
+    pitch (NaN where there is none, or it lies outside the roll window):
+
+    * D_x = 0, D_y != 0: the two roots of D_y sin phi + D_z cos phi = 0, pi apart;
+    * D_x = D_y = 0 (on the gait surface): phi = +-pi/2, where det Delta = cos phi D_z / m
+      vanishes.  Within |phi| < pi/2 an on-surface gait has no unacceptable attitude
+      (``empty``); over the full roll range it has exactly these two lines."""
 
     t_s: np.ndarray
     phi_rad: np.ndarray
@@ -247,6 +263,11 @@ class UnacceptableSet:
         ok = np.isfinite(self.theta_rad)
         return self.phi_rad[ok], self.theta_rad[ok]
 
+    def line_rolls(self) -> np.ndarray:
+        """The distinct rolls of the lines phi = const (rounded to 1e-9 rad), sorted."""
+        r = self.line_phi_rad[np.isfinite(self.line_phi_rad)]
+        return np.unique(np.round(r, 9))
+
 
 def _gait_d(spec: GaitSpec, vehicle: VehicleParams, n_instants: int):
     t = np.linspace(0.0, spec.period_s, n_instants, endpoint=False)
@@ -256,28 +277,41 @@ def _gait_d(spec: GaitSpec, vehicle: VehicleParams, n_instants: int):
 
 
 def unacceptable_attitudes(spec: GaitSpec, vehicle: VehicleParams, n_instants: int = 200,
-                           n_roll: int = 1441) -> UnacceptableSet:
+                           n_roll: int = 1441, roll_limit_rad: float = math.pi) -> UnacceptableSet:
     """det Delta = 0 in the (phi, theta) plane at each of ``n_instants`` instants of a gait
-    period (model-notes §5; paper Figs. 5-7):
+    period (model-notes §5; paper Figs. 5-7), for |phi| <= ``roll_limit_rad`` (default pi: the
+    full roll range, upside down included) and |theta| < pi/2 (the ZYX Euler chart):
 
     * D_x != 0: theta_s(phi) = atan((D_y sin phi + D_z cos phi) / D_x) over ``n_roll`` values
-      of phi in the open interval (-pi/2, pi/2), kept where |theta_s| < pi/2;
-    * only D_x = 0: the line phi = atan(-D_z / D_y), the root of D_y sin phi + D_z cos phi = 0
-      that lies in (-pi/2, pi/2) (the same line as model-notes' atan2(-D_z, D_y) modulo pi);
-    * D_x = D_y = 0 (on the gait surface): none, as long as D_z != 0.
+      of phi, kept where |theta_s| < pi/2;
+    * only D_x = 0: the lines phi = atan(-D_z / D_y) and that +- pi (model-notes' atan2(-D_z, D_y)
+      is one of them), the roots of D_y sin phi + D_z cos phi = 0;
+    * D_x = D_y = 0 (on the gait surface): the lines phi = +-pi/2, as long as D_z != 0.
 
-    "Zero" means below D_ZERO_RTOL x |D_z| at hover."""
+    "Zero" means below D_ZERO_RTOL x |D_z| at hover.  A roll window below pi/2 gives the open
+    interval (-roll_limit, roll_limit), so an on-surface gait then has no unacceptable attitude."""
+    if not (0.0 < roll_limit_rad <= math.pi):
+        raise ValueError(f"roll_limit_rad must be in (0, pi], got {roll_limit_rad!r}")
     t, dx, dy, dz = _gait_d(spec, vehicle, n_instants)
     tol = D_ZERO_RTOL * hover_det(vehicle) * vehicle.mass_kg
-    phi = np.linspace(-math.pi / 2, math.pi / 2, n_roll + 2)[1:-1]
+    if roll_limit_rad < math.pi / 2:
+        phi = np.linspace(-roll_limit_rad, roll_limit_rad, n_roll + 2)[1:-1]
+    else:
+        phi = np.linspace(-roll_limit_rad, roll_limit_rad, n_roll)
     sp, cp = np.sin(phi)[None, :], np.cos(phi)[None, :]
     x_zero = np.abs(dx) <= tol
     y_zero = np.abs(dy) <= tol
     with np.errstate(divide="ignore", invalid="ignore"):
         theta = np.arctan((dy[:, None] * sp + dz[:, None] * cp) / dx[:, None])
-        line = np.where(x_zero & ~y_zero, np.arctan(-dz / dy), np.nan)
+        root = np.where(y_zero, math.pi / 2, np.arctan(-dz / dy))  # in (-pi/2, pi/2]
     theta = np.where(x_zero[:, None] | ~(np.abs(theta) < math.pi / 2), np.nan, theta)
-    return UnacceptableSet(t, np.broadcast_to(phi, theta.shape), theta, line)
+    # the two roots, pi apart, written in (-pi, pi]
+    lines = np.stack([root, np.where(root > 0, root - math.pi, root + math.pi)], axis=1)
+    plane_d = x_zero & y_zero & (np.abs(dz) <= tol)  # singular everywhere: check_gait refuses it
+    inside = np.abs(lines) < roll_limit_rad if roll_limit_rad < math.pi / 2 else np.abs(lines) <= roll_limit_rad + 1e-12
+    keep = (x_zero & ~plane_d)[:, None] & inside
+    lines = np.where(keep, lines, np.nan)
+    return UnacceptableSet(t, np.broadcast_to(phi, theta.shape), theta, lines)
 
 
 # --------------------------------------------------------------------- acceptable fraction
@@ -305,25 +339,61 @@ def det_ratio_range(spec: GaitSpec, vehicle: VehicleParams, phi_rad, theta_rad,
     return lo.reshape(shape), hi.reshape(shape)
 
 
-def acceptable_mask(spec: GaitSpec, vehicle: VehicleParams, limit_deg: float = 80.0, n_grid: int = 161,
-                    n_instants: int = 200, det_tol: float = DEFAULT_DET_TOL):
-    """(phi grid, theta grid, acceptable (n_grid, n_grid) indexed [i_theta, i_phi]).
+@dataclass(frozen=True)
+class AttitudeWindow:
+    """A (roll, pitch) window and its 1-degree grid for the acceptable fraction.
 
+    ``n_roll``/``n_pitch`` points span [-limit, limit] with both ends included."""
+
+    name: str
+    roll_limit_deg: float
+    pitch_limit_deg: float
+    n_roll: int
+    n_pitch: int
+
+    def grid_rad(self) -> tuple[np.ndarray, np.ndarray]:
+        return (np.radians(np.linspace(-self.roll_limit_deg, self.roll_limit_deg, self.n_roll)),
+                np.radians(np.linspace(-self.pitch_limit_deg, self.pitch_limit_deg, self.n_pitch)))
+
+
+#: |phi|, |theta| <= 80 deg: the window the acceptable fraction was first given for
+WINDOW_80 = AttitudeWindow("80deg", 80.0, 80.0, 161, 161)
+#: every attitude: roll over the full turn (upside down included) and pitch over the ZYX Euler
+#: chart.  Pitch +-90 deg itself is the chart's own singularity (T(eta) has 1/cos theta, so
+#: det Delta is undefined there, and the kernel stops beyond 85 deg), so the grid stops at
+#: +-89 deg.  The roll grid contains phi = +-90 deg, where an on-surface gait is singular at every
+#: pitch (det Delta = cos phi D_z / m): those two 1-deg columns are its unacceptable share.
+WINDOW_FULL = AttitudeWindow("full", 180.0, 89.0, 361, 179)
+WINDOWS = (WINDOW_80, WINDOW_FULL)
+
+
+def acceptable_mask(spec: GaitSpec, vehicle: VehicleParams, limit_deg: float = 80.0, n_grid: int = 161,
+                    n_instants: int = 200, det_tol: float = DEFAULT_DET_TOL, *,
+                    window: AttitudeWindow | None = None):
+    """(phi grid, theta grid, acceptable (n_theta, n_phi) indexed [i_theta, i_phi]).
+
+    The grid is ``window``'s, or else the square |phi|, |theta| <= limit_deg of n_grid x n_grid.
     An attitude is **acceptable** when, at every sampled instant of the gait period,
     det Delta has one and the same sign and |det Delta| / |det Delta_hover| > det_tol.  It
     is unacceptable when det Delta vanishes at some instant (min <= 0 <= max over the
     period) or comes within det_tol of zero (where the controller would stop the run)."""
-    if not (0 < limit_deg < 90):
-        raise ValueError(f"limit_deg must be in (0, 90), got {limit_deg!r}")
-    g = np.radians(np.linspace(-limit_deg, limit_deg, n_grid))
-    lo, hi = det_ratio_range(spec, vehicle, g[None, :], g[:, None], n_instants)
+    if window is None:
+        if not (0 < limit_deg < 90):
+            raise ValueError(f"limit_deg must be in (0, 90), got {limit_deg!r}")
+        window = AttitudeWindow(f"{limit_deg:g}deg", limit_deg, limit_deg, n_grid, n_grid)
+    if not (0 < window.pitch_limit_deg < 90 and 0 < window.roll_limit_deg <= 180):
+        raise ValueError(f"window {window.name}: roll limit must be in (0, 180] and pitch limit in (0, 90) deg")
+    phi, theta = window.grid_rad()
+    lo, hi = det_ratio_range(spec, vehicle, phi[None, :], theta[:, None], n_instants)
     ok = (lo > det_tol) | (hi < -det_tol)
-    return g, g.copy(), ok
+    return phi, theta, ok
 
 
 def acceptable_fraction(spec: GaitSpec, vehicle: VehicleParams, limit_deg: float = 80.0, n_grid: int = 161,
-                        n_instants: int = 200, det_tol: float = DEFAULT_DET_TOL) -> float:
-    """The fraction of the (phi, theta) square |phi|, |theta| <= limit_deg (an n_grid x
-    n_grid grid, 1 deg spacing by default) whose attitudes are acceptable over the whole
-    gait period (see :func:`acceptable_mask`).  1.0 for an on-surface gait."""
-    return float(np.mean(acceptable_mask(spec, vehicle, limit_deg, n_grid, n_instants, det_tol)[2]))
+                        n_instants: int = 200, det_tol: float = DEFAULT_DET_TOL, *,
+                        window: AttitudeWindow | None = None) -> float:
+    """The fraction of an attitude window (``window``, or the square |phi|, |theta| <= limit_deg
+    on an n_grid x n_grid grid, 1 deg spacing by default) whose attitudes are acceptable over the
+    whole gait period (see :func:`acceptable_mask`).  An on-surface gait scores 1.0 within
+    +-80 deg and loses only the columns phi = +-90 deg of WINDOW_FULL."""
+    return float(np.mean(acceptable_mask(spec, vehicle, limit_deg, n_grid, n_instants, det_tol, window=window)[2]))

@@ -229,11 +229,18 @@ def _print_summary(s: dict, written: list[Path]) -> None:
 
 
 def figures_main(args: argparse.Namespace) -> int:
-    from .figures import make_figures
+    """The paper's figures from ``--preset`` (default paper) with ``--config`` on top, and beside
+    them (files ``*_tuned.png``) the tuned defaults with the same ``--config``."""
+    from .paper_figures import make_figures
+    from .presets import TUNED
 
-    config = _load_config(args.config)
+    over = f" + {args.config.name}" if args.config is not None else ""
+    sets = {args.preset: _load_config(args.config, args.preset)}
+    if args.preset != TUNED:
+        sets[TUNED] = _load_config(args.config, TUNED)
+    titles = {name: f"{name} preset{over}" for name in sets}
     out = _prepare_out(args.out)
-    summary = make_figures(out, config, progress=lambda text: print(text, file=sys.stderr))
+    summary = make_figures(out, sets, titles=titles, progress=lambda text: print(text, file=sys.stderr))
     print(f"wrote figures and summary.json to {out} ({len(list(out.glob('*.png')))} PNG files)")
     return 0 if summary is not None else 1
 

@@ -1,0 +1,430 @@
+"""The paper's figures (PNG) and the numbers behind them (``summary.json``): ``tiltrotor-sitl figures``.
+
+Matplotlib is used through ``matplotlib.figure.Figure`` (the Agg canvas), never pyplot, so
+nothing needs a display and no global figure state is kept.
+
+What each figure shows
+----------------------
+* ``fig02_colour_map_positive.png`` / ``fig03_colour_map_negative.png`` (paper Figs. 2-3):
+  the Two Color Map for a positive / negative residual D_z.  Top: alpha3 and alpha4 over the
+  (alpha1, alpha2) square [-pi, pi]^2 as 3-D point clouds, blue points for the blue
+  (alpha3, alpha4), red for the red: each colour's alpha3 lies on one plane (alpha3 = alpha1,
+  or alpha1 +- pi, wrapped), and each colour's alpha4 on pieces of the planes alpha4 = alpha2
+  and alpha2 +- pi.  Bottom: heat maps of the blue and red alpha4 (a cyclic colour scale, as
+  angles wrap), with the residual-sign curve tan a1 - tan a2 = 2 K_m/(K_f L) in black and the
+  straight lines where plane A's other residual factors vanish dashed: alpha4 jumps by pi
+  across them, which is why a continuous gait may not cross them.
+* ``fig04_gaits.png``: Gaits 1-3 in the (alpha1, alpha2) plane (with direction arrows and the
+  residual-sign curve), drawn in their colour (Gait 1 blue, Gaits 2 and 3 red), and below each
+  its alpha3 and alpha4 over one period.
+* ``fig05/06/07_unacceptable_gaitN.png`` (paper Figs. 5-7): the unacceptable attitudes over
+  every attitude, roll -180..180 deg and pitch -90..90 deg: the union over one period of the
+  sets det Delta = 0 (model-notes §5), red for the gait, blue for its biased version (alpha3,
+  alpha4 scaled to 0.8).  On the gait surface det Delta = cos phi D_z / m, so the red set is the
+  two lines roll = +-90 deg; the biased gaits' blue curves cross the whole window.  The dashed
+  square is |phi|, |theta| <= 80 deg; the legend gives the acceptable fraction of that square and
+  of all attitudes.
+* ``fig08_gait1_period.png``: Gait 1's four tilts over its first period.
+* ``fig09_rotor_speeds.png``, ``fig10_trajectory.png``, ``fig11_error.png`` (paper Figs. 9-11):
+  the Gait 1 tracking run of the paper's scenario (circle of radius 5 m at 0.1 rad/s, start at
+  the origin at rest with |varpi| = 300 rad/s, zero reference acceleration, two laps, logged at
+  100 Hz) with the first set of gains (``figures``: the ``paper`` preset): signed rotor speeds,
+  and below them the first seconds (the rotors' spin-up and the altitude's dip and recovery);
+  the trajectory (red) against the reference circle (blue), top view and altitude; the
+  position error per axis (the paper's "dynamic state error") and its norm on a log scale.
+  ``*_tuned.png`` are the same figures for the tuned defaults, drawn beside them.
+* ``fig12_tracking_outcomes.png`` (and ``_tuned``): the error norm of every tracking run of
+  ``summary.json`` (Gait 1 with zero reference acceleration and with full feed-forward; Gaits 2
+  and 3 with sign-fixed and with reversible motors); a failed run ends in a cross labelled with
+  its exit reason.
+* ``gait1_tilts.png``, ``gait1_decoupling_margin.png``, ``gait1_lap_rms.png`` (and ``_tuned``):
+  the remaining plots of figures.plot_tracking_figures for the same run.
+
+Definitions
+-----------
+* **Colours** [model-notes §4]: for a chosen residual sign every (alpha1, alpha2) has two robust
+  (alpha3, alpha4); blue is the one with alpha3 = alpha1, red the one with alpha3 = alpha1 + pi.
+* **Acceptable fraction** (analysis.acceptable_fraction): the share of a 1-deg grid of an
+  attitude window whose attitudes keep det Delta of one sign with |det Delta| / |det Delta_hover|
+  > 1e-3 (the controller's singular threshold) at every one of 200 instants of the gait period.
+  An attitude where det Delta crosses or touches zero at some instant is unacceptable.  Two
+  windows (analysis.WINDOWS): |phi|, |theta| <= 80 deg, and all attitudes (roll +-180 deg, pitch
+  +-89 deg: pitch +-90 deg is the Euler angles' own singularity, where det Delta is undefined).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+from pathlib import Path
+from typing import Any, Callable, Mapping
+
+import numpy as np
+from matplotlib.figure import Figure
+
+from . import analysis
+from .figures import _save, _tilts_figure, plot_tracking_figures
+
+PAPER_RADIUS_M = 5.0
+PAPER_OMEGA_RAD_S = 0.1
+PAPER_LAP_S = 2.0 * math.pi / PAPER_OMEGA_RAD_S
+#: two laps of the paper's circle (4 pi / 0.1 s), on the microsecond clock
+PAPER_DURATION_US = int(round(2 * PAPER_LAP_S * 1e6)) // 1000 * 1000
+LOG_INTERVAL_US = 10_000  # 100 Hz
+#: Fig. 9's lower row: the first seconds, where the rotors spin up and the altitude dips and recovers
+START_TRANSIENT_S = 5.0
+COLOUR_MAP_N = 1000
+ACCEPT_LIMIT_DEG = analysis.WINDOW_80.roll_limit_deg
+GAIT_NAMES = ("gait1", "gait2", "gait3")
+GAIT_TITLES = {"gait1": "Gait 1", "gait2": "Gait 2", "gait3": "Gait 3"}
+PLOT_COLOUR = {"blue": "tab:blue", "red": "tab:red"}
+
+
+def tracking_runs(config) -> dict[str, Any]:
+    """The tracking runs behind summary.json: name -> SimConfig."""
+    c = config
+    ff = dataclasses.replace(c, controller=dataclasses.replace(c.controller, feedforward_acceleration=True))
+    runs = {"gait1": dataclasses.replace(c, gait="gait1"),
+            "gait1_feedforward": dataclasses.replace(ff, gait="gait1")}
+    for g in ("gait2", "gait3"):
+        runs[f"{g}_sign_fixed"] = dataclasses.replace(
+            c, gait=g, limits=dataclasses.replace(c.limits, reversible_motors=False))
+        runs[f"{g}_reversible"] = dataclasses.replace(
+            c, gait=g, limits=dataclasses.replace(c.limits, reversible_motors=True))
+    return runs
+
+
+def _run(config):
+    from . import kernel
+    from .sim import CircleReference, Simulation
+
+    sim = Simulation(config, reference=CircleReference(PAPER_RADIUS_M, PAPER_OMEGA_RAD_S))
+    result = sim.run(PAPER_DURATION_US, LOG_INTERVAL_US)
+    cols = analysis.columns_of(result.table, kernel.LOG_COLUMNS)
+    s = analysis.tracking_summary(cols, PAPER_LAP_S)
+    s.update({"gait": sim.gait.name,
+              "feedforward_acceleration": config.controller.feedforward_acceleration,
+              "reversible_motors": config.limits.reversible_motors,
+              "exit_reason": result.exit_reason.name, "exit_message": result.exit_reason.value,
+              "failed": result.exit_reason.failed, "t_end_s": result.t_end_us / 1e6,
+              "saturated_steps": result.saturated_steps, "reference_clamped_steps": result.clamped_steps,
+              "gait_warnings": list(result.gait_check.warnings),
+              "gait_predicts_saturation": result.gait_check.predicts_saturation})
+    return cols, s
+
+
+def _colour_map_figure(cm: analysis.ColourMapGrid, sign: int) -> Figure:
+    n = cm.alpha1_rad.size
+    step = max(1, n // 22)
+    a1 = cm.alpha1_rad[::step]
+    a2 = cm.alpha2_rad[::step]
+    A1, A2 = np.meshgrid(a1, a2)
+    word = "positive" if sign > 0 else "negative"
+    fig = Figure(figsize=(12, 10.5), layout="constrained")
+    fig.suptitle(f"Two Color Map with {word} residual ($D_z {'>' if sign > 0 else '<'} 0$): "
+                 f"the two robust $(\\alpha_3, \\alpha_4)$ of every $(\\alpha_1, \\alpha_2)$", fontsize=13)
+    for j, (which, data) in enumerate((("3", cm.alpha3_rad), ("4", cm.alpha4_rad))):
+        ax = fig.add_subplot(2, 2, j + 1, projection="3d")
+        for colour in analysis.COLOURS:
+            z = data[(sign, colour)][::step, ::step]
+            ax.scatter(A1.ravel(), A2.ravel(), z.ravel(), s=4, color=PLOT_COLOUR[colour], depthshade=False,
+                       label=f"{colour} $\\alpha_{which}$")
+        ax.set_xlabel("$\\alpha_1$ [rad]")
+        ax.set_ylabel("$\\alpha_2$ [rad]")
+        ax.set_zlabel(f"$\\alpha_{which}$ [rad]")
+        ax.set_title(f"$\\alpha_{which}$: each colour lies on planes" + (" (wrapped to $[-\\pi, \\pi)$)"))
+        # alpha3 depends on alpha1 only and alpha4 on alpha2 only: look nearly along the other axis,
+        # so each plane is seen almost edge-on as a thin band
+        ax.view_init(elev=14, azim=-75 if which == "3" else -12)
+        ax.legend(loc="upper left", markerscale=3)
+    ext = [cm.alpha1_rad[0], cm.alpha1_rad[-1], cm.alpha2_rad[0], cm.alpha2_rad[-1]]
+    for j, colour in enumerate(analysis.COLOURS):
+        ax = fig.add_subplot(2, 2, 3 + j)
+        im = ax.imshow(cm.alpha4_rad[(sign, colour)], origin="lower", extent=ext, cmap="twilight",
+                       vmin=-math.pi, vmax=math.pi, interpolation="nearest", aspect="equal")
+        ax.plot(cm.curve_alpha1_rad, cm.curve_alpha2_rad, color="k", lw=2.0,
+                label=f"residual-sign curve: tan$\\alpha_1$ - tan$\\alpha_2$ = {cm.curve_slope:.4f}")
+        for i, x in enumerate(cm.tilt_lines_alpha1_rad):
+            ax.axvline(x, color="k", ls="--", lw=1.2,
+                       label="residual zero: $\\alpha_1 = \\gamma \\pm \\pi/2$, $\\alpha_2 = -\\gamma \\pm \\pi/2$"
+                       if i == 0 else None)
+        for y in cm.tilt_lines_alpha2_rad:
+            ax.axhline(y, color="k", ls="--", lw=1.2)
+        ax.set_xlim(ext[0], ext[1])
+        ax.set_ylim(ext[2], ext[3])
+        ax.set_xlabel("$\\alpha_1$ [rad]")
+        ax.set_ylabel("$\\alpha_2$ [rad]")
+        rule = "$\\alpha_3 = \\alpha_1$" if colour == "blue" else "$\\alpha_3 = \\alpha_1 + \\pi$"
+        ax.set_title(f"{colour} $\\alpha_4$ ({rule}); $\\alpha_4$ jumps by $\\pi$ across the black lines",
+                     color=PLOT_COLOUR[colour], fontsize=10.5)
+        cb = fig.colorbar(im, ax=ax, shrink=0.85)
+        cb.set_label(f"{colour} $\\alpha_4$ [rad]")
+        cb.set_ticks([-math.pi, -math.pi / 2, 0, math.pi / 2, math.pi], labels=["-π", "-π/2", "0", "π/2", "π"])
+        if j == 0:
+            ax.legend(loc="lower left", fontsize=8, framealpha=0.9)
+    return fig
+
+
+def _gaits_figure(specs, vehicle) -> Figure:
+    from .gait import alpha_at
+
+    # a square view around every path, with room for the residual-sign curve nearby
+    paths = [alpha_at(spec, np.linspace(0.0, spec.period_s, 801), vehicle)[0] for spec in specs]
+    lim = max(0.3, max(float(np.abs(a[:, :2]).max()) for a in paths) + 0.15)
+    cx, cy = analysis.residual_sign_curve(vehicle, lim_rad=lim + 0.2)
+    fig = Figure(figsize=(13, 8), layout="constrained")
+    fig.suptitle("The three gaits: $(\\alpha_1, \\alpha_2)$ paths (top) and their $(\\alpha_3, \\alpha_4)$ "
+                 "over one period (bottom)", fontsize=13)
+    axes = fig.subplots(2, len(specs))
+    for k, spec in enumerate(specs):
+        colour = PLOT_COLOUR[spec.colour]
+        t = np.linspace(0.0, spec.period_s, 801)
+        alpha, _ = alpha_at(spec, t, vehicle)
+        ax = axes[0, k]
+        ax.plot(cx, cy, color="k", lw=1.5, label="residual-sign curve")
+        ax.plot(alpha[:, 0], alpha[:, 1], color=colour, lw=2.5, label=f"{GAIT_TITLES[spec.name]} ({spec.colour})")
+        for i in range(50, 800, 100):  # direction arrows along the path (away from the corners)
+            ax.annotate("", xy=(alpha[i + 12, 0], alpha[i + 12, 1]), xytext=(alpha[i, 0], alpha[i, 1]),
+                        arrowprops=dict(arrowstyle="-|>", color=colour, lw=1.5, mutation_scale=16))
+        ax.plot(alpha[0, 0], alpha[0, 1], "o", color="k", ms=6, label="t = 0")
+        ax.set_xlim(-lim, lim)
+        ax.set_ylim(-lim, lim)
+        ax.set_aspect("equal")
+        ax.set_xlabel("$\\alpha_1$ [rad]")
+        ax.set_ylabel("$\\alpha_2$ [rad]")
+        ax.set_title(f"{GAIT_TITLES[spec.name]}: {spec.colour} $(\\alpha_3, \\alpha_4)$, "
+                     f"period {spec.period_s:g} s", color=colour)
+        ax.grid(True, alpha=0.3)
+        ax.legend(loc="lower right", fontsize=8)
+        b = axes[1, k]
+        b.plot(t, alpha[:, 2], color=colour, lw=2.0, label="$\\alpha_3$")
+        b.plot(t, alpha[:, 3], color=colour, lw=2.0, ls="--", label="$\\alpha_4$")
+        b.set_xlabel("time [s]")
+        b.set_ylabel("tilt [rad]")
+        lo, hi = float(alpha[:, 2:].min()), float(alpha[:, 2:].max())
+        b.set_ylim(lo - 0.05, hi + 0.05)
+        b.set_title("$\\alpha_3 = \\alpha_1, \\alpha_4 = \\alpha_2$" if spec.colour == "blue"
+                    else "$\\alpha_3 = \\alpha_1 + \\pi, \\alpha_4 = \\alpha_2 + \\pi$ (rotors 3, 4 turned over)",
+                    fontsize=10)
+        b.grid(True, alpha=0.3)
+        b.legend(loc="upper right")
+    return fig
+
+
+def unacceptable_figure(spec, biased, vehicle, fractions: Mapping[str, Mapping[str, float]]) -> Figure:
+    """Paper Figs. 5-7: the unacceptable attitudes of ``spec`` (red) and of ``biased`` (blue) over
+    the full window (roll +-180 deg, pitch +-90 deg), with the ±80 deg square dashed.
+    ``fractions[name][window name]`` is the acceptable fraction shown in the legend.
+
+    Each instant's curve is one Line2D (NaN breaks it); each line phi = const is an axvline in
+    the set's colour, so the figure's artists carry the data (tests read them)."""
+    fig = Figure(figsize=(11, 7.2), layout="constrained")
+    ax = fig.add_subplot(1, 1, 1)
+    full, inner = analysis.WINDOW_FULL, analysis.WINDOW_80
+    # blue below, red on top: on the gait surface the red set is the two lines phi = +-90 deg
+    for s, colour, width in ((biased, PLOT_COLOUR["blue"], 0.6), (spec, PLOT_COLOUR["red"], 2.2)):
+        u = analysis.unacceptable_attitudes(s, vehicle, roll_limit_rad=math.radians(full.roll_limit_deg))
+        f = fractions[s.name]
+        label = (f"{_gait_title(s.name)}: acceptable {100 * f[inner.name]:.1f} % of the ±80° square, "
+                 f"{100 * f[full.name]:.1f} % of all attitudes")
+        if np.any(np.isfinite(u.theta_rad)):
+            # one polyline per instant; NaN breaks it
+            ax.plot(np.degrees(u.phi_rad).T, np.degrees(u.theta_rad).T, color=colour, lw=width, alpha=0.6)
+        for x in np.degrees(u.line_rolls()):
+            ax.axvline(x, color=colour, lw=width, alpha=0.8)
+        ax.plot([], [], color=colour, lw=2.5, label=label)
+    lim = inner.roll_limit_deg
+    ax.plot([-lim, lim, lim, -lim, -lim], [-lim, -lim, lim, lim, -lim], color="k", ls="--", lw=1.0,
+            label=f"|$\\phi$|, |$\\theta$| ≤ {lim:g}°")
+    for y in (-90, 90):
+        ax.axhline(y, color="0.4", lw=3.0, alpha=0.35)
+    ax.plot([], [], color="0.4", lw=3.0, alpha=0.35, label="θ = ±90°: the Euler angles' own singularity")
+    ax.set_xlim(-full.roll_limit_deg, full.roll_limit_deg)
+    ax.set_ylim(-90, 90)
+    ax.set_aspect("equal")
+    ax.set_xticks(np.arange(-180, 181, 30))
+    ax.set_yticks(np.arange(-90, 91, 30))
+    ax.set_xlabel("roll $\\phi$ [deg]")
+    ax.set_ylabel("pitch $\\theta$ [deg]")
+    ax.set_title(f"Unacceptable attitudes (det Δ = 0 at some instant of the period): {_gait_title(spec.name)} red, "
+                 f"biased {_gait_title(spec.name)} blue.\nOn the gait surface det Δ = cos φ · D_z / m: "
+                 "singular only at roll ±90° (upside-down flight beyond)", fontsize=10.5)
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.1), fontsize=9)
+    return fig
+
+
+def _gait_title(name: str) -> str:
+    if name in GAIT_TITLES:
+        return GAIT_TITLES[name]
+    return "biased " + GAIT_TITLES.get(name.replace("-biased", ""), name)
+
+
+def _outcomes_figure(runs: dict[str, tuple[dict, dict]], set_name: str) -> Figure:
+    fig = Figure(figsize=(10, 5.5), layout="constrained")
+    ax = fig.add_subplot(1, 1, 1)
+    colours = {"gait1": "tab:blue", "gait1_feedforward": "tab:cyan", "gait2_sign_fixed": "tab:red",
+               "gait2_reversible": "tab:orange", "gait3_sign_fixed": "darkred", "gait3_reversible": "tab:pink"}
+    for name, (cols, s) in runs.items():
+        t, e = cols["t_s"], np.maximum(analysis._error_column(cols), 1e-6)
+        rms = s["last_lap_rms_m"]
+        tail = f"last-lap RMS {100 * rms:.3g} cm" if rms is not None else f"{s['exit_reason']} at {s['t_end_s']:.2f} s"
+        ls = "--" if "reversible" in name or "feedforward" in name else "-"
+        ax.semilogy(t, e, color=colours.get(name), lw=1.3, ls=ls, label=f"{name}: {tail}")
+        if s["failed"]:
+            ax.semilogy(t[-1:], e[-1:], "x", color=colours.get(name), ms=12, mew=2.5)
+    ax.set_xscale("symlog", linthresh=10.0)
+    ticks = [0, 2, 4, 6, 8, 10, 20, 50, 100]
+    ax.set_xticks(ticks, labels=[str(x) for x in ticks])
+    ax.set_xlabel("time [s] (linear to 10 s, then log)")
+    ax.set_ylabel("|position error| [m] (log)")
+    ax.set_title(f"Tracking outcomes on the paper's circle, {set_name} (x: the run stopped with the named exit reason)")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(loc="upper right", fontsize=9)
+    return fig
+
+
+def _set_summary(c) -> dict[str, Any]:
+    """What differs between the tracking sets, as summary.json reports it."""
+    g = c.controller
+    return {"kp_attitude_1_s2": list(g.kp_attitude_1_s2), "kd_attitude_1_s": list(g.kd_attitude_1_s),
+            "kp_z_1_s2": g.kp_z_1_s2, "kd_z_1_s": g.kd_z_1_s, "kp_xy_1_s2": g.kp_xy_1_s2, "kd_xy_1_s": g.kd_xy_1_s,
+            "rotor_time_constant_s": c.plant.rotor_time_constant_s,
+            "initial_rotor_speed_rad_s": c.simulation.initial_rotor_speed_rad_s}
+
+
+def default_sets() -> dict[str, Any]:
+    """The configurations ``figures`` draws by default: the ``paper`` preset, then the tuned
+    defaults beside it."""
+    from .presets import PAPER, TUNED, load_preset
+
+    return {PAPER: load_preset(PAPER).config, TUNED: load_preset(TUNED).config}
+
+
+def make_figures(out_dir, sets: Mapping[str, Any] | None = None, *, titles: Mapping[str, str] | None = None,
+                 progress: Callable[[str], None] | None = None) -> dict:
+    """Regenerate the paper's figures as PNG in ``out_dir`` and write ``summary.json``
+    (the numbers behind each figure).  Returns the summary.  See the module docstring for
+    what each figure shows.
+
+    ``sets`` maps a name to a SimConfig (default :func:`default_sets`).  The first set draws
+    every figure (its vehicle also Figs. 2-8); each further set draws Figs. 9-12 again, beside
+    them, as ``<stem>_<name>.png``.  ``titles`` names a set in the figures (default: "<name> preset")."""
+    from .gait import alpha_at, get_gait
+
+    sets = dict(sets or default_sets())
+    if not sets:
+        raise ValueError("make_figures needs at least one configuration")
+    config = next(iter(sets.values()))
+    vehicle = config.vehicle
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    say = progress or (lambda text: None)
+    files: dict[str, str] = {}
+
+    # Figs. 2-3: the colour maps
+    say("colour maps (Figs. 2-3)")
+    cm = analysis.colour_map_grid(vehicle, COLOUR_MAP_N)
+    for sign, fname in ((1, "fig02_colour_map_positive.png"), (-1, "fig03_colour_map_negative.png")):
+        _save(_colour_map_figure(cm, sign), out / fname)
+        files[fname] = f"Two Color Map with {'positive' if sign > 0 else 'negative'} residual (paper Fig. {2 if sign > 0 else 3})"
+    colour_summary = {
+        "grid_n": COLOUR_MAP_N, "lim_rad": math.pi,
+        "residual_curve": "tan(alpha1) - tan(alpha2) = 2 K_m / (K_f L)",
+        "residual_curve_slope": cm.curve_slope, "gamma_rad": vehicle.gamma_rad,
+        "other_residual_zero_lines_alpha1_rad": list(cm.tilt_lines_alpha1_rad),
+        "other_residual_zero_lines_alpha2_rad": list(cm.tilt_lines_alpha2_rad),
+        "positive_residual_share_of_grid": float(np.mean(cm.residual_positive)),
+        "blue_alpha3": "alpha1", "red_alpha3": "alpha1 + pi (wrapped)",
+        "alpha4": "alpha2 or alpha2 + pi (wrapped), whichever gives the residual its sign",
+    }
+
+    # Fig. 4: the gaits
+    say("gaits (Fig. 4)")
+    specs = [get_gait(g) for g in GAIT_NAMES]
+    _save(_gaits_figure(specs, vehicle), out / "fig04_gaits.png")
+    files["fig04_gaits.png"] = "Gaits 1-3 in the alpha1-alpha2 plane and their alpha3, alpha4 (paper Fig. 4)"
+
+    # Figs. 5-7: unacceptable attitudes and acceptable fractions
+    say("unacceptable attitudes (Figs. 5-7)")
+    gaits_summary: dict[str, Any] = {}
+    fractions: dict[str, dict[str, float]] = {}
+    for spec in specs:
+        for s in (spec, spec.biased(0.8)):
+            u = analysis.unacceptable_attitudes(s, vehicle)
+            fractions[s.name] = {w.name: analysis.acceptable_fraction(s, vehicle, window=w) for w in analysis.WINDOWS}
+            pts = u.points()
+            inside = int(np.count_nonzero((np.abs(pts[0]) <= math.radians(ACCEPT_LIMIT_DEG))
+                                          & (np.abs(pts[1]) <= math.radians(ACCEPT_LIMIT_DEG))))
+            rolls = u.line_rolls()
+            gaits_summary[s.name] = {
+                "description": s.description, "colour": s.colour, "bias": s.bias,
+                **{f"acceptable_fraction_{w}": f for w, f in fractions[s.name].items()},
+                "unacceptable_curve_points": int(pts[0].size),
+                "unacceptable_curve_points_within_80deg": inside,
+                "unacceptable_line_instants": int(np.count_nonzero(np.isfinite(u.line_phi_rad).any(axis=1))),
+                "unacceptable_line_rolls_deg": [float(x) for x in np.degrees(rolls)] if rolls.size <= 8 else None,
+                "no_unacceptable_attitude_within_80deg": inside == 0 and not np.any(
+                    np.abs(rolls) <= math.radians(ACCEPT_LIMIT_DEG)),
+                "no_unacceptable_attitude": u.empty,
+            }
+    for k, spec in enumerate(specs):
+        fname = f"fig{5 + k:02d}_unacceptable_{spec.name}.png"
+        _save(unacceptable_figure(spec, spec.biased(0.8), vehicle, fractions), out / fname)
+        files[fname] = (f"unacceptable attitudes of {GAIT_TITLES[spec.name]} (red) and its biased version (blue) "
+                        f"over roll ±180°, pitch ±90° (paper Fig. {5 + k})")
+
+    # Fig. 8: gait 1 over one period
+    say("gait 1 over one period (Fig. 8)")
+    g1 = specs[0]
+    t = np.linspace(0.0, g1.period_s, 1001)
+    alpha, _ = alpha_at(g1, t, vehicle)
+    _save(_tilts_figure(t, [alpha[:, i] for i in range(4)], "Gait 1 within the first period"),
+          out / "fig08_gait1_period.png")
+    files["fig08_gait1_period.png"] = "Gait 1's four tilts over its first period (paper Fig. 8)"
+
+    # Figs. 9-12 for each set: the first unsuffixed, the others beside them
+    tracking: dict[str, dict] = {}
+    scenario: dict[str, dict] = {}
+    for k, (set_name, c) in enumerate(sets.items()):
+        suffix = "" if k == 0 else f"_{set_name}"
+        title = (titles or {}).get(set_name, f"{set_name} preset")
+        runs: dict[str, tuple[dict, dict]] = {}
+        for name, rc in tracking_runs(c).items():
+            say(f"tracking run {set_name}: {name}")
+            runs[name] = _run(rc)
+        stems = {"rotor_speeds": "fig09_rotor_speeds", "trajectory": "fig10_trajectory", "error": "fig11_error",
+                 "tilts": "gait1_tilts", "decoupling_margin": "gait1_decoupling_margin", "lap_rms": "gait1_lap_rms"}
+        stems = {key: stem + suffix for key, stem in stems.items()}
+        written = plot_tracking_figures(runs["gait1"][0], out, "", PAPER_LAP_S, file_names=stems,
+                                        title=f"Gait 1, {title}", start_s=START_TRANSIENT_S)
+        captions = {"fig09": f"rotor speeds of the Gait 1 run, {title} (paper Fig. 9); below, the first "
+                             f"seconds: the rotors' spin-up and the altitude's dip and recovery",
+                    "fig10": f"trajectory (red) against the reference (blue), {title} (paper Fig. 10)",
+                    "fig11": f"position error per axis and its norm, {title} (paper Fig. 11)"}
+        for p in written:
+            files[p.name] = captions.get(p.stem[:5], f"{p.stem.replace('_', ' ')} of the Gait 1 run")
+        fname = f"fig12_tracking_outcomes{suffix}.png"
+        _save(_outcomes_figure(runs, title), out / fname)
+        files[fname] = f"error norm of every tracking run, {title}; failures marked with their exit reason"
+        tracking[set_name] = {name: s for name, (_, s) in runs.items()}
+        scenario[set_name] = {"title": title, **_set_summary(c)}
+
+    summary = {
+        "acceptable_fraction_definition": (
+            "share of a 1-deg grid of an attitude window whose attitudes keep det Delta of one sign with "
+            "|det Delta| / |det Delta_hover| > 1e-3 at every one of 200 instants of the gait period"),
+        "acceptable_fraction_windows": {w.name: {"roll_limit_deg": w.roll_limit_deg, "pitch_limit_deg": w.pitch_limit_deg,
+                                                 "grid": [w.n_roll, w.n_pitch]} for w in analysis.WINDOWS},
+        "colour_map": colour_summary,
+        "gaits": gaits_summary,
+        "tracking_scenario": {"reference": "x = 5 cos(0.1 t), y = 5 sin(0.1 t), z = 0 (ENU)",
+                              "duration_s": PAPER_DURATION_US / 1e6, "lap_s": PAPER_LAP_S,
+                              "log_rate_hz": 1e6 / LOG_INTERVAL_US, "sets": scenario},
+        "tracking": tracking,
+        "figures": files,
+    }
+    (out / "summary.json").write_text(json.dumps(summary, indent=2, default=float) + "\n")
+    say(f"wrote {len(files)} figures and summary.json to {out}")
+    return summary
