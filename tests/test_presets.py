@@ -116,3 +116,17 @@ def test_paper_altitude_dips_then_recovers():
     assert 0.05 < t[k] < 1.0
     late = t >= 5.0
     assert np.max(np.abs(z[late])) <= 0.1 * abs(z[k]), "and climb back to the reference altitude"
+
+
+def test_figures_and_run_take_a_preset_too(tmp_path):
+    from tiltrotor_sitl.service_cli import load_settings
+
+    res = run_cli("figures", "--preset", "papper", "--out", str(tmp_path / "figs"))
+    assert res.returncode == 2 and "unknown preset 'papper'" in res.stderr and "Traceback" not in res.stderr
+    assert not (tmp_path / "figs").exists()  # refused before anything is written
+    # run: the preset under --config, then what the service requires (ground, rotors at rest)
+    s = load_settings(None, None, "paper")
+    assert s.sim.controller.kp_z_1_s2 == 10.0 and s.sim.plant.rotor_time_constant_s == 0.03
+    assert s.sim.plant.ground and s.sim.simulation.initial_rotor_speed_rad_s == 0.0
+    with pytest.raises(CliError, match="unknown preset"):
+        load_settings(None, None, "papper")
