@@ -11,21 +11,22 @@ the service falls behind (an overloaded machine) it catches up by running withou
 if it falls more than ``MAX_LAG_S`` behind it re-bases instead of sprinting (and counts it),
 so a pause does not make the vehicle fly a burst of simulated time afterwards.
 
-Waiting uses ``select`` on the link sockets, so input that arrives while the service waits
-wakes it at once: the service then advances the simulation to the present and applies the
-input at the next control step.
+Waiting uses the loop's ``selectors`` selector (epoll on Linux: no fd ceiling, unlike
+``select()``) over the link sockets, so input that arrives while the service waits wakes it
+at once: the service then advances the simulation to the present and applies the input at
+the next control step.
 """
 
 from __future__ import annotations
 
 import math
-import select
+import selectors
 import time
-from typing import Callable, Sequence
+from typing import Callable
 
 #: behind real time by more than this, re-base rather than catch up
 MAX_LAG_S = 1.0
-#: at max speed, look at the sockets at most this often (wall s): a select() per 10 ms of
+#: at max speed, look at the sockets at most this often (wall s): a poll per 10 ms of
 #: simulation was a tenth of the loop, and input is only "late" against the wall clock anyway
 MAX_SPEED_POLL_S = 0.0005
 
@@ -63,27 +64,35 @@ class Pacer:
             return 0.0
         return self.clock() - self.wall_at(sim_t_us)
 
-    def wait(self, sim_t_us: int, sockets: Sequence) -> list:
+    def wait(self, sim_t_us: int, selector: selectors.BaseSelector | None) -> list:
         """Wait until ``sim_t_us`` is due or a socket is readable; returns the readable sockets."""
         if self.speedup is None:
-            if not sockets:
+            if selector is None:
                 return []
             now = self.clock()
             if now < self._next_poll:
                 return []
             self._next_poll = now + MAX_SPEED_POLL_S
-            return select.select(sockets, [], [], 0)[0]
+            return _ready(selector, 0)
         now = self.clock()
         if now - self.wall_at(sim_t_us) > MAX_LAG_S:
             # too far behind: re-base (the service will not sprint to catch up)
             self.rebases += 1
             self.wall0 = now
             self.sim0_us = sim_t_us
-            return select.select(sockets, [], [], 0)[0] if sockets else []
+            return _ready(selector, 0) if selector is not None else []
         timeout = self.wall_at(sim_t_us) - now
         if timeout <= 0:
-            return select.select(sockets, [], [], 0)[0] if sockets else []
-        if sockets:
-            return select.select(sockets, [], [], timeout)[0]
+            return _ready(selector, 0) if selector is not None else []
+        if selector is not None:
+            return _ready(selector, timeout)
         time.sleep(timeout)
         return []
+
+
+def _ready(selector: selectors.BaseSelector, timeout: float) -> list:
+    if not selector.get_map():
+        if timeout > 0:
+            time.sleep(timeout)
+        return []
+    return [key.fileobj for key, _ in selector.select(timeout)]

@@ -18,11 +18,13 @@ ever does, that flight ends as a crash exactly like a failed run (ExitReason): S
 CRITICAL naming the exception, respawn landed and disarmed at home (``Vehicle.respawn``,
 the one crash path).  Whatever else raises inside an iteration is reported and the next
 iteration runs: only a signal (or --duration) ends the loop.  SIGINT and SIGTERM stop the loop at once (a wake-up socket in
-the select set) and close everything: links, sinks, the .tlog and the state table.
+the endpoint's selector, see mavlink/links.py) and close everything: links, sinks, the .tlog
+and the state table.
 """
 
 from __future__ import annotations
 
+import selectors
 import signal
 import socket
 import sys
@@ -191,6 +193,10 @@ class Service:
         self._wake_r, self._wake_w = socket.socketpair()
         self._wake_r.setblocking(False)
         self._wake_w.setblocking(False)
+        # one selector for every socket the loop waits on (epoll: no fd ceiling); the links
+        # register and unregister their own sockets in it as clients come and go
+        self.selector: selectors.BaseSelector = endpoint.selector
+        self.selector.register(self._wake_r, selectors.EVENT_READ, None)
         self._last_flush = time.monotonic()
         self._busy_since = time.monotonic()
         self._mission_key = None
@@ -331,7 +337,7 @@ class Service:
         old = self._install_signals()
         pacer = self.pacer
         pacer.start(v.sim.t_us)
-        sockets = [self._wake_r, *self.endpoint.sockets]
+        selector = self.selector
         waited = 0.0
         load_t0 = self.wall_start = time.monotonic()
         self.sim_start_us = v.sim.t_us
@@ -345,7 +351,7 @@ class Service:
                         break
                     deadline = self._deadline(t, dt)
                     w0 = time.monotonic()
-                    readable = pacer.wait(deadline, sockets)
+                    readable = pacer.wait(deadline, selector)
                     wall = time.monotonic()
                     waited += wall - w0
                     if readable:
@@ -354,7 +360,6 @@ class Service:
                             if present > sim.t_us:
                                 self._advance_to(present)
                         self._handle_input(readable, wall)
-                        sockets = [self._wake_r, *self.endpoint.sockets]
                         if pacer.speedup is not None and v.sim.t_us < deadline:
                             continue  # not yet due: wait again for the rest of the chunk
                     self._advance_to(deadline)
@@ -369,7 +374,6 @@ class Service:
                             self.recorder.flush()
                 except Exception as exc:  # nothing but a signal or --duration ends the loop
                     self._iteration_failed(exc)
-                    sockets = [self._wake_r, *self.endpoint.sockets]
         finally:
             self.wall_end = time.monotonic()
             self.close()
@@ -396,6 +400,10 @@ class Service:
 
     def close(self) -> None:
         v = self.vehicle
+        try:
+            self.selector.unregister(self._wake_r)  # before the endpoint closes the selector
+        except (KeyError, ValueError):
+            pass
         for sink in v.sinks:
             try:
                 sink.close()

@@ -18,13 +18,14 @@ is signed, each link with its own link id.  SETUP_SIGNING is honoured while disa
 from __future__ import annotations
 
 import math
+import selectors
 import time
 from typing import Callable
 
 from pymavlink.dialects.v20 import common as mav
 
 from .. import frames
-from ..signing import MSG_ID_SETUP_SIGNING, SigningPolicy, redact_setup_signing
+from ..signing import MSG_ID_SETUP_SIGNING, SigningPolicy, Verdict, redact_setup_signing
 from ..vehicle_params import decode_wire, encode_wire
 from ..flight import ACCEPTED, DENIED, FORCE_MAGIC, UNSUPPORTED, CommandResult, Setpoint
 from . import codec, px4
@@ -75,7 +76,11 @@ class MavlinkEndpoint:
         self.telemetry = Telemetry(vehicle, vehicle.geo, epoch_us)
         self.links = [LinkState(l, self.system_id, t0_us, self.telemetry.streamable) for l in links]
         self._apply_signing()
-        self._by_socket = {s: ls for ls in self.links for s in ls.link.sockets}
+        #: every socket of every link (the service adds its wake-up socket); see links.py
+        self.selector: selectors.BaseSelector = selectors.DefaultSelector()
+        for ls in self.links:
+            ls.link.attach(self.selector, ls)
+            ls.link.notice.console = vehicle.console
         self.record = record or (lambda t, frames_: None)
         #: telemetry waits for this many bytes per link before it is sent (0: send at once);
         #: the service sets it at --speedup max only (see flush)
@@ -112,8 +117,11 @@ class MavlinkEndpoint:
             socks.extend(ls.link.sockets)
         return socks
 
-    def _refresh_sockets(self) -> None:
-        self._by_socket = {s: ls for ls in self.links for s in ls.link.sockets}
+    def _link_of(self, sock) -> LinkState | None:
+        for ls in self.links:
+            if ls.link.owns(sock):
+                return ls
+        return None  # e.g. a client dropped earlier in this same iteration
 
     def next_due_us(self) -> int | None:
         """When the next telemetry is due, on the telemetry grid.
@@ -215,6 +223,7 @@ class MavlinkEndpoint:
         finally:
             for ls in self.links:
                 ls.link.close()
+            self.selector.close()
 
     def mission_item_reached(self, seq: int) -> None:
         self.broadcast(46, seq)
@@ -240,12 +249,11 @@ class MavlinkEndpoint:
         self.t_us = t_us
         self.wall_s = wall_s
         for sock in readable:
-            ls = self._by_socket.get(sock)
+            ls = self._link_of(sock)
             if ls is None:
                 continue
             for peer, data in ls.link.poll(sock):
                 self._datagram(ls, peer, data)
-        self._refresh_sockets()  # TCP accepts and drops change the socket set
         self.missions.tick(wall_s)
         self.flush()
 
@@ -264,8 +272,14 @@ class MavlinkEndpoint:
             if msg is None or msg.get_type() == "BAD_DATA":
                 self.bad_frames += 1
                 continue
-            if self.signing.enabled and not self.signing.verify(fr).accepted:
-                continue  # unsigned, badly signed or replayed: counted by the policy
+            if self.signing.enabled:
+                verdict = self.signing.verify(fr)
+                if not verdict.accepted:
+                    continue  # unsigned, badly signed or replayed: counted by the policy
+                if verdict is Verdict.SIGNED:  # with a key only a key holder becomes a peer
+                    ls.link.admit(peer, self.wall_s)
+            else:
+                ls.link.admit(peer, self.wall_s)  # a frame that passed its CRC (links.py)
             self.record(self.t_us, [redact_setup_signing(fr) if msg.get_msgId() == MSG_ID_SETUP_SIGNING else fr])
             self.handle(ls, msg)
 

@@ -15,24 +15,57 @@ Framing on the wire: UDP datagrams carry whole MAVLink frames (several per datag
 PX4 sends them); a datagram is split into frames by :class:`FrameSplitter`, which
 resynchronises on garbage, so a datagram of random bytes costs nothing but a counter.
 TCP is a byte stream; its splitter keeps the incomplete tail.
+
+Resource bounds (issue 11; README "Resource bounds"), each a module constant:
+
+* every socket lives in one ``selectors`` selector (epoll on Linux: no fd ceiling, unlike
+  ``select()`` at fd 1024); a link registers a socket when it opens or accepts it and
+  unregisters it *before* closing it, so the loop never waits on a closed socket;
+* ``tcpin``: at most ``MAX_TCP_CLIENTS`` clients per link (PX4 serves one per TCP port; a GCS,
+  MAVProxy and a logger fit).  A connection beyond the cap is accepted and closed at once
+  (counted, one console line per ``NOTICE_EVERY_S`` at most) - unless an *unproven* client (no
+  valid frame within ``PEER_EXPIRY_S``) holds a slot: the oldest such client makes room;
+* every TCP client has a user-space send buffer of ``MAX_CLIENT_BUFFER`` bytes on top of the
+  kernel's: sends never block, and a client that cannot keep up is disconnected, never the
+  vehicle waiting for it;
+* UDP peers (``udpin``, and whoever talks to a ``udpout`` link's local port) are admitted only
+  by :meth:`UdpLink.admit`, which the endpoint calls for a frame that passed its CRC - and,
+  with a signing key, its signature.  A datagram from anyone else is read, counted and never
+  answered: **0 bytes out per byte in from an unadmitted source**.  At most ``MAX_PEERS``
+  peers; a peer expires ``PEER_EXPIRY_S`` after its last valid frame (PX4's datalink-loss time,
+  COM_DL_LOSS_T = 10 s: a GCS sends HEARTBEAT at 1 Hz); while the table is full of live peers
+  newcomers are refused, so nobody can evict a ground station that is talking.
 """
 
 from __future__ import annotations
 
 import errno
 import ipaddress
+import selectors
 import socket
+import time
 from dataclasses import dataclass
+from typing import Callable
 
 from ..errors import CliError
 
 PROFILES = ("gcs", "api", "minimal")
 #: a UDP datagram of telemetry is flushed once it would exceed this (Ethernet-safe)
 MAX_DATAGRAM = 1400
-#: UDP peers remembered per link (newest replaces the least recently heard)
+#: UDP peers per link (admitted by a valid frame, see the module doc)
 MAX_PEERS = 8
-#: unsent bytes a TCP client may fall behind by before it is disconnected
-MAX_TCP_BACKLOG = 1 << 20
+#: a peer (UDP) or a TCP client's proof of life lapses this long after its last valid frame (wall s)
+PEER_EXPIRY_S = 10.0
+#: TCP clients per tcpin link
+MAX_TCP_CLIENTS = 4
+#: unsent bytes a TCP client may fall behind by (beyond the kernel's buffer) before it is dropped
+MAX_CLIENT_BUFFER = 256 * 1024
+#: connections taken from the listen queue per readable event (a storm cannot starve the loop)
+ACCEPT_BATCH = 64
+#: the listen queue (connections the kernel holds until the loop accepts them)
+LISTEN_BACKLOG = 16
+#: a console line about refused connections / peers / dropped clients at most this often (wall s)
+NOTICE_EVERY_S = 5.0
 
 
 class LinkError(CliError):
@@ -138,16 +171,50 @@ class FrameSplitter:
         return out
 
 
+class Notice:
+    """A console line that is rate-limited: the first event prints, later ones within
+    ``NOTICE_EVERY_S`` are counted and summed into the next line ("... (N more)")."""
+
+    def __init__(self, clock: Callable[[], float] = time.monotonic):
+        self.clock = clock
+        self.console: Callable[[str], None] = lambda line: None
+        self._last: dict[str, float] = {}
+        self._held: dict[str, int] = {}
+
+    def __call__(self, kind: str, text: str) -> None:
+        now = self.clock()
+        if now - self._last.get(kind, -NOTICE_EVERY_S) < NOTICE_EVERY_S:
+            self._held[kind] = self._held.get(kind, 0) + 1
+            return
+        held = self._held.pop(kind, 0)
+        self._last[kind] = now
+        self.console(text + (f" ({held} more like it in the last {NOTICE_EVERY_S:g} s)" if held else ""))
+
+
 class Link:
-    """One endpoint.  ``poll(sock)`` returns ``[(peer, bytes)]``; ``send(data)`` goes to every peer."""
+    """One endpoint.  ``attach(selector, data)`` registers its sockets (with ``data``);
+    ``poll(sock)`` returns ``[(peer, bytes)]``; ``admit(peer, wall_s)`` marks a peer that sent
+    a valid frame; ``send(data)`` goes to every admitted peer.  Never blocks, never raises
+    on a client's behaviour."""
 
     def __init__(self, spec: LinkSpec):
         self.spec = spec
         self.profile = spec.profile
         self.send_errors = 0
+        self.notice = Notice()
+        self.selector: selectors.BaseSelector | None = None
+        self._data = None
 
     @property
     def sockets(self) -> list[socket.socket]:
+        raise NotImplementedError
+
+    def attach(self, selector: selectors.BaseSelector, data=None) -> None:
+        self.selector, self._data = selector, data
+        for s in self.sockets:
+            selector.register(s, selectors.EVENT_READ, data)
+
+    def owns(self, sock) -> bool:
         raise NotImplementedError
 
     def describe(self) -> str:
@@ -156,18 +223,30 @@ class Link:
     def poll(self, sock: socket.socket) -> list[tuple[object, bytes]]:
         raise NotImplementedError
 
+    def admit(self, peer, wall_s: float) -> bool:
+        raise NotImplementedError
+
     def send(self, data: bytes) -> None:
         raise NotImplementedError
 
     def has_peers(self) -> bool:
         raise NotImplementedError
 
+    def _close_socket(self, s: socket.socket) -> None:
+        """Unregister (so the loop never waits on it), then close."""
+        if self.selector is not None:
+            try:
+                self.selector.unregister(s)
+            except (KeyError, ValueError):
+                pass
+        try:
+            s.close()
+        except OSError:
+            pass
+
     def close(self) -> None:
         for s in self.sockets:
-            try:
-                s.close()
-            except OSError:
-                pass
+            self._close_socket(s)
 
 
 def _bind_error(spec: LinkSpec, host: str, port: int, exc: OSError) -> LinkError:
@@ -178,10 +257,12 @@ def _bind_error(spec: LinkSpec, host: str, port: int, exc: OSError) -> LinkError
 
 
 class UdpLink(Link):
-    """udpout (a fixed destination plus whoever talks to us) and udpin (whoever talks to us)."""
+    """udpout (a fixed destination plus admitted peers) and udpin (admitted peers only)."""
 
-    def __init__(self, spec: LinkSpec):
+    def __init__(self, spec: LinkSpec, *, max_peers: int = MAX_PEERS, peer_expiry_s: float = PEER_EXPIRY_S):
         super().__init__(spec)
+        self.max_peers = max_peers
+        self.peer_expiry_s = peer_expiry_s
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, 1 << 20)
         self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
@@ -200,18 +281,28 @@ class UdpLink(Link):
             raise _bind_error(spec, bind_host, bind_port, exc) from None
         self.sock.setblocking(False)
         self.local = self.sock.getsockname()
-        self.peers: list[tuple[str, int]] = []  # most recently heard last
+        #: admitted peer -> wall time (monotonic s) of its last valid frame
+        self.peers: dict[tuple[str, int], float] = {}
+        self.peers_admitted = 0
+        self.peers_refused = 0
+        self.peers_expired = 0
+        self.datagrams_in = 0
+        self._next_expiry = 0.0
 
     @property
     def sockets(self) -> list[socket.socket]:
         return [self.sock]
 
+    def owns(self, sock) -> bool:
+        return sock is self.sock
+
     def describe(self) -> str:
         lh, lp = self.local
         if self.target:
             return (f"{self.profile} link udpout -> {self.target[0]}:{self.target[1]} (local {lh}:{lp}; "
-                    f"answers any peer)")
-        return f"{self.profile} link udpin on {lh}:{lp} (sends to every peer heard from)"
+                    f"answers up to {self.max_peers} peers that send a valid frame)")
+        return (f"{self.profile} link udpin on {lh}:{lp} (sends to up to {self.max_peers} peers that sent a valid "
+                f"frame in the last {self.peer_expiry_s:g} s)")
 
     def poll(self, sock: socket.socket) -> list[tuple[object, bytes]]:
         out = []
@@ -222,20 +313,43 @@ class UdpLink(Link):
                 break
             except OSError:  # ICMP errors surface here on some systems; nothing to read
                 break
-            if addr != self.target:
-                if addr in self.peers:
-                    if self.peers[-1] != addr:
-                        self.peers.remove(addr)
-                        self.peers.append(addr)
-                else:
-                    self.peers.append(addr)
-                    if len(self.peers) > MAX_PEERS:
-                        del self.peers[0]
             out.append((addr, data))
+        self.datagrams_in += len(out)
         return out
 
+    def admit(self, peer, wall_s: float) -> bool:
+        """``peer`` sent a frame that passed CRC (and signing): it gets the link's stream."""
+        if peer == self.target:
+            return True
+        peers = self.peers
+        if peer in peers:
+            peers[peer] = wall_s
+            return True
+        self._expire(wall_s, force=True)
+        if len(peers) >= self.max_peers:  # full of live peers: a newcomer never evicts one
+            self.peers_refused += 1
+            self.notice("peer-refused", f"MAVLink {self.spec.text or self.spec.scheme}: peer {peer[0]}:{peer[1]} "
+                                        f"refused: {self.max_peers} peers are live (a peer expires "
+                                        f"{self.peer_expiry_s:g} s after its last valid frame)")
+            return False
+        peers[peer] = wall_s
+        self.peers_admitted += 1
+        return True
+
+    def _expire(self, now: float, force: bool = False) -> None:
+        if not self.peers or (not force and now < self._next_expiry):
+            return
+        self._next_expiry = now + 0.25
+        limit = now - self.peer_expiry_s
+        for p in [p for p, t in self.peers.items() if t < limit]:
+            del self.peers[p]
+            self.peers_expired += 1
+
     def has_peers(self) -> bool:
-        return self.target is not None or bool(self.peers)
+        if self.target is not None:
+            return True
+        self._expire(time.monotonic())
+        return bool(self.peers)
 
     def send(self, data: bytes) -> None:
         sendto = self.sock.sendto
@@ -251,9 +365,27 @@ class UdpLink(Link):
                 self.send_errors += 1
 
 
+class TcpClient:
+    __slots__ = ("sock", "addr", "out", "connected_s", "valid_s")
+
+    def __init__(self, sock: socket.socket, addr, now: float):
+        self.sock = sock
+        self.addr = addr
+        self.out = bytearray()  # what the kernel did not take yet
+        self.connected_s = now
+        self.valid_s = -1e18  # wall time of its last valid frame
+
+    def proven(self, now: float, expiry_s: float) -> bool:
+        return now - self.valid_s <= expiry_s
+
+
 class TcpServerLink(Link):
-    def __init__(self, spec: LinkSpec):
+    def __init__(self, spec: LinkSpec, *, max_clients: int = MAX_TCP_CLIENTS,
+                 max_buffer: int = MAX_CLIENT_BUFFER, peer_expiry_s: float = PEER_EXPIRY_S):
         super().__init__(spec)
+        self.max_clients = max_clients
+        self.max_buffer = max_buffer
+        self.peer_expiry_s = peer_expiry_s
         self.server = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
         self.server.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         host = socket.gethostbyname(spec.host)
@@ -262,39 +394,82 @@ class TcpServerLink(Link):
         except OSError as exc:
             self.server.close()
             raise _bind_error(spec, host, spec.port, exc) from None
-        self.server.listen(4)
+        self.server.listen(LISTEN_BACKLOG)
         self.server.setblocking(False)
         self.local = self.server.getsockname()
-        self.clients: dict[socket.socket, tuple[str, int]] = {}
-        self.pending: dict[socket.socket, bytearray] = {}
+        self.clients: dict[socket.socket, TcpClient] = {}
+        self.accepted = 0
+        self.refused = 0
+        self.evicted = 0
+        self.dropped_slow = 0
+        self.dropped_error = 0
+        self.accept_errors = 0
 
     @property
     def sockets(self) -> list[socket.socket]:
         return [self.server, *self.clients]
 
+    def owns(self, sock) -> bool:
+        return sock is self.server or sock in self.clients
+
     def describe(self) -> str:
-        return f"{self.profile} link tcpin on {self.local[0]}:{self.local[1]} (streams to every client)"
+        return (f"{self.profile} link tcpin on {self.local[0]}:{self.local[1]} (streams to up to "
+                f"{self.max_clients} clients)")
 
     def has_peers(self) -> bool:
         return bool(self.clients)
 
-    def _drop(self, sock: socket.socket) -> None:
-        self.clients.pop(sock, None)
-        self.pending.pop(sock, None)
-        try:
-            sock.close()
-        except OSError:
-            pass
+    def _drop(self, sock: socket.socket, why: str) -> None:
+        c = self.clients.pop(sock, None)
+        self._close_socket(sock)
+        if c is not None:
+            self.notice(f"drop-{why}", f"MAVLink {self.spec.text or 'tcpin'}: client {c.addr[0]}:{c.addr[1]} "
+                                       f"disconnected: {why}")
+
+    def _accept(self) -> None:
+        now = time.monotonic()
+        for _ in range(ACCEPT_BATCH):
+            try:
+                conn, addr = self.server.accept()
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError:  # EMFILE, ECONNABORTED ...: leave it for the next event
+                self.accept_errors += 1
+                return
+            if len(self.clients) >= self.max_clients and not self._evict_unproven(now):
+                self.refused += 1
+                try:
+                    conn.close()  # accepted and closed at once: the client sees an orderly end
+                except OSError:
+                    pass
+                self.notice("refused", f"MAVLink {self.spec.text or 'tcpin'}: connection from {addr[0]}:{addr[1]} "
+                                       f"refused: {self.max_clients} clients are connected (refused so far: "
+                                       f"{self.refused})")
+                continue
+            conn.setblocking(False)
+            try:
+                conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+            except OSError:  # already reset by the peer
+                conn.close()
+                continue
+            self.clients[conn] = TcpClient(conn, addr, now)
+            self.accepted += 1
+            if self.selector is not None:
+                self.selector.register(conn, selectors.EVENT_READ, self._data)
+
+    def _evict_unproven(self, now: float) -> bool:
+        """Make room by dropping the oldest client without a valid frame within the expiry."""
+        idle = [c for c in self.clients.values() if not c.proven(now, self.peer_expiry_s)]
+        if not idle:
+            return False
+        oldest = min(idle, key=lambda c: c.connected_s)
+        self.evicted += 1
+        self._drop(oldest.sock, f"no valid frame for {self.peer_expiry_s:g} s and another client was waiting")
+        return True
 
     def poll(self, sock: socket.socket) -> list[tuple[object, bytes]]:
         if sock is self.server:
-            try:
-                conn, addr = self.server.accept()
-            except OSError:
-                return []
-            conn.setblocking(False)
-            conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-            self.clients[conn] = addr
+            self._accept()
             return []
         if sock not in self.clients:
             return []
@@ -305,32 +480,49 @@ class TcpServerLink(Link):
         except OSError:
             data = b""
         if not data:
-            self._drop(sock)
+            self._drop(sock, "closed by the client")
             return []
         return [(sock, data)]
 
+    def admit(self, peer, wall_s: float) -> bool:
+        c = self.clients.get(peer)
+        if c is None:
+            return False
+        c.valid_s = wall_s
+        return True
+
     def send(self, data: bytes) -> None:
-        # TCP is a stream: a partial send must be completed later, or the client would see a
-        # torn frame.  A client that falls MAX_TCP_BACKLOG behind is disconnected.
-        for sock in list(self.clients):
-            pending = self.pending.setdefault(sock, bytearray())
-            pending += data
+        # TCP is a stream: what the kernel does not take now is kept (in order) and sent first
+        # next time, or the client would see a torn frame.  A client more than max_buffer
+        # behind is dropped: it is not reading, and the vehicle never waits for it.
+        for sock, c in list(self.clients.items()):
+            out = c.out
             try:
-                sent = sock.send(pending)
-                del pending[:sent]
+                if out:
+                    out += data
+                    sent = sock.send(out)
+                    del out[:sent]
+                else:
+                    sent = sock.send(data)
+                    if sent < len(data):
+                        out += memoryview(data)[sent:]
             except (BlockingIOError, InterruptedError):
-                pass
-            except OSError:
-                self._drop(sock)
+                if not out:
+                    out += data
+            except OSError as exc:  # reset, broken pipe: the client is gone
+                self.dropped_error += 1
+                self._drop(sock, f"send failed ({exc.strerror or exc})")
                 continue
-            if len(pending) > MAX_TCP_BACKLOG:
+            if len(out) > self.max_buffer:
                 self.send_errors += 1
-                self._drop(sock)
+                self.dropped_slow += 1
+                self._drop(sock, f"more than {self.max_buffer} bytes behind (not reading)")
 
     def close(self) -> None:
         for sock in list(self.clients):
-            self._drop(sock)
-        super().close()
+            self.clients.pop(sock, None)
+            self._close_socket(sock)
+        self._close_socket(self.server)
 
 
 def open_link(spec: LinkSpec) -> Link:
