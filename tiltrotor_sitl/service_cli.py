@@ -74,6 +74,16 @@ def _speedup(text: str):
     return v
 
 
+def _rate_B_s(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be bytes per second > 0, got {text!r}") from None
+    if not (math.isfinite(v) and 100 <= v <= 1e9):
+        raise argparse.ArgumentTypeError(f"must be 100..1e9 bytes per second, got {text!r}")
+    return v
+
+
 def register(subparsers) -> None:
     p = subparsers.add_parser(
         "run", help="start the simulated vehicle on MAVLink (PX4 SITL ports)",
@@ -86,6 +96,9 @@ def register(subparsers) -> None:
     p.add_argument("--mavlink", action="append", default=[], metavar="[PROFILE@]URL",
                    help="an extra link: udpout:HOST:PORT, udpin:HOST:PORT or tcpin:HOST:PORT, optionally "
                         "prefixed with a stream profile gcs@ (default), api@ or minimal@; repeatable")
+    p.add_argument("--mavlink-rate", type=_rate_B_s, default=None, metavar="B/S",
+                   help="bandwidth budget of each link, bytes per simulated second (PX4's mavlink -r): stream "
+                        "rate requests beyond it are clamped (default 80000)")
     p.add_argument("--no-default-links", action="store_true",
                    help="do not open the PX4 default links (GCS 14550, API 14540+N)")
     p.add_argument("--allow-remote", action="store_true",
@@ -253,7 +266,9 @@ def run_command(args) -> int:
     # the pacer starts: a stale cache (after a code change) would otherwise freeze the loop.
     Simulation(settings.sim, armed=False).advance(1)
     recorder.set_on_error(lambda text: vehicle.say(3, text))  # MAV_SEVERITY_ERROR
-    endpoint = MavlinkEndpoint(vehicle, links, vehicle.t_us, epoch_us, record=recorder.tlog.write, signing=policy)
+    from .mavlink.streams import DEFAULT_BUDGET_B_S
+    endpoint = MavlinkEndpoint(vehicle, links, vehicle.t_us, epoch_us, record=recorder.tlog.write, signing=policy,
+                               link_rate_B_s=args.mavlink_rate or DEFAULT_BUDGET_B_S)
     if args.speedup is None:
         # as fast as possible: fill datagrams across loop iterations (endpoint.flush)
         endpoint.coalesce_bytes = COALESCE_BYTES

@@ -6,9 +6,21 @@ time advances by whole intervals from where it was (never from "now"), so the av
 rate is exact however the loop's chunks fall: 1800 LOCAL_POSITION_NED in 60 s at 30 Hz.
 The service advances the simulation to the next due time, rounded up to the grid of the
 fastest stream (see MavlinkEndpoint.next_due_us).
+
+Bandwidth budget (issue 11), as PX4 has one per mavlink instance (its ``-r`` data rate;
+``Mavlink::update_rate_mult`` scales streams whose theoretical bandwidth exceeds it): a link
+declares ``budget_B_s``, bytes per *simulated* second, and the streams' theoretical bandwidth
+(sum of frame bytes x rate, the frame counted at its full, signed size) never exceeds it.  A
+rate request (SET_MESSAGE_INTERVAL, REQUEST_DATA_STREAM) that would is clamped to what is left
+(:meth:`StreamSchedule.fit_interval`); the endpoint reports the clamp.  Unlike PX4, which scales
+*every* stream down, only the requested stream is limited: a request cannot slow the
+HEARTBEAT or the position stream another client relies on.
 """
 
 from __future__ import annotations
+
+import math
+from typing import Callable
 
 from pymavlink.dialects.v20 import common as mav
 
@@ -58,6 +70,14 @@ DATA_STREAM_GROUPS[M.MAV_DATA_STREAM_ALL] = tuple(sorted({m for g in DATA_STREAM
 
 #: the fastest stream allowed (one message per physics step at 1 kHz)
 MIN_INTERVAL_US = 1000
+#: the slowest rate a clamped request is granted (PX4's MAVLINK_MAX_INTERVAL is 10 s as well)
+MAX_INTERVAL_US = 10_000_000
+#: per-link bandwidth budget, bytes per simulated second (``--mavlink-rate``): about 3x what the
+#: busiest default profile (api, 27 kB/s counted at full signed frame size) needs, so a client
+#: may raise a few streams to 100-250 Hz, while 31 requests for 1 kHz streams (1.24 MB/s
+#: on the tlog) are refused.  PX4 SITL declares 4 MB/s (``-r 4000000``) for a C++ loop; this
+#: loop is Python and every byte it sends also lands in the tlog.
+DEFAULT_BUDGET_B_S = 80_000
 
 
 def interval_us(rate_hz: float) -> int:
@@ -117,6 +137,36 @@ class StreamSchedule:
             iv = max(MIN_INTERVAL_US, int(interval))
             self.streams[msgid] = [iv, t_us]
         self._recompute()
+
+    def bandwidth_B_s(self, size_of: Callable[[int], int], exclude: int | None = None) -> float:
+        """The streams' theoretical bandwidth, bytes per simulated second (``size_of``: frame
+        bytes one emission of a message costs)."""
+        return sum(size_of(m) * 1e6 / slot[0] for m, slot in self.streams.items() if m != exclude)
+
+    def fit_interval(self, msgid: int, interval: int, budget_B_s: float, size_of: Callable[[int], int]) -> int | None:
+        """The interval (µs) to grant a request for ``interval``: itself when it fits in the
+        budget next to the other streams, else the shortest that fits, or None when not even
+        one message per ``MAX_INTERVAL_US`` fits."""
+        room = budget_B_s - self.bandwidth_B_s(size_of, exclude=msgid)
+        size = size_of(msgid)
+        iv = max(MIN_INTERVAL_US, int(interval))
+        if size * 1e6 / iv <= room:
+            return iv
+        if room <= 0 or size * 1e6 / room > MAX_INTERVAL_US:
+            return None
+        return max(iv, math.ceil(size * 1e6 / room))
+
+    def scale_to(self, budget_B_s: float, size_of: Callable[[int], int]) -> float:
+        """PX4's rate multiplier for a profile that does not fit its link: every stream slowed
+        by the same factor (returned; 1.0 when it fits)."""
+        used = self.bandwidth_B_s(size_of)
+        if used <= budget_B_s or not self.streams:
+            return 1.0
+        factor = used / budget_B_s
+        for slot in self.streams.values():
+            slot[0] = min(MAX_INTERVAL_US, max(MIN_INTERVAL_US, math.ceil(slot[0] * factor)))
+        self._recompute()
+        return factor
 
     def set_rate(self, msgid: int, rate_hz: float, t_us: int) -> None:
         self.set_interval(msgid, interval_us(rate_hz) if rate_hz > 0 else -1, t_us)
