@@ -154,17 +154,17 @@ class ServiceProc:
     """``tiltrotor-sitl run`` in a subprocess, talking to one Client over an api@udpout link."""
 
     def __init__(self, tmp: Path, *args: str, speedup: float = 30, profile: str = "api", client: Client | None = None,
-                 instance: int = 0, default_links: bool = False):
+                 instance: int = 0, default_links: bool = False, python_args: tuple[str, ...] = ()):
         self.tmp = Path(tmp)
         self.tmp.mkdir(parents=True, exist_ok=True)
         self.client = client or Client()
         self.out = self.tmp / "run"
         self.log_path = self.tmp / "service.log"
-        cmd = [sys.executable, "-m", "tiltrotor_sitl.cli", "run", "--no-zenoh", "--speedup", str(speedup),
+        cmd = [sys.executable, *python_args, "-m", "tiltrotor_sitl.cli", "run", "--no-zenoh", "--speedup", str(speedup),
                "--mavlink", f"{profile}@udpout:127.0.0.1:{self.client.port}", "--out", str(self.out),
                "--instance", str(instance), *args]
         if not default_links:
-            cmd.insert(4, "--no-default-links")
+            cmd.insert(4 + len(python_args), "--no-default-links")
         self.cmd = cmd
         self.started = time.time()
         self.proc = subprocess.Popen(cmd, cwd=ROOT, stdout=open(self.log_path, "w"), stderr=subprocess.STDOUT,

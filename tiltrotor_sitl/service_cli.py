@@ -301,6 +301,8 @@ def run_command(args) -> int:
     wall_s = max(1e-9, service.wall_end - service.wall_start)
     print(f"tiltrotor-sitl: stopped at t = {vehicle.t_us / 1e6:.3f} s ({sim_s:.1f} s simulated in {wall_s:.2f} s, "
           f"{sim_s / wall_s:.1f}x real time); {recorder.tlog.frames} frames in {out / 'flight.tlog'}", flush=True)
+    for link in links:
+        print(f"tiltrotor-sitl: MAVLink {link.spec.text or link.spec.scheme}: {link.stats()}", flush=True)
     for err in recorder.errors:
         print(f"tiltrotor-sitl: warning: the run folder is incomplete: {err}", flush=True)
     if policy.enabled or policy.counters.key_changes:

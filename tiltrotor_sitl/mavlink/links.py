@@ -26,7 +26,7 @@ Resource bounds (issue 11; README "Resource bounds"), each a module constant:
   (counted, one console line per ``NOTICE_EVERY_S`` at most) - unless an *unproven* client (no
   valid frame within ``PEER_EXPIRY_S``) holds a slot: the oldest such client makes room;
 * every TCP client has a user-space send buffer of ``MAX_CLIENT_BUFFER`` bytes on top of the
-  kernel's: sends never block, and a client that cannot keep up is disconnected, never the
+  kernel's (fixed at ``CLIENT_SNDBUF``, no auto-tuning): sends never block, and a client that cannot keep up is disconnected, never the
   vehicle waiting for it;
 * UDP peers (``udpin``, and whoever talks to a ``udpout`` link's local port) are admitted only
   by :meth:`UdpLink.admit`, which the endpoint calls for a frame that passed its CRC - and,
@@ -60,10 +60,13 @@ PEER_EXPIRY_S = 10.0
 MAX_TCP_CLIENTS = 4
 #: unsent bytes a TCP client may fall behind by (beyond the kernel's buffer) before it is dropped
 MAX_CLIENT_BUFFER = 256 * 1024
+#: the kernel's send buffer per TCP client (fixed: Linux would auto-tune it up to 4 MB, which a
+#: client that stopped reading would hold for as long; the kernel doubles the value it is given)
+CLIENT_SNDBUF = 64 * 1024
 #: connections taken from the listen queue per readable event (a storm cannot starve the loop)
 ACCEPT_BATCH = 64
 #: the listen queue (connections the kernel holds until the loop accepts them)
-LISTEN_BACKLOG = 16
+LISTEN_BACKLOG = 128
 #: a console line about refused connections / peers / dropped clients at most this often (wall s)
 NOTICE_EVERY_S = 5.0
 
@@ -232,6 +235,10 @@ class Link:
     def has_peers(self) -> bool:
         raise NotImplementedError
 
+    def stats(self) -> str:
+        """The link's counters, one line (the stop line prints it)."""
+        raise NotImplementedError
+
     def _close_socket(self, s: socket.socket) -> None:
         """Unregister (so the loop never waits on it), then close."""
         if self.selector is not None:
@@ -345,6 +352,10 @@ class UdpLink(Link):
             del self.peers[p]
             self.peers_expired += 1
 
+    def stats(self) -> str:
+        return (f"{self.datagrams_in} datagrams in; peers {self.peers_admitted} admitted, {self.peers_refused} "
+                f"refused (table full), {self.peers_expired} expired; {self.send_errors} send errors")
+
     def has_peers(self) -> bool:
         if self.target is not None:
             return True
@@ -419,6 +430,11 @@ class TcpServerLink(Link):
     def has_peers(self) -> bool:
         return bool(self.clients)
 
+    def stats(self) -> str:
+        return (f"clients {self.accepted} accepted, {self.refused} refused (cap {self.max_clients}), {self.evicted} "
+                f"evicted (silent), {self.dropped_slow} dropped (not reading), {self.dropped_error} dropped (send "
+                f"error); {self.accept_errors} accept errors")
+
     def _drop(self, sock: socket.socket, why: str) -> None:
         c = self.clients.pop(sock, None)
         self._close_socket(sock)
@@ -446,14 +462,16 @@ class TcpServerLink(Link):
                                        f"refused: {self.max_clients} clients are connected (refused so far: "
                                        f"{self.refused})")
                 continue
+            self.accepted += 1
             conn.setblocking(False)
             try:
                 conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+                conn.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, CLIENT_SNDBUF)
             except OSError:  # already reset by the peer
+                self.dropped_error += 1
                 conn.close()
                 continue
             self.clients[conn] = TcpClient(conn, addr, now)
-            self.accepted += 1
             if self.selector is not None:
                 self.selector.register(conn, selectors.EVENT_READ, self._data)
 
