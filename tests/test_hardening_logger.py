@@ -1,0 +1,347 @@
+"""Issue 11, classes 5 and 12: a logger that trusts no publisher, and stops cleanly on every
+terminal signal.
+
+A real ``tiltrotor-sitl log`` subprocess records a real Zenoh sink (a real Simulation) over
+tcp/127.0.0.1, scouting off; hostile samples are put on the same key, by the vehicle's own
+session (so their order with the real stream is known) or by a second session (another
+process on the machine, as an attacker would be).  Counts are checked against the sidecar.
+"""
+
+from __future__ import annotations
+
+import json
+import signal
+
+import orjson
+import pyarrow.csv as pacsv
+import pyarrow.parquet as pq
+import pytest
+import zenoh
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from support.logger_harness import Vehicle, meta_of, start_logger, stop_line, stop_logger, wait_meta
+from tiltrotor_sitl import zenoh_pub as zp
+from tiltrotor_sitl.log_schema import MAX_PAYLOAD_BYTES, MAX_TEXT_CHARS
+
+REPORT: list[str] = []
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _report():
+    yield
+    print("\n".join(["", "logger vs hostile publishers and signals:", *REPORT]))
+
+
+@pytest.fixture()
+def vehicle():
+    v = Vehicle()
+    yield v
+    v.close()
+
+
+def _table(out):
+    return pq.read_table(out).to_pydict() if out.suffix == ".parquet" else pacsv.read_csv(out).to_pydict()
+
+
+# ------------------------------------------------------------------ the found instances
+def test_one_mistyped_field_is_counted_and_the_recording_goes_on(vehicle, tmp_path):
+    out = tmp_path / "t.parquet"
+    proc = start_logger(vehicle, out, "--flush-s", "0.1")
+    vehicle.publish(200)
+    vehicle.put(orjson.dumps(vehicle.sample(200, x_m="oops")))  # the found attack: killed it at the next flush
+    vehicle.publish(200)
+    wait_meta(out, lambda m: m["samples_written"] + m["missing_by_sequence"] >= 400 and m["bad_samples"] == 1, proc=proc)
+    rc, stdout, stderr = stop_logger(proc)
+    assert rc == 0 and "Traceback" not in stderr, stderr
+    m = meta_of(out)
+    assert m["bad_samples"] == 1 and m["bad_sample_reasons"] == {"x_m: not a number (str)": 1}
+    t = _table(out)
+    assert m["samples_written"] == len(t["seq"]) and len(t["seq"]) + m["missing_by_sequence"] == 400
+    assert "oops" not in json.dumps(t["x_m"]) and "1 bad samples not written" in stop_line(stdout)
+    REPORT.append(f"  one mistyped field between 400 real samples: rc 0, bad_samples 1, {len(t['seq'])} rows")
+
+
+def test_forged_reused_seqs_are_conflicts_not_duplicates(vehicle, tmp_path):
+    """The found attack: 150 forged samples re-using seqs made the logger drop real ones as
+    duplicates and report 0-1 missing.  Here: a second session re-uses 150 seqs the real
+    stream already sent (table keeps the real ones), then claims 150 seqs ahead of the real
+    stream (those forged rows win the race: first received; the real ones are conflicts)."""
+    out = tmp_path / "t.parquet"
+    proc = start_logger(vehicle, out, "--flush-s", "0.1")
+    attacker = zenoh.open(zp.build_config(mode="client", connect=[vehicle.endpoint]))
+    try:
+        vehicle.publish(300)
+        m = wait_meta(out, lambda m: m["samples_written"] + m["missing_by_sequence"] >= 300, proc=proc)
+        for seq in range(100, 250):  # behind the stream
+            vehicle.put(orjson.dumps(vehicle.sample(seq, x_m=1e6)), session=attacker)
+        m = wait_meta(out, lambda m: m["seq_conflicts"] >= 150 - m["missing_by_sequence"], proc=proc)
+        ahead = range(vehicle.sink._seq["state"] + 50, vehicle.sink._seq["state"] + 200)
+        for seq in ahead:
+            vehicle.put(orjson.dumps(vehicle.sample(seq, x_m=2e6)), session=attacker)
+        wait_meta(out, lambda m: m["state"]["1"]["last_seq"] == ahead[-1], proc=proc)
+        vehicle.publish(300)  # through the claimed range and beyond
+        wait_meta(out, lambda m: m["state"]["1"]["last_seq"] >= 599, proc=proc)
+    finally:
+        attacker.close()
+    rc, stdout, _ = stop_logger(proc)
+    m = meta_of(out)
+    s = m["state"]["1"]
+    t = _table(out)
+    lost = s["missing"]  # real samples the publisher's DROP policy may shed on a busy machine
+    assert rc == 0 and m["duplicates"] == 0
+    forged_behind = sum(1 for seq, x in zip(t["seq"], t["x_m"]) if 100 <= seq < 250 and x == 1e6)
+    forged_ahead = sum(1 for seq, x in zip(t["seq"], t["x_m"]) if seq in ahead and x == 2e6)
+    assert forged_behind <= lost and forged_ahead == 150  # first received is written
+    assert 300 - lost <= m["seq_conflicts"] <= 300 and len(set(t["seq"])) == len(t["seq"])
+    lines = (out.with_name(out.name + ".conflicts.jsonl")).read_text().splitlines()
+    assert len(lines) == m["seq_conflicts"]
+    assert "seq conflicts (the first sample of each seq is in the table" in stop_line(stdout)
+    REPORT.append(f"  150 forged re-used seqs behind + 150 ahead of a real stream of 600: seq_conflicts "
+                  f"{m['seq_conflicts']}, duplicates 0, missing {lost}; table: real behind, forged ahead (first wins), "
+                  f"all {len(lines)} conflicting samples kept in .conflicts.jsonl")
+
+
+# ------------------------------------------------------------------ malformed samples (hypothesis)
+_FLOAT_FIELDS = [f for f in zp.STATE_FIELDS if f not in zp.STATE_INT_FIELDS]
+_WRONG = {
+    float: st.one_of(st.text(max_size=5), st.booleans(), st.lists(st.integers(), max_size=2),
+                     st.dictionaries(st.text(max_size=3), st.integers(), max_size=2)),
+    int: st.one_of(st.floats(allow_nan=False, allow_infinity=False), st.text(max_size=5), st.booleans(), st.none(),
+                   st.integers(min_value=1 << 63, max_value=1 << 64), st.integers(max_value=-1)),
+    bool: st.one_of(st.integers(), st.text(max_size=5), st.none(), st.floats(allow_nan=False)),
+    str: st.one_of(st.integers(), st.floats(allow_nan=False), st.booleans(), st.none(), st.lists(st.text(), max_size=2),
+                   st.text(min_size=MAX_TEXT_CHARS + 1, max_size=MAX_TEXT_CHARS + 50)),
+}
+
+
+def _type_of(field: str) -> type:
+    return zp.STATE_META_TYPES.get(field, int if field in zp.STATE_INT_FIELDS else float)
+
+
+def _dumps(obj) -> bytes:
+    return json.dumps(obj).encode()  # Python's json: also integers beyond 64 bits
+
+
+@st.composite
+def malformed(draw, base: dict) -> bytes:
+    """One payload that is not a valid v1 state sample."""
+    kind = draw(st.sampled_from(["wrong type", "missing key", "NaN", "Infinity", "huge number", "huge payload",
+                                 "nested object", "deep nesting", "not JSON", "not UTF-8", "UTF-16", "array",
+                                 "scalar", "wrong schema", "wrong sysid", "out of range"]))
+    d = dict(base)
+    if kind == "wrong type":
+        field = draw(st.sampled_from([*zp.STATE_META_TYPES, *zp.STATE_FIELDS]))
+        want = _type_of(field)
+        value = draw(_WRONG[want])
+        if field == "schema":
+            value = draw(st.one_of(st.integers(), st.none()))
+        if field == "sysid" and isinstance(value, int) and not isinstance(value, bool):
+            value = 1000
+        d[field] = value
+    elif kind == "missing key":
+        del d[draw(st.sampled_from([*zp.STATE_META_TYPES, *zp.STATE_FIELDS]))]
+    elif kind in ("NaN", "Infinity", "huge number"):
+        field = draw(st.sampled_from(_FLOAT_FIELDS))
+        d[field] = 12345.678
+        token = {"NaN": "NaN", "Infinity": draw(st.sampled_from(["Infinity", "-Infinity"])), "huge number": "1e999"}[kind]
+        return _dumps(d).replace(b"12345.678", token.encode(), 1)
+    elif kind == "huge payload":
+        d["padding"] = "x" * draw(st.integers(MAX_PAYLOAD_BYTES, 3 * MAX_PAYLOAD_BYTES))  # < Zenoh's 64 KiB batch
+    elif kind == "nested object":
+        d[draw(st.sampled_from(_FLOAT_FIELDS))] = {"value": 1.0, "unit": "m"}
+    elif kind == "deep nesting":
+        depth = draw(st.integers(1100, 3000))
+        return b'{"schema": "tiltrotor.state/1", "x_m": ' + b"[" * depth + b"]" * depth + b"}"
+    elif kind == "not JSON":
+        return draw(st.binary(min_size=0, max_size=200).filter(lambda b: not b.strip().startswith(b"{")))
+    elif kind == "not UTF-8":
+        return _dumps({**d, "mode": "OFFBOARD_"}).replace(b"OFFBOARD_", b"OFF\xff\xfeBOARD", 1)
+    elif kind == "UTF-16":
+        return json.dumps(d).encode("utf-16")
+    elif kind == "array":
+        return _dumps([d])
+    elif kind == "scalar":
+        return _dumps(draw(st.one_of(st.integers(), st.text(max_size=10), st.none(), st.booleans())))
+    elif kind == "wrong schema":
+        d["schema"] = draw(st.sampled_from(["tiltrotor.state/2", "tiltrotor.status/1", "", "tiltrotor.state/1 "]))
+    elif kind == "wrong sysid":
+        d["sysid"] = draw(st.integers(2, 255))
+    else:
+        field, value = draw(st.sampled_from([("seq", -1), ("t_us", -5), ("sysid", 0), ("sysid", 256),
+                                             ("saturated_steps", -1), ("t_us", 1 << 63)]))
+        d[field] = value
+    return _dumps(d)
+
+
+def test_malformed_samples_interleaved_with_real_ones_are_all_refused(vehicle, tmp_path):
+    out = tmp_path / "fuzz.csv"
+    proc = start_logger(vehicle, out, "--flush-s", "0.05")
+    sent = {"bad": 0, "examples": 0}
+    base = vehicle.sample(10**9)  # malformed ones carry seqs no real sample has
+
+    @settings(max_examples=80, deadline=None, suppress_health_check=list(HealthCheck), database=None)
+    @given(st.lists(malformed(base), min_size=1, max_size=6), st.integers(1, 15))
+    def campaign(payloads, n_real):
+        vehicle.publish(n_real)
+        for p in payloads:
+            vehicle.put(p)
+            vehicle.publish(1)
+        sent["bad"] += len(payloads)
+        sent["examples"] += 1
+        assert proc.poll() is None, proc.communicate()  # still alive after every example
+
+    campaign()
+    m = wait_meta(out, lambda m: m["bad_samples"] >= sent["bad"]
+                  and m["samples_written"] + m["missing_by_sequence"] >= vehicle.published, proc=proc)
+    rc, stdout, stderr = stop_logger(proc)
+    m = meta_of(out)
+    t = _table(out)
+    assert rc == 0 and "Traceback" not in stderr
+    assert m["bad_samples"] == sent["bad"]  # every malformed one refused, none twice
+    assert len(t["seq"]) == m["samples_written"] == m["samples_received"]
+    assert len(t["seq"]) + m["missing_by_sequence"] == vehicle.published  # only real samples in the table
+    assert set(t["seq"]) <= set(range(vehicle.published)) and m["seq_conflicts"] == 0
+    REPORT.append(f"  {sent['bad']} malformed payloads ({sent['examples']} hypothesis examples, "
+                  f"{len(m['bad_sample_reasons'])} distinct reasons) among {vehicle.published} real: rc 0, "
+                  f"bad_samples {m['bad_samples']}, {len(t['seq'])} rows, {m['missing_by_sequence']} real lost by DROP")
+
+
+def test_fields_added_within_the_version_are_accepted(vehicle, tmp_path):
+    """The schema says fields are only added within a version: such a sample is still v1."""
+    out = tmp_path / "t.csv"
+    proc = start_logger(vehicle, out, "--flush-s", "0.05")
+    vehicle.put(orjson.dumps(vehicle.sample(0, battery_v=11.1, extra={"nested": [1, 2]})))
+    vehicle.put(orjson.dumps(vehicle.sample(1, det_ratio=None)))  # null: a non-finite number at the publisher
+    wait_meta(out, lambda m: m["samples_written"] == 2, proc=proc)
+    rc, _, _ = stop_logger(proc)
+    t = _table(out)
+    assert rc == 0 and t["seq"] == [0, 1] and meta_of(out)["bad_samples"] == 0 and t["det_ratio"][1] is None
+
+
+# ------------------------------------------------------------------ forged orderings (hypothesis)
+@st.composite
+def ordering(draw) -> list[tuple[int, int]]:
+    """(seq, content) pairs in send order: a stream with gaps, reorders, replays and conflicts."""
+    seqs = draw(st.lists(st.integers(0, 60), min_size=1, max_size=40))
+    ops = []
+    for s in seqs:
+        kind = draw(st.sampled_from(["new", "new", "replay", "conflict"]))
+        if kind != "new" and ops:
+            prev_seq, prev_content = draw(st.sampled_from(ops))
+            ops.append((prev_seq, prev_content if kind == "replay" else prev_content + 1 + draw(st.integers(0, 3))))
+        else:
+            ops.append((s, 0))
+    return ops
+
+
+def _model(ops: list[tuple[int, int]]) -> dict:
+    """What the sidecar must say, from sets: first content per seq wins."""
+    first: dict[int, int] = {}
+    dup = conflict = late = 0
+    highest = None
+    for seq, content in ops:
+        if seq in first:
+            dup += first[seq] == content
+            conflict += first[seq] != content
+            continue
+        late += highest is not None and seq < highest
+        highest = seq if highest is None else max(highest, seq)
+        first[seq] = content
+    missing = max(first) - min(first) + 1 - len(first)
+    return {"first": first, "duplicates": dup, "seq_conflicts": conflict, "late": late, "missing": missing}
+
+
+def test_forged_seq_orderings_are_counted_exactly(vehicle, tmp_path):
+    """Replays, reorders, gaps and conflicts, one hypothesis example per vehicle id (--sysid '*')."""
+    out = tmp_path / "seq.parquet"
+    proc = start_logger(vehicle, out, "--flush-s", "0.05", "--sysid", "*")
+    expected: dict[int, dict] = {}
+    sent = 0
+
+    @settings(max_examples=40, deadline=None, suppress_health_check=list(HealthCheck), database=None)
+    @given(ordering())
+    def campaign(ops):
+        nonlocal sent
+        sysid = len(expected) + 2
+        expected[sysid] = _model(ops)
+        for seq, content in ops:
+            vehicle.put(orjson.dumps(vehicle.sample(seq, sysid=sysid, x_m=float(content), t_us=seq)), sysid=sysid)
+        sent += len(ops)
+
+    campaign()
+    total_rows = sum(len(e["first"]) for e in expected.values())
+    wait_meta(out, lambda m: sum(v["received"] + v["duplicates"] + v["seq_conflicts"]
+                                 for v in m["state"].values()) >= sent, proc=proc)
+    rc, _, _ = stop_logger(proc)
+    m = meta_of(out)
+    assert rc == 0
+    t = _table(out)
+    rows = {(s, q): x for s, q, x in zip(t["sysid"], t["seq"], t["x_m"])}
+    assert len(rows) == len(t["seq"]) == total_rows
+    for sysid, e in expected.items():
+        got = m["state"][str(sysid)]
+        assert {k: got[k] for k in ("duplicates", "seq_conflicts", "late", "missing")} == \
+            {k: e[k] for k in ("duplicates", "seq_conflicts", "late", "missing")}, (sysid, got, e)
+        assert {q: x for (s, q), x in rows.items() if s == sysid} == {q: float(c) for q, c in e["first"].items()}
+    REPORT.append(f"  {len(expected)} forged orderings ({sent} samples: replays, reorders, gaps, conflicts): "
+                  f"every count equal to the set model, table = first sample of each seq")
+
+
+# ------------------------------------------------------------------ signals (class 12)
+SIGNALS = [signal.SIGINT, signal.SIGTERM, signal.SIGHUP, signal.SIGQUIT]
+
+
+@pytest.mark.parametrize("moment", ["before any sample", "while publishing", "after the stream"])
+@pytest.mark.parametrize("sig", SIGNALS, ids=[s.name for s in SIGNALS])
+def test_every_terminal_signal_stops_the_logger_cleanly(vehicle, tmp_path, sig, moment):
+    fmt = "parquet" if sig in (signal.SIGINT, signal.SIGHUP) else "csv"
+    out = tmp_path / f"s.{fmt}"
+    proc = start_logger(vehicle, out, "--flush-s", "0.05")
+    sig_again = sig
+    if moment == "while publishing":
+        vehicle.publish(300)
+        wait_meta(out, lambda m: m["samples_written"] > 0, proc=proc)
+        import threading
+        t = threading.Thread(target=vehicle.publish, args=(2000,))
+        t.start()
+        try:
+            wait_meta(out, lambda m: m["samples_written"] >= 400 or not t.is_alive(), proc=proc)
+        finally:
+            proc.send_signal(sig)  # mid-stream, flushes every 50 ms going on
+        t.join()
+        sig_again = None
+    elif moment == "after the stream":
+        vehicle.publish(300)
+        wait_meta(out, lambda m: m["samples_written"] + m["missing_by_sequence"] >= 300, proc=proc)
+    rc, stdout, stderr = stop_logger(proc, sig_again)
+    assert "Traceback" not in stderr, stderr
+    line = stop_line(stdout)
+    assert line.endswith(f"stopped by {sig.name}"), line
+    m = meta_of(out)
+    assert m["status"] == f"stopped by {sig.name}" and m["rows_in_memory_now"] == 0
+    if fmt == "parquet":
+        assert out.is_file()  # compacted: one file, with the run's summary in its metadata
+        pf = pq.ParquetFile(out)
+        assert json.loads(pf.metadata.metadata[b"tiltrotor.log_summary"])["status"] == f"stopped by {sig.name}"
+    rows = len(_table(out)["seq"])
+    assert rows == m["samples_written"] == m["samples_received"]
+    assert rc == (1 if rows == 0 else 0)  # nothing received is exit 1, as before
+    REPORT.append(f"  {sig.name} {moment}: stop line, sidecar '{m['status']}', {fmt} {'compacted' if fmt == 'parquet' else 'whole'}, "
+                  f"{rows} rows = received")
+
+
+def test_sighup_with_the_terminal_gone_still_closes_the_log(vehicle, tmp_path):
+    """Closing the terminal: SIGHUP, and stdout is gone too (the stop line cannot be printed)."""
+    out = tmp_path / "hup.parquet"
+    proc = start_logger(vehicle, out, "--flush-s", "0.05")
+    vehicle.publish(300)
+    wait_meta(out, lambda m: m["samples_written"] + m["missing_by_sequence"] >= 300, proc=proc)
+    proc.stdout.close()  # nobody reads any more
+    proc.send_signal(signal.SIGHUP)
+    proc.wait(60)
+    stderr = proc.stderr.read()
+    m = meta_of(out)
+    assert proc.returncode == 0 and "Traceback" not in stderr, stderr
+    assert m["status"] == "stopped by SIGHUP" and out.is_file() and pq.read_table(out).num_rows == m["samples_written"]
+    REPORT.append(f"  SIGHUP with stdout closed: rc 0, {m['samples_written']} rows compacted, sidecar says SIGHUP")
