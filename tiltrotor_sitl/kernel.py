@@ -26,8 +26,9 @@ a NaN.  Every divisor below is therefore one of:
 
 ``math.sqrt``/``asin``/``acos`` in numba return NaN rather than raise; their arguments are
 clamped or made non-negative all the same, and whatever is left non-finite (an overflow from
-absurd gains, say) ends the run as EXIT_NONFINITE with the last finite state and diagnostics
-kept, so that nothing non-finite is ever logged or reported.
+absurd gains, say) or beyond STATE_LIMIT (a numerical blow-up, before its squares overflow)
+ends the run as EXIT_NONFINITE with the last good state and diagnostics kept, so that nothing
+non-finite is ever logged or reported.
 """
 
 from __future__ import annotations
@@ -102,6 +103,10 @@ PITCH_LIMIT_RAD = math.radians(85.0)
 # |cos theta| is never taken below this in T(eta): the controller never sees |theta| > 85 deg
 # (advance ends the run DIVERGED first), so the floor only keeps the arithmetic total.
 COS_THETA_FLOOR = 1e-9
+# No state component of a tilt-rotor comes near this in SI units (m, m/s, rad/s).  A state
+# beyond it has blown up numerically (e.g. a rotor lag much shorter than the step, which RK4
+# cannot integrate) and ends the run NONFINITE before its squares overflow.
+STATE_LIMIT = 1e12
 
 
 @njit(cache=True)
@@ -273,9 +278,9 @@ def euler_zyx(q):
 
 
 @njit(cache=True)
-def all_finite(a):
+def all_bounded(a, limit):
     for i in range(a.shape[0]):
-        if not math.isfinite(a[i]):
+        if not abs(a[i]) <= limit:  # False for NaN too
             return False
     return True
 
@@ -651,7 +656,7 @@ def write_log_row(row, t_s, X, D):
         e = D[D_REF_PX + i] - X[X_P + i]
         row[31 + i] = e
         e2 += e * e
-    row[34] = math.sqrt(e2)
+    row[34] = math.sqrt(e2)  # finite: advance keeps X and D within STATE_LIMIT
     row[35] = D[D_DET_RATIO]
     row[36] = D[D_CLIPPED]
     row[37] = D[D_PHASE]
@@ -696,7 +701,7 @@ def advance(X, t_us, dt_us, n_steps, P, G, Rf, D, C, log, log_interval_us):
     max_rows = log.shape[0]
     # a state handed in from outside (initial condition, an adapter) must be usable at all
     qn0 = X[X_Q] ** 2 + X[X_Q + 1] ** 2 + X[X_Q + 2] ** 2 + X[X_Q + 3] ** 2
-    if n_steps > 0 and not (all_finite(X) and qn0 > 0.0):
+    if n_steps > 0 and not (all_bounded(X, STATE_LIMIT) and qn0 > 0.0):
         return t_us, EXIT_NONFINITE, rows
     for _ in range(n_steps):
         t_s = t_us * 1e-6
@@ -732,7 +737,7 @@ def advance(X, t_us, dt_us, n_steps, P, G, Rf, D, C, log, log_interval_us):
             D[D_REF_CLAMPED] = 0.0
             for i in range(4):
                 rotor_cmd[i] = 0.0
-        if not (math.isfinite(det) and all_finite(rotor_cmd) and all_finite(D)):
+        if not (math.isfinite(det) and all_bounded(rotor_cmd, STATE_LIMIT) and all_bounded(D, STATE_LIMIT)):
             # drop the failed step's diagnostics with its command: nothing non-finite is reported
             for i in range(N_D):
                 D[i] = d_backup[i]
@@ -754,7 +759,7 @@ def advance(X, t_us, dt_us, n_steps, P, G, Rf, D, C, log, log_interval_us):
         rk4(X, t_s, h, rotor_cmd, G, P, S)
         # keep the attitude orthonormal: renormalise the quaternion
         qn = math.sqrt(X[X_Q] ** 2 + X[X_Q + 1] ** 2 + X[X_Q + 2] ** 2 + X[X_Q + 3] ** 2)
-        if not (all_finite(X) and qn > 0.0):
+        if not (all_bounded(X, STATE_LIMIT) and qn > 0.0):
             for i in range(N_X):
                 X[i] = backup[i]
             return t_us, EXIT_NONFINITE, rows

@@ -34,7 +34,8 @@ class ExitReason(enum.Enum):
     SINGULAR = "decoupling matrix Delta near singular (|det| below the threshold) with no recent saturation"
     SATURATED_SINGULAR = "decoupling matrix Delta near singular after rotor saturation (the paper's red-gait failure)"
     DIVERGED = "diverged: position error beyond the limit, or pitch beyond the Euler-angle chart"
-    NONFINITE = "non-finite number in the controller or plant; state kept at the last finite step"
+    NONFINITE = ("non-finite number in the controller or plant, or a state beyond 1e12 (SI: numerically blown up); "
+                 "state kept at the last good step")
 
     @property
     def failed(self) -> bool:
@@ -97,8 +98,8 @@ def reference_array(ref: Reference) -> np.ndarray:
         R[kernel.R_AX:kernel.R_AX + 3] = ref.acceleration_enu_m_s2
         R[kernel.R_YAW] = ref.yaw_rad
         R[kernel.R_YAW_RATE] = ref.yaw_rate_rad_s
-    if not np.all(np.isfinite(R)):
-        raise ValueError(f"reference has a non-finite field: {ref!r}")
+    if not np.all(np.abs(R) <= kernel.STATE_LIMIT):
+        raise ValueError(f"reference has a non-finite field or one beyond {kernel.STATE_LIMIT:g}: {ref!r}")
     return R
 
 
