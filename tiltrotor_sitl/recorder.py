@@ -5,19 +5,33 @@
   (start-of-run wall epoch + t_sim), so spacing in the log is the vehicle's time at any
   ``--speedup`` and mavlogdump.py / MAVExplorer show real dates.  Every frame sent appears
   once per link it went out on (with that link's sequence number); received frames appear
-  as received.
+  as received.  **Rate floor** (issue 11, class 8): a streamed telemetry message is
+  recorded at most :data:`TLOG_MAX_HZ` per link (a token bucket, bursts of
+  :data:`TLOG_BURST`), whatever rate a client requested; PX4's fastest default stream
+  (ATTITUDE at 100 Hz on the API link) is never thinned.  As PX4's ulog and ArduPilot's
+  dataflash log record at the logger's own rates, not the GCS's.  Received frames, replies
+  and STATUSTEXT are recorded in full (the operator messages are rate-limited at their
+  source, :mod:`tiltrotor_sitl.textlimit`).
 * ``state.csv``: the core's state table (kernel.LOG_COLUMNS, rows written by the core's
   own ``kernel.write_log_row``) every ``interval_us`` of simulation time.  Each row is the
   state at t with the controller diagnostics (reference, det ratio, ...) of the control step
   that ended at t.
 
 Both are buffered and written out by :meth:`RunRecorder.flush` (the service calls it about
-every 0.25 s of wall time) and at close, which the service reaches on Ctrl-C and SIGTERM,
-so both files are complete after either.
+every 0.25 s of wall time) and at close, which the service reaches on Ctrl-C, SIGTERM,
+SIGHUP and SIGQUIT, so both files are complete after any of them.
 
-A write that fails (disk full, the folder gone, an I/O error) never stops the vehicle: the
-writer reports it once through ``on_error`` (the service turns it into a STATUSTEXT), keeps
-what is already on disk, drops what it cannot write, and counts it (issue 5).
+**Whole records or nothing.**  A block is written with ``os.write`` on the raw descriptor;
+if a write fails (disk full, a file size limit, the folder gone, an I/O error), the file is
+cut back (``ftruncate``) to the end of the last block written whole, so the tlog ends on a
+whole frame and the state table on a whole line (issue 11, class 7).  The writer then
+reports it once through ``on_error`` (the service turns it into a STATUSTEXT), keeps what
+is on disk, drops what it cannot write and counts it; the vehicle flies on (issue 5).
+
+**Size cap** (``run --max-log-mb``, default :data:`DEFAULT_MAX_LOG_MB`): the tlog and the
+state table together never exceed it.  The first block that would cross it stops both
+files at their last whole block, reported once, as PX4's logger stops and says so when
+its disk limit is reached.
 """
 
 from __future__ import annotations
@@ -33,18 +47,47 @@ import pyarrow.csv as pacsv
 from . import kernel
 
 _STAMP = struct.Struct(">Q")
+#: run --max-log-mb default: about 5.5 h of a default run (README, resource bounds)
+DEFAULT_MAX_LOG_MB = 1024
+#: the tlog's rate ceiling per streamed message per link (Hz of simulation time), and burst
+TLOG_MAX_HZ = 100.0
+TLOG_BURST = 5.0
 
 
-class _Guarded:
-    """Shared by the writers: the first OSError is reported; the file then stops growing."""
+class LogBudget:
+    """The bytes the run folder may still take; shared by its writers."""
 
-    path: Path
+    def __init__(self, max_bytes: int):
+        self.max_bytes = int(max_bytes)
+        self.used = 0
+        self.full = False
+
+    def admit(self, n: int) -> bool:
+        if not self.full and self.used + n > self.max_bytes:
+            self.full = True
+        return not self.full
+
+
+class _Writer:
+    """A file written in whole blocks (module doc): the first failure is reported; the file
+    then stops growing."""
+
     on_error = staticmethod(lambda text: None)
+    #: what one record is, for the reports
+    unit = "records"
 
-    def _init_guard(self) -> None:
+    def __init__(self, path: Path, budget: LogBudget):
+        self.path = Path(path)
+        self.budget = budget
+        self._fd = os.open(self.path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+        self.size = 0  # bytes on disk, all whole records
         self.error: str | None = None
-        #: frames or rows that could not be written after the error
+        #: records that could not be written (after an error or the size cap)
         self.dropped = 0
+
+    @property
+    def stopped(self) -> bool:
+        return self.error is not None or self.budget.full
 
     def _fail(self, exc: OSError, pending: int) -> None:
         self.dropped += pending
@@ -52,33 +95,79 @@ class _Guarded:
             self.error = f"{self.path}: {exc.strerror or exc}"
             self.on_error(f"Logging stopped: cannot write {self.error}; the vehicle keeps flying")
 
-    def _close_file(self, f) -> None:
+    def _write(self, data: bytes, records: int) -> bool:
+        """Write ``data`` whole, or cut the file back to where it was; False if not written."""
+        if self.stopped or not self.budget.admit(len(data)):
+            self.dropped += records
+            return False
+        view = memoryview(data)
         try:
-            f.flush()
-            os.fsync(f.fileno())
+            while view:
+                view = view[os.write(self._fd, view):]
         except OSError as exc:
-            self._fail(exc, 0)
-        finally:
-            try:
-                f.close()
+            try:  # a short write left part of a record: cut back to the last whole one
+                os.ftruncate(self._fd, self.size)
+                os.lseek(self._fd, self.size, os.SEEK_SET)
             except OSError:
-                pass
+                pass  # /dev/full and pipes cannot be truncated; nothing of this block reached them
+            self._fail(exc, records)
+            return False
+        self.size += len(data)
+        self.budget.used += len(data)
+        return True
+
+    def _close_fd(self) -> None:
+        if self._fd < 0:
+            return
+        try:
+            os.fsync(self._fd)
+        except OSError as exc:
+            if self.size:  # a device without fsync (/dev/full, a pipe) is not an error
+                self._fail(exc, 0)
+        finally:
+            os.close(self._fd)
+            self._fd = -1
 
 
-class TlogWriter(_Guarded):
-    def __init__(self, path: Path, epoch_us: int):
-        self.path = Path(path)
+class TlogWriter(_Writer):
+    unit = "frames"
+
+    def __init__(self, path: Path, epoch_us: int, budget: LogBudget | None = None):
+        super().__init__(path, budget or LogBudget(DEFAULT_MAX_LOG_MB << 20))
         self.epoch_us = epoch_us
-        self._f = open(self.path, "wb")
         self._buf = bytearray()
         self._buffered = 0
         self.frames = 0
-        self._init_guard()
+        #: message ids the rate floor applies to (the endpoint's streamable telemetry)
+        self.thin_ids: frozenset[int] = frozenset()
+        self._buckets: dict[tuple[object, int], list[float]] = {}
+        #: sent frames left out by the rate floor
+        self.thinned = 0
 
-    def write(self, t_us: int, frames: list[bytes]) -> None:
-        if self.error is not None:
+    def _keep(self, t_us: int, link: object, frame: bytes) -> bool:
+        """The rate floor (module doc): one token per frame, TLOG_MAX_HZ per (link, msgid)."""
+        msgid = (frame[7] | frame[8] << 8 | frame[9] << 16) if frame[0] == 0xFD else frame[5]
+        if msgid not in self.thin_ids:
+            return True
+        b = self._buckets.get((link, msgid))
+        if b is None:
+            b = self._buckets[(link, msgid)] = [TLOG_BURST, t_us]
+        elif t_us > b[1]:
+            b[0] = min(TLOG_BURST, b[0] + (t_us - b[1]) * 1e-6 * TLOG_MAX_HZ)
+            b[1] = t_us
+        if b[0] >= 1.0:
+            b[0] -= 1.0
+            return True
+        self.thinned += 1
+        return False
+
+    def write(self, t_us: int, frames: list[bytes], link: object = None) -> None:
+        """Record ``frames`` at ``t_us``; ``link`` (sent frames) subjects them to the rate floor."""
+        if self.stopped:
             self.dropped += len(frames)
             return
+        if link is not None and self.thin_ids:
+            frames = [f for f in frames if len(f) > 9 and self._keep(t_us, link, f)]
         self._buffered += len(frames)
         stamp = _STAMP.pack(self.epoch_us + t_us)
         buf = self._buf
@@ -90,106 +179,118 @@ class TlogWriter(_Guarded):
             self.flush()
 
     def flush(self) -> None:
-        if self.error is not None:
-            return
-        try:
-            if self._buf:
-                self._f.write(self._buf)
-            self._f.flush()
-        except OSError as exc:
+        if self._buf and not self._write(bytes(self._buf), self._buffered):
             self.frames -= self._buffered
-            self._fail(exc, self._buffered)
         self._buf.clear()
         self._buffered = 0
 
     def close(self) -> None:
-        if not self._f.closed:
+        if self._fd >= 0:
             self.flush()
-            self._close_file(self._f)
+            self._close_fd()
 
 
-class StateTableWriter(_Guarded):
-    """CSV of the core's state table, written in blocks through pyarrow (fast, full precision)."""
+class StateTableWriter(_Writer):
+    """CSV of the core's state table, encoded in blocks by pyarrow (fast, full precision)."""
 
     BLOCK = 4096
+    unit = "rows"
 
-    def __init__(self, path: Path, interval_us: int):
-        self.path = Path(path)
+    def __init__(self, path: Path, interval_us: int, budget: LogBudget | None = None):
+        super().__init__(path, budget or LogBudget(DEFAULT_MAX_LOG_MB << 20))
         self.interval_us = interval_us
         self.columns = kernel.LOG_COLUMNS
+        self._schema = pa.schema([(c, pa.float64()) for c in self.columns])
         self._buf = np.empty((self.BLOCK, kernel.N_LOG))
         self._n = 0
         self.rows = 0
         self.next_us = 0
-        self._f = open(self.path, "wb")
-        self._writer = pacsv.CSVWriter(self._f, pa.schema([(c, pa.float64()) for c in self.columns]))
-        self._init_guard()
+        self._options = pacsv.WriteOptions(include_header=False)
+        #: written with the first block (so a failure is reported through on_error, set later)
+        self._header = self._encode(self._schema.empty_table(), pacsv.WriteOptions(include_header=True))
+
+    @staticmethod
+    def _encode(table: pa.Table, options) -> bytes:
+        sink = pa.BufferOutputStream()
+        pacsv.write_csv(table, sink, write_options=options)
+        return sink.getvalue().to_pybytes()
 
     def due(self, t_us: int) -> bool:
         return self.interval_us > 0 and t_us >= self.next_us
 
     def record(self, t_us: int, X: np.ndarray, D: np.ndarray) -> None:
-        if self.error is not None:
+        self.next_us = (t_us // self.interval_us + 1) * self.interval_us
+        if self.stopped:
             self.dropped += 1
-            self.next_us = (t_us // self.interval_us + 1) * self.interval_us
             return
         kernel.write_log_row(self._buf[self._n], t_us * 1e-6, X, D)
         self._n += 1
         self.rows += 1
-        self.next_us = (t_us // self.interval_us + 1) * self.interval_us
         if self._n == self.BLOCK:
             self.flush()
 
-    def flush(self) -> None:
-        if self.error is not None:
+    def flush(self, header_only: bool = False) -> None:
+        if not self._n and not (header_only and self._header):
             return
-        try:
-            if self._n:
-                cols = np.ascontiguousarray(self._buf[:self._n].T)  # contiguous columns: zero-copy arrays
-                table = pa.Table.from_arrays([pa.array(cols[i]) for i in range(cols.shape[0])],
-                                             names=list(self.columns))
-                self._writer.write_table(table)
-            self._f.flush()
-        except OSError as exc:
+        cols = np.ascontiguousarray(self._buf[:self._n].T)  # contiguous columns: zero-copy arrays
+        table = pa.Table.from_arrays([pa.array(cols[i]) for i in range(cols.shape[0])], schema=self._schema)
+        data = self._encode(table, self._options) if self._n else b""
+        header, self._header = self._header, b""
+        if not self._write(header + data, self._n):
             self.rows -= self._n
-            self._fail(exc, self._n)
         self._n = 0
 
     def close(self) -> None:
-        if not self._f.closed:
-            self.flush()
-            if self.error is None:
-                try:
-                    self._writer.close()
-                except OSError as exc:
-                    self._fail(exc, 0)
-            self._close_file(self._f)
+        if self._fd >= 0:
+            self.flush(header_only=True)
+            self._close_fd()
 
 
 class RunRecorder:
-    """The run folder's writers."""
+    """The run folder's writers, under one size cap."""
 
-    def __init__(self, folder: Path, epoch_us: int, state_interval_us: int):
+    def __init__(self, folder: Path, epoch_us: int, state_interval_us: int, max_log_mb: float = DEFAULT_MAX_LOG_MB):
         self.folder = Path(folder)
         self.folder.mkdir(parents=True, exist_ok=True)
-        self.tlog = TlogWriter(self.folder / "flight.tlog", epoch_us)
-        self.state = StateTableWriter(self.folder / "state.csv", state_interval_us) if state_interval_us > 0 else None
+        self.max_log_mb = max_log_mb
+        self.budget = LogBudget(int(max_log_mb * (1 << 20)))
+        self.tlog = TlogWriter(self.folder / "flight.tlog", epoch_us, self.budget)
+        self.state = (StateTableWriter(self.folder / "state.csv", state_interval_us, self.budget)
+                      if state_interval_us > 0 else None)
+        self._report = lambda text: None
+        self._cap_reported = False
+
+    @property
+    def writers(self) -> list[_Writer]:
+        return [w for w in (self.tlog, self.state) if w is not None]
 
     def set_on_error(self, report) -> None:
-        """``report(text)`` is called once per file that stops being written."""
-        for w in (self.tlog, self.state):
-            if w is not None:
-                w.on_error = report
+        """``report(text)`` is called once per file that stops being written, and once at the cap."""
+        self._report = report
+        for w in self.writers:
+            w.on_error = report
+
+    def _cap_text(self) -> str:
+        sizes = ", ".join(f"{w.path.name} {w.size / (1 << 20):.1f} MB" for w in self.writers)
+        return f"the run folder reached --max-log-mb {self.max_log_mb:g} MB ({sizes})"
+
+    def _check_cap(self) -> None:
+        if self.budget.full and not self._cap_reported:
+            self._cap_reported = True
+            self._report(f"Logging stopped: {self._cap_text()}; the vehicle keeps flying")
 
     @property
     def errors(self) -> list[str]:
-        return [f"{w.error} ({w.dropped} {'frames' if w is self.tlog else 'rows'} not written)"
-                for w in (self.tlog, self.state) if w is not None and w.error]
+        out = [f"{w.error} ({w.dropped} {w.unit} not written)" for w in self.writers if w.error]
+        if self.budget.full:
+            lost = ", ".join(f"{w.dropped} {w.unit}" for w in self.writers if not w.error)
+            out.append(f"{self._cap_text()}; not written: {lost}")
+        return out
 
     def flush(self) -> None:
-        self.tlog.flush()
-        if self.state is not None:
-            self.state.flush()
+        for w in self.writers:
+            w.flush()
+        self._check_cap()
 
     def close(self) -> None:
         try:
@@ -197,3 +298,4 @@ class RunRecorder:
         finally:
             if self.state is not None:
                 self.state.close()
+        self._check_cap()

@@ -17,9 +17,14 @@ vehicle's last good state.  The core must never raise (issue 8), but if a simula
 ever does, that flight ends as a crash exactly like a failed run (ExitReason): STATUSTEXT
 CRITICAL naming the exception, respawn landed and disarmed at home (``Vehicle.respawn``,
 the one crash path).  Whatever else raises inside an iteration is reported and the next
-iteration runs: only a signal (or --duration) ends the loop.  SIGINT and SIGTERM stop the loop at once (a wake-up socket in
-the endpoint's selector, see mavlink/links.py) and close everything: links, sinks, the .tlog
-and the state table.
+iteration runs: only a signal (or --duration) ends the loop.  SIGINT, SIGTERM, SIGHUP (the
+terminal closed) and SIGQUIT (Ctrl-\\) stop the loop at once (a wake-up socket in the
+endpoint's selector, see mavlink/links.py) and close everything: links, sinks, the .tlog
+and the state table (issue 11, class 12).
+
+Operator messages pass a :class:`~tiltrotor_sitl.textlimit.TextLimiter` (repeats collapsed,
+a rate limit per severity class) before they become STATUSTEXT and console lines, and the
+console itself never blocks the loop (:mod:`tiltrotor_sitl.console`).
 """
 
 from __future__ import annotations
@@ -27,11 +32,10 @@ from __future__ import annotations
 import selectors
 import signal
 import socket
-import sys
 import time
-import traceback
 from typing import Callable, Sequence
 
+from . import console as con
 from .adapters import TelemetrySink, VehicleStatus
 from .flight import CRITICAL, ERROR, GROUND_PUSH_M, FlightLogic
 from .gait import check_gait, get_gait
@@ -39,6 +43,7 @@ from .geodesy import Home, LocalGeodetic
 from .params import ConfigError
 from .pacing import Pacer
 from .sim import ResetState, SegmentReference, SetConfig, SetReference, Simulation
+from .textlimit import TextLimiter
 from .vehicle_params import ParamStore, Settings
 
 #: the loop never advances more than this at once (bounds reaction to the wall clock)
@@ -48,6 +53,8 @@ FLUSH_EVERY_S = 0.25
 #: wall pause after the same loop fault repeats (a persistent fault must not spin a core)
 LOOP_FAULT_PAUSE_S = 0.01
 SEVERITY_NAMES = ("EMERGENCY", "ALERT", "CRITICAL", "ERROR", "WARNING", "NOTICE", "INFO", "DEBUG")
+#: the signals that stop the service cleanly (SIGHUP: the terminal closed; SIGQUIT: Ctrl-\\)
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP, signal.SIGQUIT)
 
 
 class Vehicle:
@@ -66,7 +73,8 @@ class Vehicle:
         self.snapshot = self.sim.snapshot()
         self.sinks: list[TelemetrySink] = []
         self.events: list = []
-        self.console = console or (lambda line: None)
+        self.console = console or con.out
+        self.texts = TextLimiter()
         self.load_permille = 0
         self.errors_comm = 0
         self.crashes = 0
@@ -112,19 +120,32 @@ class Vehicle:
         return self._status
 
     # ---------------------------------------------------------------- actions
-    def say(self, severity: int, text: str) -> None:
-        """An operator message: every sink (STATUSTEXT on MAVLink) and the console."""
+    def say(self, severity: int, text: str) -> bool:
+        """An operator message: every sink (STATUSTEXT on MAVLink) and the console, after the
+        limiter (repeats collapsed, rate-limited); False if it was held back."""
         t = self.sim.t_us
-        self.console(f"[{t / 1e6:9.3f} s] {SEVERITY_NAMES[max(0, min(7, severity))]}: {text}")
-        for sink in self.sinks:
-            try:
-                sink.status_text(t, severity, text)
-            except Exception as exc:  # a sink must not take the loop down
-                self.console(f"sink {type(sink).__name__}.status_text failed: {exc}")
+        out = self.texts.offer(t, severity, text)
+        self._send_texts(t, out)
+        return any(m == (severity, text) for m in out)
+
+    def tick_texts(self, t_us: int) -> None:
+        """Send the limiter's summaries that are due ("…repeated N times", "N suppressed")."""
+        if self.texts.pending:
+            self._send_texts(t_us, self.texts.tick(t_us))
+
+    def _send_texts(self, t: int, msgs) -> None:
+        for severity, text in msgs:
+            self.console(f"[{t / 1e6:9.3f} s] {SEVERITY_NAMES[max(0, min(7, severity))]}: {text}")
+            for sink in self.sinks:
+                try:
+                    sink.status_text(t, severity, text)
+                except Exception as exc:  # a sink must not take the loop down
+                    self.console(f"sink {type(sink).__name__}.status_text failed: {exc}")
 
     def report_exception(self, where: str, exc: BaseException) -> None:
-        traceback.print_exception(exc, file=sys.stderr)
-        self.say(ERROR, f"Internal error in {where}: {type(exc).__name__}: {exc}"[:200])
+        """STATUSTEXT ERROR, and the traceback on stderr when that text was not held back."""
+        if self.say(ERROR, f"Internal error in {where}: {type(exc).__name__}: {exc}"[:200]):
+            con.err(f"Internal error in {where}:", exc)
 
     def set_param(self, name: str, value: float) -> bool:
         """Validate and apply one parameter at the next control step; False (and a STATUSTEXT) if refused."""
@@ -216,7 +237,7 @@ class Service:
 
     def _install_signals(self):
         old = {}
-        for sig in (signal.SIGINT, signal.SIGTERM):
+        for sig in STOP_SIGNALS:
             try:
                 old[sig] = signal.signal(sig, self.request_stop)
             except ValueError:  # not the main thread (tests drive the loop from a thread)
@@ -258,7 +279,7 @@ class Service:
         try:
             snap = sim.advance(n)
         except Exception as exc:  # defence in depth: the core must not raise; if it does, the flight crashed
-            traceback.print_exception(exc, file=sys.stderr)
+            con.err("The simulation step raised:", exc)
             v.respawn(f"the simulation step at t = {t0_us / 1e6:.3f} s raised {type(exc).__name__}: {exc}")
             snap = v.snapshot
         else:
@@ -272,6 +293,7 @@ class Service:
         except Exception as exc:
             v.report_exception("the flight logic", exc)
         self._drain_flight()
+        v.tick_texts(t)
         self._publish(snap)
 
     def _drain_flight(self) -> None:
@@ -408,7 +430,7 @@ class Service:
             try:
                 sink.close()
             except Exception as exc:
-                print(f"closing {type(sink).__name__} failed: {exc}", file=sys.stderr)
+                con.err(f"closing {type(sink).__name__} failed: {exc}")
         if self.recorder is not None:
             self.recorder.close()
         for s in (self._wake_r, self._wake_w):

@@ -13,11 +13,13 @@ import argparse
 import dataclasses
 import importlib
 import math
+import signal
 import time
 import tomllib
 from datetime import datetime
 from pathlib import Path
 
+from . import console as con
 from .errors import CliError
 from .flight import FlightParams
 from .gait import GaitError, check_gait, get_gait
@@ -121,6 +123,9 @@ def register(subparsers) -> None:
                    help="state-table rows per simulated second (0: no state table; default 50)")
     p.add_argument("--duration", type=float, default=None, metavar="S",
                    help="stop after this many simulated seconds (default: run until Ctrl-C)")
+    p.add_argument("--max-log-mb", type=float, default=None, metavar="MB",
+                   help="cap on the run folder (flight.tlog + state.csv together); at the cap both stop, "
+                        "the vehicle flies on (default 1024)")
     mod = _zenoh_module()
     if mod is not None:
         mod.add_zenoh_arguments(p)
@@ -210,10 +215,27 @@ def link_specs(args):
 
 # ---------------------------------------------------------------- the command
 def run_command(args) -> int:
+    """Start the console (lines that never block the loop) and stop on any of the service's
+    stop signals from here on: one that arrives during start-up stops the run as soon as
+    the loop starts, with the run folder closed and the stop line printed."""
+    from .service import STOP_SIGNALS
+
+    early: list[int] = []
+    old = {sig: signal.signal(sig, lambda signum, _frame: early.append(signum)) for sig in STOP_SIGNALS}
+    console = con.Console()
+    try:
+        return _run(args, console, early)
+    finally:
+        console.close()
+        for sig, handler in old.items():
+            signal.signal(sig, handler)
+
+
+def _run(args, console: con.Console, early: list[int]) -> int:
     from .mavlink.endpoint import MavlinkEndpoint
     from .mavlink.links import open_link
     from .pacing import Pacer
-    from .recorder import RunRecorder
+    from .recorder import DEFAULT_MAX_LOG_MB, RunRecorder
     from .service import Service, Vehicle
 
     n = args.instance
@@ -228,6 +250,9 @@ def run_command(args) -> int:
         raise CliError(f"--duration {args.duration}: must be > 0 simulated seconds")
     if not (math.isfinite(args.state_rate) and args.state_rate >= 0):
         raise CliError(f"--state-rate {args.state_rate}: must be >= 0")
+    max_log_mb = DEFAULT_MAX_LOG_MB if args.max_log_mb is None else args.max_log_mb
+    if not (math.isfinite(max_log_mb) and max_log_mb > 0):
+        raise CliError(f"--max-log-mb {args.max_log_mb}: must be > 0 (MB)")
     settings = load_settings(args.config, args.gait, args.preset)
     settings = apply_params(settings, args.param, system_id)
     specs = link_specs(args)
@@ -252,16 +277,13 @@ def run_command(args) -> int:
         dt = settings.sim.simulation.dt_us
         state_interval_us = max(dt, int(round(1e6 / args.state_rate / dt)) * dt)
     try:
-        recorder = RunRecorder(out, epoch_us, state_interval_us)
+        recorder = RunRecorder(out, epoch_us, state_interval_us, max_log_mb)
     except OSError as exc:
         for link in links:
             link.close()
         raise CliError(f"--out {out}: cannot write the run folder: {exc.strerror or exc}") from None
 
-    def console(line: str) -> None:
-        print(line, flush=True)
-
-    vehicle = Vehicle(settings, home, system_id, console=console)
+    vehicle = Vehicle(settings, home, system_id)
     # Compile (or load from numba's cache) the stepping kernel now, before any link opens and
     # the pacer starts: a stale cache (after a code change) would otherwise freeze the loop.
     Simulation(settings.sim, armed=False).advance(1)
@@ -269,6 +291,7 @@ def run_command(args) -> int:
     from .mavlink.streams import DEFAULT_BUDGET_B_S
     endpoint = MavlinkEndpoint(vehicle, links, vehicle.t_us, epoch_us, record=recorder.tlog.write, signing=policy,
                                link_rate_B_s=args.mavlink_rate or DEFAULT_BUDGET_B_S)
+    recorder.tlog.thin_ids = endpoint.telemetry.streamable  # the tlog's rate floor (recorder module doc)
     if args.speedup is None:
         # as fast as possible: fill datagrams across loop iterations (endpoint.flush)
         endpoint.coalesce_bytes = COALESCE_BYTES
@@ -279,36 +302,41 @@ def run_command(args) -> int:
         recorder.close()
         raise
     speed = "max" if args.speedup is None else f"{args.speedup:g}x"
-    print(f"tiltrotor-sitl: vehicle sysid {system_id} (instance {n}), gait {settings.sim.gait}, home "
-          f"{home.lat_deg:.6f},{home.lon_deg:.6f},{home.alt_m:g} m, speed {speed}, run folder {out}", flush=True)
+    con.out(f"tiltrotor-sitl: vehicle sysid {system_id} (instance {n}), gait {settings.sim.gait}, home "
+          f"{home.lat_deg:.6f},{home.lon_deg:.6f},{home.alt_m:g} m, speed {speed}, run folder {out}")
     for link in links:
-        print(f"MAVLink {link.describe()}", flush=True)
+        con.out(f"MAVLink {link.describe()}")
     if key is not None:
         src = f"file {args.signing_key_file}" if args.signing_key_file else f"${KEY_ENV}"
-        print(f"MAVLink signing on (key from {src}): unsigned messages other than HEARTBEAT and RADIO_STATUS "
-              f"are dropped", flush=True)
+        con.out(f"MAVLink signing on (key from {src}): unsigned messages other than HEARTBEAT and RADIO_STATUS "
+                f"are dropped")
     exposed = [s.text or f"{s.scheme}:{s.host}:{s.port}" for s in specs if not _is_loopback(s.host)]
     if exposed and key is None:
-        print(f"warning: {', '.join(exposed)} reach beyond this machine and MAVLink signing is off: anyone on "
-              f"that network can arm and fly this vehicle (give --signing-key-file or ${KEY_ENV})", flush=True)
+        con.out(f"warning: {', '.join(exposed)} reach beyond this machine and MAVLink signing is off: anyone on "
+                f"that network can arm and fly this vehicle (give --signing-key-file or ${KEY_ENV})")
     for w in vehicle.sim.gait_check.warnings:
-        print(f"warning: gait {settings.sim.gait}: {w}", flush=True)
+        con.out(f"warning: gait {settings.sim.gait}: {w}")
     duration_us = None if args.duration is None else int(round(args.duration * 1e6))
     service = Service(vehicle, endpoint, Pacer(args.speedup), recorder=recorder, extra_sinks=extra,
                       duration_us=duration_us)
+    service.stop_requested = bool(early)  # a stop signal during start-up
     service.run()
     sim_s = (vehicle.t_us - service.sim_start_us) * 1e-6
     wall_s = max(1e-9, service.wall_end - service.wall_start)
-    print(f"tiltrotor-sitl: stopped at t = {vehicle.t_us / 1e6:.3f} s ({sim_s:.1f} s simulated in {wall_s:.2f} s, "
-          f"{sim_s / wall_s:.1f}x real time); {recorder.tlog.frames} frames in {out / 'flight.tlog'}", flush=True)
+    tl = vehicle.texts
+    console.final(f"tiltrotor-sitl: stopped at t = {vehicle.t_us / 1e6:.3f} s ({sim_s:.1f} s simulated in {wall_s:.2f} s, "
+                  f"{sim_s / wall_s:.1f}x real time); {recorder.tlog.frames} frames in {out / 'flight.tlog'}; "
+                  f"console: {console.dropped} lines dropped; STATUSTEXT: {tl.collapsed} repeats collapsed, "
+                  f"{tl.suppressed} over the rate limit; tlog: {recorder.tlog.thinned} frames above "
+                  f"the rate floor not recorded")
     for link in links:
-        print(f"tiltrotor-sitl: MAVLink {link.spec.text or link.spec.scheme}: {link.stats()}", flush=True)
+        console.final(f"tiltrotor-sitl: MAVLink {link.spec.text or link.spec.scheme}: {link.stats()}")
     for err in recorder.errors:
-        print(f"tiltrotor-sitl: warning: the run folder is incomplete: {err}", flush=True)
+        console.final(f"tiltrotor-sitl: warning: the run folder is incomplete: {err}")
     if policy.enabled or policy.counters.key_changes:
         c = policy.counters
-        print(f"tiltrotor-sitl: signing: {c.accepted_signed} signed and {c.accepted_unsigned} unsigned "
-              f"(HEARTBEAT/RADIO_STATUS) accepted; dropped {c.dropped_unsigned} unsigned, {c.dropped_bad_signature} "
-              f"badly signed, {c.dropped_replay} replayed; {c.key_changes} key changes, {c.key_changes_refused} "
-              f"refused", flush=True)
+        console.final(f"tiltrotor-sitl: signing: {c.accepted_signed} signed and {c.accepted_unsigned} unsigned "
+                      f"(HEARTBEAT/RADIO_STATUS) accepted; dropped {c.dropped_unsigned} unsigned, "
+                      f"{c.dropped_bad_signature} badly signed, {c.dropped_replay} replayed; {c.key_changes} key "
+                      f"changes, {c.key_changes_refused} refused")
     return 0

@@ -33,7 +33,6 @@ from __future__ import annotations
 import argparse
 import json
 import re
-import sys
 import threading
 from pathlib import Path
 from typing import Any, Iterable, Mapping
@@ -41,6 +40,7 @@ from typing import Any, Iterable, Mapping
 import orjson
 import zenoh
 
+from . import console as con
 from .adapters import TelemetrySink, VehicleStatus
 from .argtypes import positive_float
 from .errors import CliError
@@ -334,7 +334,7 @@ def sink_from_args(args: argparse.Namespace, system_id: int, instance: int) -> T
     sink = ZenohTelemetrySink(config, system_id, prefix=prefix,
                               state_hz=getattr(args, "zenoh_state_hz", DEFAULT_STATE_HZ),
                               gait_hz=getattr(args, "zenoh_gait_hz", DEFAULT_GAIT_HZ))
-    print(f"zenoh: {sink.describe()}", flush=True)
+    con.out(f"zenoh: {sink.describe()}")
     return sink
 
 
@@ -349,7 +349,7 @@ class ZenohTelemetrySink:
     Rates are counted in simulation time: a topic is due when ``snapshot.t_us`` reaches the
     next multiple of its period, so a 50 Hz topic gives 50 samples per simulated second at
     any speed-up (fewer only if the service loop itself runs coarser than the period).
-    Nothing here raises into the service loop: a failure is reported once on stderr and
+    Nothing here raises into the service loop: a failure is reported once on stderr (the console) and
     counted in :attr:`errors`."""
 
     def __init__(self, config: zenoh.Config, system_id: int, *, prefix: str = DEFAULT_PREFIX,
@@ -498,5 +498,4 @@ class ZenohTelemetrySink:
     def _report(self, exc: Exception) -> None:
         self.errors += 1
         if self.errors == 1:
-            print(f"zenoh: telemetry error (further ones are counted, not printed): {exc}",
-                  file=sys.stderr, flush=True)
+            con.err(f"zenoh: telemetry error (further ones are counted, not printed): {exc}")

@@ -69,7 +69,7 @@ class LinkState:
 
 class MavlinkEndpoint:
     def __init__(self, vehicle, links: list[Link], t0_us: int, epoch_us: int,
-                 record: Callable[[int, list[bytes]], None] | None = None,
+                 record: Callable[..., None] | None = None,
                  signing: SigningPolicy | None = None, link_rate_B_s: float = DEFAULT_BUDGET_B_S):
         self.vehicle = vehicle
         self.signing = signing if signing is not None else SigningPolicy()
@@ -85,7 +85,7 @@ class MavlinkEndpoint:
         for ls in self.links:
             ls.link.attach(self.selector, ls)
             ls.link.notice.console = vehicle.console
-        self.record = record or (lambda t, frames_: None)
+        self.record = record or (lambda t, frames_, link=None: None)
         #: telemetry waits for this many bytes per link before it is sent (0: send at once);
         #: the service sets it at --speedup max only (see flush)
         self.coalesce_bytes = 0
@@ -167,7 +167,7 @@ class MavlinkEndpoint:
             out = ls.out
             if out:
                 ls.out = []
-                self.record(t, out)
+                self.record(t, out, ls)  # sent frames name their link (the tlog's rate floor)
             if not ls.link.has_peers():
                 ls.pending, ls.pending_size = [], 0
                 continue
