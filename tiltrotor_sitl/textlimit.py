@@ -9,7 +9,7 @@ oldest and prunes entries older than 5 s.  Here, in simulation time (the vehicle
 as every other rate of the service):
 
 * **Repeats collapse.**  The same (severity, text) within :data:`REPEAT_WINDOW_US` of its
-  first sending is not sent again; when the window closes, one ``"<text> …repeated N
+  first sending is not sent again; when the window closes, one ``"<text> ...repeated N
   times"`` is sent (as syslog's "last message repeated N times").  At most
   :data:`MAX_TRACKED` texts are tracked; the oldest is closed early when more arrive.
 * **A rate limit per severity class** (token buckets): :data:`RATE_HZ` messages per second
@@ -108,7 +108,7 @@ class TextLimiter:
         _, repeats = self._recent.pop(key)
         if repeats:
             sev, text = key
-            out.append((sev, f"{text} …repeated {repeats} times"))
+            out.append((sev, f"{text} ...repeated {repeats} times"))
 
     def _limit(self, t_us: int, msgs: list[Message]) -> list[Message]:
         sent = []
