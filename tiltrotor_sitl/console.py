@@ -104,6 +104,13 @@ class _Listener(logging.handlers.QueueListener):
         return not thread.is_alive()
 
 
+def _fileno(stream, default: int) -> int:
+    try:
+        return stream.fileno()
+    except (AttributeError, OSError, ValueError):  # replaced by an object without a descriptor
+        return default
+
+
 class Console:
     """The running console of one service process (see the module docstring)."""
 
@@ -116,8 +123,8 @@ class Console:
         self.queue: queue.Queue = queue.Queue(queue_lines)
         self.handler = _DroppingQueueHandler(self.queue)
         self.handler.setFormatter(logging.Formatter("%(message)s"))
-        self.outputs = [_FdHandler(sys.stdout.fileno() if stdout_fd is None else stdout_fd, False),
-                        _FdHandler(sys.stderr.fileno() if stderr_fd is None else stderr_fd, True)]
+        self.outputs = [_FdHandler(_fileno(sys.stdout, 1) if stdout_fd is None else stdout_fd, False),
+                        _FdHandler(_fileno(sys.stderr, 2) if stderr_fd is None else stderr_fd, True)]
         self.listener = _Listener(self.queue, *self.outputs, respect_handler_level=False)
         self.listener.start()
         LOG.addHandler(self.handler)

@@ -221,7 +221,12 @@ def run_command(args) -> int:
     from .service import STOP_SIGNALS
 
     early: list[int] = []
-    old = {sig: signal.signal(sig, lambda signum, _frame: early.append(signum)) for sig in STOP_SIGNALS}
+    old = {}
+    for sig in STOP_SIGNALS:
+        try:
+            old[sig] = signal.signal(sig, lambda signum, _frame: early.append(signum))
+        except ValueError:  # not the main thread (tests run the command in a thread)
+            pass
     console = con.Console()
     try:
         return _run(args, console, early)
