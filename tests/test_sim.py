@@ -32,7 +32,7 @@ def test_same_config_and_seed_give_bit_identical_output_also_with_noise():
         runs.append(snaps)
     assert runs[0] == runs[1]
     other = Simulation(dataclasses.replace(cfg, simulation=dataclasses.replace(cfg.simulation, seed=43)))
-    assert [other.advance(50) for _ in range(40)][-1].imu_accel_flu_m_s2 != runs[0][-1].imu_accel_flu_m_s2
+    assert [other.advance(50) for _ in range(40)][-1].measured != runs[0][-1].measured
 
 
 def test_step_by_step_equals_the_batch_run():
@@ -73,7 +73,7 @@ def test_disarmed_vehicle_falls_and_the_ground_stops_it():
     snap = sim.advance(3000)
     assert snap.position_enu_m[2] == 0.0 and snap.on_ground
     assert snap.velocity_enu_m_s == (0.0, 0.0, 0.0)
-    assert snap.imu_accel_flu_m_s2[2] == pytest.approx(9.8)
+    assert snap.measured.accel_flu_m_s2[2] == pytest.approx(9.8)
     # arm and climb off the ground to 1 m
     snap = sim.advance(8000, [Arm(), SetReference(SegmentReference(position_enu_m=(0, 0, 1.0), t0_us=sim.t_us))])
     assert snap.position_enu_m[2] == pytest.approx(1.0, abs=0.01) and not snap.on_ground

@@ -226,10 +226,12 @@ class SimulationParams:
     initial_yaw_rad: float = 0.0
     #: seed of the sensor-noise generator (the only randomness in the core)
     seed: int = 0
-    #: standard deviations of the simulated sensors (0 = noiseless)
+    #: standard deviations of the simulated sensors (0 = noiseless); rates and models: sensors.py
     accel_noise_m_s2: float = 0.0
     gyro_noise_rad_s: float = 0.0
     gps_noise_m: float = 0.0
+    baro_noise_hpa: float = 0.0
+    mag_noise_gauss: float = 0.0
 
     def __post_init__(self) -> None:
         rate = _positive("simulation.physics_rate_hz", self.physics_rate_hz)
@@ -243,7 +245,7 @@ class SimulationParams:
         _finite("simulation.initial_yaw_rad", self.initial_yaw_rad)
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
             raise ConfigError("simulation.seed", f"must be a non-negative integer, got {self.seed!r}")
-        for name in ("accel_noise_m_s2", "gyro_noise_rad_s", "gps_noise_m"):
+        for name in ("accel_noise_m_s2", "gyro_noise_rad_s", "gps_noise_m", "baro_noise_hpa", "mag_noise_gauss"):
             _non_negative(f"simulation.{name}", getattr(self, name))
 
     @property

@@ -66,7 +66,8 @@ class Vehicle:
         self.home = home
         self.geo = LocalGeodetic(home)
         self.params = ParamStore(settings, system_id)
-        self.sim = Simulation(cfg, reference=SegmentReference((0.0, 0.0, -GROUND_PUSH_M)), armed=False)
+        self.sim = Simulation(cfg, reference=SegmentReference((0.0, 0.0, -GROUND_PUSH_M)), armed=False,
+                              origin_alt_m=home.alt_m)
         gc = self.sim.gait_check
         self.flight = FlightLogic(settings.flight, home_yaw_enu_rad=cfg.simulation.initial_yaw_rad,
                                   gait_predicts_saturation=gc.predicts_saturation, gait_name=cfg.gait)
@@ -184,7 +185,8 @@ class Vehicle:
             self._reset_sim(self.sim, t_us)
         except Exception as exc:  # the old simulation cannot even be reset: a fresh one, same clock
             self.report_exception("the respawn (a fresh simulation replaces the old one)", exc)
-            sim = Simulation(self.config, reference=SegmentReference((0.0, 0.0, -GROUND_PUSH_M)), armed=False)
+            sim = Simulation(self.config, reference=SegmentReference((0.0, 0.0, -GROUND_PUSH_M)), armed=False,
+                             origin_alt_m=self.home.alt_m)
             sim.t_us = t_us
             self._reset_sim(sim, t_us)
             self.sim = sim

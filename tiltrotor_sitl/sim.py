@@ -1,7 +1,12 @@
 """The simulation: ``Simulation.step(events) -> Snapshot`` on an integer-microsecond clock.
 
-No I/O, no wall clock, no printing.  The only randomness is the seeded sensor-noise
-generator, so the same configuration, seed and events give bit-identical output.
+No I/O, no wall clock, no printing.  The only randomness is the sensor stage's seeded
+noise (sensors.py), so the same configuration, seed and events give bit-identical output,
+measurements included, however the advances are split.
+
+A step is: gait -> controller (on the true state; sensors.py names the estimator seam) ->
+plant (RK4) -> ground contact; the sensor stage samples the true state at its own instants
+(the kernel logs the row of every instant on the sensor grid during an advance).
 
 Two ways to drive it:
 * ``step(events)`` / ``advance(n, events)``: apply events (they take effect at the
@@ -24,6 +29,7 @@ from . import kernel
 from .gait import GaitCheck, GaitSpec, check_gait, gait_array, resolve_gait
 from .model import hover_det
 from .params import SimConfig
+from .sensors import Measured, NoiseStd, SensorStage, Truth
 
 
 class ExitReason(enum.Enum):
@@ -41,6 +47,14 @@ class ExitReason(enum.Enum):
     def failed(self) -> bool:
         return self not in (ExitReason.RUNNING, ExitReason.COMPLETED)
 
+
+#: where kernel.snapshot_values puts the specific force f_B / m (after the row and two extras)
+_FORCE = kernel.N_LOG + 2
+#: the state X from a state-table row (kernel.write_log_row: position, velocity, then the
+#: quaternion, body rates, rotor speeds and tilts from column qw on)
+_ROW_TO_X = np.empty(kernel.N_X, dtype=np.int64)
+_ROW_TO_X[kernel.X_P:kernel.X_P + 6] = range(1, 7)
+_ROW_TO_X[kernel.X_Q:kernel.N_X] = range(kernel.LOG_COLUMNS.index("qw"), kernel.LOG_COLUMNS.index("qw") + kernel.N_X - 6)
 
 _EXIT_BY_CODE = {
     kernel.EXIT_RUNNING: ExitReason.RUNNING,
@@ -206,11 +220,9 @@ class Snapshot(NamedTuple):
     armed: bool
     on_ground: bool
     exit_reason: ExitReason
-    #: simulated IMU (body FLU): specific force and rates, with the configured noise
-    imu_accel_flu_m_s2: tuple[float, float, float]
-    imu_gyro_flu_rad_s: tuple[float, float, float]
-    #: simulated GNSS position (ENU, m), with the configured noise
-    gps_position_enu_m: tuple[float, float, float]
+    #: the sensor stage's latest samples (each at its own instant <= t_us, with its noise);
+    #: everything above is the true state, which the controller flies on
+    measured: Measured
 
 
 @dataclass(frozen=True)
@@ -231,13 +243,18 @@ class Simulation:
     """One vehicle.  The clock is ``t_us`` (integer microseconds) and advances by ``dt_us``."""
 
     def __init__(self, config: SimConfig | None = None, *, gait: GaitSpec | None = None,
-                 reference: Reference | None = None, armed: bool = True):
+                 reference: Reference | None = None, armed: bool = True, origin_alt_m: float = 0.0):
+        """``origin_alt_m``: the AMSL altitude of the ENU origin (home), for the barometer."""
         self.config = config or SimConfig()
         self.dt_us = self.config.simulation.dt_us
         self.t_us = 0
         self.armed = armed
         self.exit_reason = ExitReason.RUNNING
-        self._rng = np.random.default_rng(self.config.simulation.seed)
+        self.sensors = SensorStage(self.config.simulation.seed, self.dt_us, noise_std(self.config), origin_alt_m,
+                                   self.config.vehicle.gravity_m_s2)
+        self._sensor_rows = np.empty((0, kernel.N_LOG))
+        self._wrench = np.empty((3, 4))  # scratch for kernel.body_wrench
+        self._wrench_x = np.zeros(kernel.N_X)
         self._set_gait(gait or resolve_gait(self.config.gait))
         self.reference: Reference = reference or CircleReference()
         self._R = reference_array(self.reference)
@@ -305,6 +322,8 @@ class Simulation:
                         self.config = old
                         raise
                 self.config = ev.config
+                self.sensors.set_noise(noise_std(ev.config))
+                self.sensors.gravity_m_s2 = ev.config.vehicle.gravity_m_s2
             elif isinstance(ev, ResetState):
                 if not all(math.isfinite(float(c)) for c in (*ev.position_enu_m, ev.yaw_rad)):
                     raise ValueError(f"reset state has a non-finite field: {ev!r}")
@@ -333,11 +352,19 @@ class Simulation:
         return self.advance(1, events)
 
     def advance(self, n_steps: int, events: Sequence[Event] = ()) -> Snapshot:
-        """Apply ``events`` and advance ``n_steps`` physics steps (stops early on failure)."""
+        """Apply ``events`` and advance ``n_steps`` physics steps (stops early on failure).
+
+        The kernel logs the state at every instant of the sensor grid on the way, so each
+        sensor samples the state of its own instant (module doc)."""
         if events:
             self.apply(events)
-        self._run_kernel(n_steps, self._no_log, 0)
-        return self.snapshot()
+        grid = self.sensors.grid_us
+        need = max(0, n_steps) * self.dt_us // grid + 2
+        if self._sensor_rows.shape[0] < need:
+            self._sensor_rows = np.empty((max(need, 2 * self._sensor_rows.shape[0]), kernel.N_LOG))
+        t0 = self.t_us
+        rows = self._run_kernel(n_steps, self._sensor_rows, grid)
+        return self.snapshot(self._sensor_rows[:rows], t0)
 
     def run(self, until_us: int, log_interval_us: int,
             progress: Callable[[int], None] | None = None, chunk_us: int = 1_000_000) -> RunResult:
@@ -365,21 +392,52 @@ class Simulation:
         return RunResult(table[:rows].copy(), self.exit_reason, self.t_us, int(self.C[kernel.C_SAT_STEPS]),
                          int(self.C[kernel.C_CLAMP_STEPS]), self.gait_check)
 
-    def snapshot(self) -> Snapshot:
+    # ------------------------------------------------------------ the sensor stage
+    def _truth(self, t_us: int, row: np.ndarray) -> Truth:
+        """The sensors' view of a state-table row (LOG_COLUMNS layout) at ``t_us``; the specific
+        force is the kernel's rotor force of that row's rotor speeds and tilts."""
+        X = self._wrench_x
+        X[:] = row[_ROW_TO_X]
+        w = self._wrench
+        kernel.body_wrench(X, self._P, w[2], w[0, :3], w[1, :3])
+        m = self._P[kernel.P_M]
+        fx, fy, fz = w[0, :3].tolist()
+        v = row.tolist()
+        return Truth(t_us, tuple(v[1:4]), tuple(v[4:7]), tuple(v[10:14]), tuple(v[14:17]), (fx / m, fy / m, fz / m),
+                     self._on_ground_row(v))
+
+    def _on_ground_row(self, v) -> bool:
+        return bool(self.config.plant.ground and v[3] <= 0.0 and v[4] == v[5] == v[6] == 0.0)
+
+    def _sample_sensors(self, v_now, on_ground_now: bool, rows: np.ndarray, t0_us: int) -> None:
+        """Every sample due by t_us, from the row the kernel logged at its instant (rows from
+        t0_us on, one per sensor grid instant), or from the state now when it is due now.  Only
+        the batch path (``run``) leaves no rows: its pending samples take the state now."""
+        if self.t_us < self.sensors.next_due_us:
+            return
+        due = self.sensors.due(self.t_us)
+        grid = self.sensors.grid_us
+        first = -(-t0_us // grid) * grid  # the first instant the kernel logged
+        truths: dict[int, Truth] = {}
+        for sensor, t in due:
+            tr = truths.get(t)
+            if tr is None:
+                i = (t - first) // grid
+                if t != self.t_us and 0 <= i < rows.shape[0] and round(rows[i, 0] * 1e6) == t:
+                    tr = self._truth(t, rows[i])
+                else:
+                    tr = Truth(t, tuple(v_now[1:4]), tuple(v_now[4:7]), tuple(v_now[10:14]), tuple(v_now[14:17]),
+                               tuple(v_now[_FORCE:_FORCE + 3]), on_ground_now)
+                truths[t] = tr
+            self.sensors.take(sensor, tr)
+
+    def snapshot(self, rows: np.ndarray | None = None, t0_us: int | None = None) -> Snapshot:
+        """The state now, with the latest sensor samples (``rows``/``t0_us``: what ``advance`` logged)."""
         # One compiled call gathers every number (adapters snapshot thousands of times per
         # wall second at high speed-up), then one tolist() and slicing build the tuples.
         v = kernel.snapshot_values(self.X, self.D, self._P).tolist()  # LOG_COLUMNS + extras
-        on_ground = bool(self.config.plant.ground and v[3] <= 0.0 and v[4] == v[5] == v[6] == 0.0)
-        acc = (0.0, 0.0, self.config.vehicle.gravity_m_s2) if on_ground else tuple(v[42:45])  # the floor pushes up
-        gyro = tuple(v[14:17])
-        gps = tuple(v[1:4])
-        sim = self.config.simulation
-        if sim.accel_noise_m_s2 > 0:
-            acc = tuple((np.asarray(acc) + self._rng.normal(0.0, sim.accel_noise_m_s2, 3)).tolist())
-        if sim.gyro_noise_rad_s > 0:
-            gyro = tuple((np.asarray(gyro) + self._rng.normal(0.0, sim.gyro_noise_rad_s, 3)).tolist())
-        if sim.gps_noise_m > 0:
-            gps = tuple((np.asarray(gps) + self._rng.normal(0.0, sim.gps_noise_m, 3)).tolist())
+        on_ground = self._on_ground_row(v)
+        self._sample_sensors(v, on_ground, self._no_log if rows is None else rows, self.t_us if t0_us is None else t0_us)
         return Snapshot(
             t_us=self.t_us,
             position_enu_m=tuple(v[1:4]),
@@ -401,7 +459,11 @@ class Simulation:
             armed=self.armed,
             on_ground=on_ground,
             exit_reason=self.exit_reason,
-            imu_accel_flu_m_s2=acc,
-            imu_gyro_flu_rad_s=gyro,
-            gps_position_enu_m=gps,
+            measured=self.sensors.measured(),
         )
+
+
+def noise_std(config: SimConfig) -> NoiseStd:
+    sim = config.simulation
+    return NoiseStd(sim.accel_noise_m_s2, sim.gyro_noise_rad_s, sim.gps_noise_m, sim.baro_noise_hpa,
+                    sim.mag_noise_gauss)

@@ -205,6 +205,8 @@ def _build_table() -> list[ParamDef]:
         _sim_field("TR_ACC_NOISE", sim, "accel_noise_m_s2", "accelerometer noise (std dev)", "m/s^2"),
         _sim_field("TR_GYR_NOISE", sim, "gyro_noise_rad_s", "gyroscope noise (std dev)", "rad/s"),
         _sim_field("TR_GPS_NOISE", sim, "gps_noise_m", "GNSS position noise (std dev)", "m"),
+        _sim_field("TR_BARO_NOISE", sim, "baro_noise_hpa", "barometer pressure noise (std dev)", "hPa"),
+        _sim_field("TR_MAG_NOISE", sim, "mag_noise_gauss", "magnetometer noise (std dev)", "gauss"),
         _sim_field("TR_PHYS_RATE", sim, "physics_rate_hz", "physics and control rate (read-only)", "Hz",
                    read_only=True),
         _sim_field("TR_SEED", sim, "seed", "sensor-noise seed (read-only)", "", kind=int, read_only=True),

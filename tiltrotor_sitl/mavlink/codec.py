@@ -14,8 +14,9 @@ Mapping choices (documented in the README's mavlink section):
   ([0, 1)); NAMED_VALUE_INT ``SAT_COUNT`` (control steps with a clipped rotor).
 * BATTERY_STATUS: a 3S 5000 mAh LiPo drained by the rotors' shaft power
   sum K_m |w|^3 / 0.7 (an efficiency assumption of ours); it never triggers a failsafe.
-* HIGHRES_IMU: the core's simulated accelerometer and gyro (FRD); the magnetometer is the
-  body-frame image of a constant earth field, the barometer the ISA pressure of the altitude.
+* HIGHRES_IMU and GPS_RAW_INT: the sensor stage's latest samples (sensors.py: IMU 250 Hz,
+  barometer and magnetometer 50 Hz, GNSS 10 Hz, each with its seeded noise), stamped with
+  the sample's own time; body FLU -> FRD.
 """
 
 from __future__ import annotations
@@ -56,8 +57,6 @@ _SENSORS = (mav.MAV_SYS_STATUS_SENSOR_3D_GYRO | mav.MAV_SYS_STATUS_SENSOR_3D_ACC
             | mav.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS | mav.MAV_SYS_STATUS_AHRS | mav.MAV_SYS_STATUS_SENSOR_BATTERY)
 _PREARM = mav.MAV_SYS_STATUS_PREARM_CHECK
 
-#: earth magnetic field at a mid-latitude home, NED, gauss (only its direction matters here)
-MAG_NED_GAUSS = (0.21, 0.015, 0.43)
 UINT16_MAX = 65535
 INT16_MAX = 32767
 
@@ -259,14 +258,15 @@ class Telemetry:
                              _clamp_i(vd * 100, -32768, 32767), hdg)
 
     def _gps_raw_int(self) -> bytes:
-        g = self.snap.gps_position_enu_m
+        ms = self.snap.measured
+        g = ms.gnss_position_enu_m
         lat, lon, alt = self.geo.enu_to_geodetic(g[0], g[1], g[2])
-        _, (vn, ve, vd) = self.pos()
+        vn, ve, _ = frames.enu_to_ned(ms.gnss_velocity_enu_m_s)
         speed = math.hypot(vn, ve)
         cog = int(round(math.degrees(math.atan2(ve, vn)) * 100)) % 36000 if speed > 0.2 else UINT16_MAX
         noise = self.vehicle.config.simulation.gps_noise_m
         acc_mm = max(1, int(noise * 1000))
-        return P[24].payload(self.snap.t_us, mav.GPS_FIX_TYPE_3D_FIX, int(round(lat * 1e7)), int(round(lon * 1e7)),
+        return P[24].payload(ms.gnss_t_us, mav.GPS_FIX_TYPE_3D_FIX, int(round(lat * 1e7)), int(round(lon * 1e7)),
                              int(round(alt * 1000)), 80, 120, _clamp_i(speed * 100, 0, 65534), cog, 12,
                              int(round(alt * 1000)), acc_mm, acc_mm, 10, 0, 0)
 
@@ -304,15 +304,12 @@ class Telemetry:
         return P[375].payload(s.t_us, 8, (*s.rotor_speed_rad_s, *s.tilt_rad) + (0.0,) * 24)
 
     def _highres_imu(self) -> bytes:
-        s = self.snap
-        acc = frames.flu_to_frd(s.imu_accel_flu_m_s2)
-        gyr = frames.flu_to_frd(s.imu_gyro_flu_rad_s)
-        mag = self.rot().T @ MAG_NED_GAUSS  # world NED -> body FRD
-        alt = self.vehicle.home.alt_m + s.position_enu_m[2]
-        pressure_hpa = 1013.25 * max(0.0, 1.0 - 2.25577e-5 * alt) ** 5.25588  # ISA troposphere
-        return P[105].payload(s.t_us, float(acc[0]), float(acc[1]), float(acc[2]), float(gyr[0]), float(gyr[1]),
-                              float(gyr[2]), float(mag[0]), float(mag[1]), float(mag[2]), pressure_hpa, 0.0, alt,
-                              25.0, 0x1FFF, 0)
+        ms = self.snap.measured
+        acc = frames.flu_to_frd(ms.accel_flu_m_s2)
+        gyr = frames.flu_to_frd(ms.gyro_flu_rad_s)
+        mag = frames.flu_to_frd(ms.mag_flu_gauss)
+        return P[105].payload(ms.imu_t_us, acc[0], acc[1], acc[2], gyr[0], gyr[1], gyr[2], mag[0], mag[1], mag[2],
+                              ms.pressure_hpa, 0.0, ms.pressure_altitude_m, ms.temperature_c, 0x1FFF, 0)
 
     def _vfr_hud(self) -> bytes:
         s = self.snap
