@@ -142,3 +142,34 @@ def test_a_step_that_raises_is_a_crash_and_the_service_carries_on(in_process_ser
         session.close()
     assert services and services[0].vehicle.crashes == 1 and services[0].loop_faults == 0
     assert "exc" not in result, result
+
+
+def test_a_fault_anywhere_in_the_loop_is_reported_and_the_clock_runs_on(in_process_service, monkeypatch):
+    """No inner guard catches these: a flight-logic timer that always raises, and three loop
+    iterations that raise before they advance.  The vehicle's clock keeps running and the
+    vehicle still flies; each fault is said once (STATUSTEXT ERROR)."""
+    from tiltrotor_sitl.flight import FlightLogic
+
+    c, fault, out, zport, services, result = in_process_service
+    c.wait_type("HEARTBEAT", 60)
+    real_deadline = service.Service._deadline
+    left = [3]
+
+    def deadline(self, t, dt):
+        if left[0] > 0:
+            left[0] -= 1
+            raise RuntimeError("injected loop fault")
+        return real_deadline(self, t, dt)
+
+    def broken_timer(self, t_us):
+        raise KeyError("injected timer fault")
+
+    monkeypatch.setattr(service.Service, "_deadline", deadline)
+    monkeypatch.setattr(FlightLogic, "next_deadline", broken_timer)
+    t0 = c.t_ms
+    c.wait_sim(t0 + 3000, 60)
+    arm_and_takeoff(c, alt_m=2.0, timeout=120)
+    texts = [text for _, sev, text in c.texts if sev == 3]
+    assert any("service loop" in t and "injected loop fault" in t for t in texts), texts
+    assert sum("injected timer fault" in t for t in texts) == 1, texts
+    assert left[0] == 0 and services[0].loop_faults == 3 and services[0].vehicle.crashes == 0

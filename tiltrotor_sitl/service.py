@@ -225,6 +225,7 @@ class Service:
         self._mission_key = None
         #: exceptions the loop itself caught (see _iteration_failed)
         self.loop_faults = 0
+        self._deadline_failed = False
         self._fault_key = None
         self._fault_said = 0.0
         self._fault_repeats = 0
@@ -253,7 +254,13 @@ class Service:
         d = self.endpoint.next_due_us()
         if d is not None:
             cands.append(d)
-        d = v.flight.next_deadline(t)
+        try:
+            d = v.flight.next_deadline(t)
+        except Exception as exc:  # a broken timer must not freeze the clock: the loop runs on without it
+            d = None
+            if not self._deadline_failed:
+                self._deadline_failed = True
+                v.report_exception("the flight logic's next deadline", exc)
         if d is not None:
             cands.append(d)
         if self.recorder is not None and self.recorder.state is not None:
