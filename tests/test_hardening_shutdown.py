@@ -1,7 +1,11 @@
 """Issue 5, shutdown and logging faults.
 
-* SIGINT and SIGTERM of a flying service: the .tlog and the state table are complete up to
-  the signal (no gap, nothing torn at the end) and parse.
+* SIGINT, SIGTERM, SIGHUP (the terminal closed) and SIGQUIT of a flying service: the .tlog
+  and the state table are complete up to the signal (no gap, nothing torn at the end) and
+  parse (issue 11, class 12); each of them also at random moments from start-up on.
+* A disk that fills mid-run (a small tmpfs: ENOSPC; a file size limit: EFBIG): each file is
+  cut back to its last whole record, so the state table parses and the tlog parses to its
+  last whole frame (issue 11, class 7).
 * SIGKILL of the logger mid-run: its file is readable up to its last flush, and its sidecar
   says how much it may have missed.
 * A full disk (the run folder's files on /dev/full, which fails every write with ENOSPC) or an
@@ -50,7 +54,8 @@ def _tlog_frames(path):
     return out
 
 
-@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM, signal.SIGHUP, signal.SIGQUIT],
+                         ids=["SIGINT", "SIGTERM", "SIGHUP", "SIGQUIT"])
 def test_signals_leave_a_complete_tlog_and_state_table(tmp_path, sig):
     svc = ServiceProc(tmp_path, speedup=20)
     c = svc.client
@@ -184,3 +189,121 @@ def test_an_unwritable_run_folder_is_refused_at_start(tmp_path):
     assert r.returncode == 2 and len(lines) == 1 and str(blocker) in lines[0], (r.returncode, lines)
     assert "Traceback" not in r.stderr
     REPORT.append(f"  unwritable run folder at start: exit 2, one line: {lines[0][:90]}")
+
+
+# ------------------------------------------------------------------ issue 11: signals at random moments, a disk that fills
+def _state_whole(path) -> int:
+    """Rows of a state table whose every line is complete (the header's column count, a newline)."""
+    data = path.read_bytes()
+    assert data.endswith(b"\n"), f"torn last line: {data[-80:]!r}"
+    lines = data.split(b"\n")[:-1]
+    n_cols = lines[0].count(b",")
+    assert all(l.count(b",") == n_cols for l in lines), "a torn line"
+    rows = pacsv.read_csv(path).num_rows
+    assert rows == len(lines) - 1
+    return rows
+
+
+def _wait_log(svc, text: str, timeout: float = 60.0) -> None:
+    end = time.time() + timeout
+    while time.time() < end:  # bounded
+        if text in svc.log():
+            return
+        time.sleep(0.02)
+    raise AssertionError(f"no {text!r} in the log: {svc.log()[-1000:]}")
+
+
+SIGNAL_SEED = 11
+SIGNALS = [signal.SIGHUP, signal.SIGQUIT, signal.SIGTERM, signal.SIGINT]
+
+
+@pytest.mark.parametrize("case", range(12))
+def test_stop_signals_at_random_moments_leave_whole_files_and_the_stop_line(tmp_path, case):
+    """From the first start-up line on (the stop handlers are installed before it), a stop
+    signal at any moment: during the kernel warm-up, before the first heartbeat, in flight."""
+    import random
+
+    rng = random.Random(SIGNAL_SEED * 100 + case)
+    sig = SIGNALS[case % len(SIGNALS)]
+    delay_s = rng.uniform(0.0, 3.0)
+    svc = ServiceProc(tmp_path, speedup=rng.choice([1, 5, 20]))
+    try:
+        _wait_log(svc, "tiltrotor-sitl: vehicle sysid")
+        time.sleep(delay_s)
+        svc.proc.send_signal(sig)
+        rc = svc.proc.wait(30)
+    finally:
+        svc.close()
+    log = svc.log()
+    assert rc == 0, (sig.name, delay_s, log[-1500:])
+    assert "Traceback" not in log
+    stop = re.search(r"stopped at t = ([\d.]+) s .*?; (\d+) frames", log)
+    assert stop, log[-1500:]
+    frames = _tlog_frames(svc.out / "flight.tlog")
+    assert len(frames) == int(stop[2])
+    rows = _state_whole(svc.out / "state.csv")
+    REPORT.append(f"  {sig.name} {delay_s:.2f} s after the first line: exit 0, stop at t = {float(stop[1]):.3f} s, "
+                  f"tlog {len(frames)} whole frames, state table {rows} whole rows")
+
+
+def _tmpfs(path, size: str):
+    """A tmpfs of ``size`` at ``path`` (root only), or None."""
+    path.mkdir()
+    r = subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={size}", "tmpfs", str(path)], capture_output=True)
+    return path if r.returncode == 0 else None
+
+
+@pytest.mark.parametrize("how", ["tmpfs-ENOSPC", "fsize-EFBIG"])
+def test_a_disk_that_fills_mid_run_leaves_whole_records(tmp_path, how):
+    import resource
+
+    limit = 300_000
+    preexec = None
+    mnt = None
+    if how == "tmpfs-ENOSPC":
+        mnt = _tmpfs(tmp_path / "disk", "256k")
+        if mnt is None:
+            pytest.skip("cannot mount a tmpfs here (not root)")
+        base = mnt
+    else:
+        base = tmp_path
+
+        def preexec():  # every file the service writes stops growing at `limit` bytes (SIGXFSZ is ignored)
+            resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
+    try:
+        client = None
+        cmd_out = base / "run"
+        from conftest_mavlink import Client
+        client = Client()
+        cmd = [sys.executable, "-m", "tiltrotor_sitl.cli", "run", "--no-zenoh", "--no-default-links", "--speedup", "20",
+               "--mavlink", f"api@udpout:127.0.0.1:{client.port}", "--out", str(cmd_out)]
+        proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                                preexec_fn=preexec, env={**os.environ, "PYTHONUNBUFFERED": "1"})
+        try:
+            client.wait_type("HEARTBEAT", 60)
+            client.wait(lambda m: sum("Logging stopped" in t for _, _, t in client.texts) >= 2, 120,
+                        "both files stopped")
+            arm_and_takeoff(client, 3.0)  # it flies on
+            client.wait_sim(client.t_ms + 2000)
+            assert client.armed()
+            proc.send_signal(signal.SIGTERM)
+            out, _ = proc.communicate(timeout=60)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+                proc.communicate(timeout=10)
+            client.close()
+        assert proc.returncode == 0 and "Traceback" not in out, out[-1500:]
+        texts = [t for _, _, t in client.texts if "Logging stopped" in t]
+        reason = "No space left on device" if how == "tmpfs-ENOSPC" else "File too large"
+        assert all(reason in t for t in texts), texts
+        warn = [l for l in out.splitlines() if "run folder is incomplete" in l]
+        assert len(warn) == 2, out[-1500:]
+        frames = _tlog_frames(cmd_out / "flight.tlog")  # whole frames to the last byte
+        rows = _state_whole(cmd_out / "state.csv")  # whole lines to the last byte
+        sizes = {p.name: p.stat().st_size for p in cmd_out.iterdir()}
+    finally:
+        if mnt is not None:
+            subprocess.run(["umount", "-l", str(mnt)], capture_output=True)  # lazy: the parsers may hold files
+    REPORT.append(f"  disk full mid-run ({how}): both files stopped at a whole record ({sizes}); tlog {len(frames)} "
+                  f"frames parse to the end, state table {rows} rows parse; flew on; the stop line names the loss")
