@@ -127,7 +127,7 @@ def test_non_reading_clients_are_dropped_never_the_vehicle(tmp_path):
             total += n
         _check_served(svc, "after the non-reading rounds")
     finally:
-        svc.stop()
+        svc.close()
     st = stop_stats(svc.log(), "tcpin")
     REPORT.append(f"  stop line: {st}")
     assert st["accepted"] + st["refused"] == total
@@ -162,7 +162,7 @@ def test_resets_at_random_moments(tmp_path):
             svc.client.recv(0.01)
         _check_served(svc, "40 rounds of RST at random moments")
     finally:
-        svc.stop()
+        svc.close()
     st = stop_stats(svc.log(), "tcpin")
     REPORT.append(f"  stop line: {st}")
     # a client reset before the service took it from the listen queue may never be counted
@@ -227,7 +227,7 @@ def test_connection_storms_beyond_1024_descriptors(tmp_path):
         _check_served(svc, "after the storms", pump=gcs.pump)
     finally:
         gcs.conn.close()
-        svc.stop()
+        svc.close()
     st = stop_stats(svc.log(), "tcpin")
     REPORT.append(f"  stop line: {st}")
     assert st["accepted"] + st["refused"] >= 1 + sum(counts) - 8  # a few may still sit in the listen queue
@@ -266,7 +266,7 @@ def test_descriptors_above_1024_and_the_client_cap(tmp_path):
     finally:
         for g in conns:
             g.conn.close()
-        svc.stop()
+        svc.close()
     st = stop_stats(svc.log(), "tcpin")
     assert st["accepted"] == 4 and st["refused"] == 1, st
     assert "refused: 4 clients are connected" in svc.log()

@@ -117,3 +117,43 @@ class RawMav:
 
     def close(self) -> None:
         self.sock.close()
+
+
+class UdpGcs(RawMav):
+    """A ground station on a plain UDP socket: HEARTBEAT at 1 Hz (wall, as QGC and MAVProxy),
+    optionally signed; keeps the ``time_boot_ms`` of every LOCAL_POSITION_NED it receives."""
+
+    def __init__(self, addr, key: bytes | None = None, sysid: int = 255, link_id: int = 1):
+        super().__init__(addr, key, sysid, link_id)
+        self.dec = mavlink2.MAVLink(None)
+        self.dec.robust_parsing = True
+        self.next_hb = 0.0
+        self.stamps: list[int] = []
+        self.types: set[str] = set()
+
+    def pump(self) -> None:
+        now = time.time()
+        if now >= self.next_hb:
+            self.next_hb = now + 1.0
+            self.heartbeat()
+        for _ in range(2000):
+            try:
+                data = self.sock.recv(65535)
+            except (BlockingIOError, InterruptedError):
+                break
+            except OSError:
+                continue
+            self.bytes_in += len(data)
+            for m in self.dec.parse_buffer(data) or []:
+                t = m.get_type()
+                self.types.add(t)
+                if t == "LOCAL_POSITION_NED":
+                    self.stamps.append(m.time_boot_ms)
+
+    def request(self, msgid: int, hz: float) -> None:
+        self.send(self.mav.command_long_encode(1, 1, M.MAV_CMD_SET_MESSAGE_INTERVAL, 0, msgid, 1e6 / hz,
+                                               0, 0, 0, 0, 0))
+
+    def rate_since(self, i0: int) -> float:
+        st = self.stamps[i0:]
+        return (len(st) - 1) / ((st[-1] - st[0]) / 1000) if len(st) > 2 and st[-1] > st[0] else 0.0

@@ -284,8 +284,10 @@ class MavlinkEndpoint:
                     continue  # unsigned, badly signed or replayed: counted by the policy
                 if verdict is Verdict.SIGNED:  # with a key only a key holder becomes a peer
                     ls.link.admit(peer, self.wall_s)
-            else:
-                ls.link.admit(peer, self.wall_s)  # a frame that passed its CRC (links.py)
+            elif not isinstance(msg, mav.MAVLink_unknown):
+                # a frame that passed its CRC (links.py); pymavlink cannot check the CRC of an
+                # unknown message id (no CRC_EXTRA) and returns it anyway: random bytes do that
+                ls.link.admit(peer, self.wall_s)
             self.record(self.t_us, [redact_setup_signing(fr) if msg.get_msgId() == MSG_ID_SETUP_SIGNING else fr])
             self.handle(ls, msg)
 
