@@ -159,14 +159,18 @@ class StreamSchedule:
     def scale_to(self, budget_B_s: float, size_of: Callable[[int], int]) -> float:
         """PX4's rate multiplier for a profile that does not fit its link: every stream slowed
         by the same factor (returned; 1.0 when it fits)."""
-        used = self.bandwidth_B_s(size_of)
-        if used <= budget_B_s or not self.streams:
-            return 1.0
-        factor = used / budget_B_s
-        for slot in self.streams.values():
-            slot[0] = min(MAX_INTERVAL_US, max(MIN_INTERVAL_US, math.ceil(slot[0] * factor)))
+        total = 1.0
+        for _ in range(16):  # streams pinned at MAX_INTERVAL_US leave the rest a bigger factor
+            used = self.bandwidth_B_s(size_of)
+            free = [slot for slot in self.streams.values() if slot[0] < MAX_INTERVAL_US]
+            if used <= budget_B_s or not free:
+                break
+            factor = used / budget_B_s
+            total *= factor
+            for slot in free:
+                slot[0] = min(MAX_INTERVAL_US, max(MIN_INTERVAL_US, math.ceil(slot[0] * factor)))
         self._recompute()
-        return factor
+        return total
 
     def set_rate(self, msgid: int, rate_hz: float, t_us: int) -> None:
         self.set_interval(msgid, interval_us(rate_hz) if rate_hz > 0 else -1, t_us)
