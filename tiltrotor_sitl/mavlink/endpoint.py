@@ -32,7 +32,8 @@ from . import codec, px4
 from .codec import P, SetpointError, Telemetry
 from .links import MAX_DATAGRAM, FrameSplitter, Link
 from .missions import MissionProtocol
-from .streams import DATA_STREAM_GROUPS, DEFAULT_BUDGET_B_S, StreamSchedule, interval_us
+from .rates import StreamRequests
+from .streams import DEFAULT_BUDGET_B_S, StreamSchedule
 from .wire import Framer
 
 GLOBAL_REL = (mav.MAV_FRAME_GLOBAL_RELATIVE_ALT, mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)
@@ -67,7 +68,7 @@ class LinkState:
         return sp
 
 
-class MavlinkEndpoint:
+class MavlinkEndpoint(StreamRequests):
     def __init__(self, vehicle, links: list[Link], t0_us: int, epoch_us: int,
                  record: Callable[..., None] | None = None,
                  signing: SigningPolicy | None = None, link_rate_B_s: float = DEFAULT_BUDGET_B_S):
@@ -448,75 +449,6 @@ class MavlinkEndpoint:
         speed = p[0] if math.isfinite(p[0]) and p[0] > 0 else None
         yaw = frames.yaw_ned_to_enu(math.radians(p[3])) if math.isfinite(p[3]) else None
         return v.flight.reposition(v.t_us, v.snapshot, target, speed, yaw)
-
-    # ================================================================ stream rates and the bandwidth budget
-    def _frame_bytes(self, mid: int) -> int:
-        """What one emission of a stream costs on the wire, counted at the full signed frame
-        size (12 header + payload + 13 signature) so a key does not change the budget."""
-        n = len(self.telemetry.payloads(mid)) if self.telemetry.snap is not None else 1
-        return max(1, n) * (25 + P[mid].cls.unpacker.size)
-
-    def _check_budgets(self) -> None:
-        """A profile that does not fit its link's budget is slowed as a whole (PX4's rate_mult)."""
-        self._budget_checked = True
-        for ls in self.links:
-            factor = ls.schedule.scale_to(ls.budget_B_s, self._frame_bytes)
-            if factor > 1.0:
-                self.vehicle.say(4, f"MAVLink {ls.link.spec.text or ls.link.spec.scheme}: the {ls.link.profile} "
-                                    f"streams need {factor:.2f}x the link budget of {ls.budget_B_s:g} B/s: every "
-                                    f"stream slowed by that factor (--mavlink-rate)")
-
-    def _grant(self, ls: LinkState, mid: int, interval: int) -> tuple[int | None, str]:
-        """Fit a requested interval (µs > 0) into the budget: (granted interval or None, why)."""
-        granted = ls.schedule.fit_interval(mid, interval, ls.budget_B_s, self._frame_bytes)
-        name = mav.mavlink_map[mid].msgname
-        used = ls.schedule.bandwidth_B_s(self._frame_bytes, exclude=mid)
-        budget = f"link budget {ls.budget_B_s:g} B/s, {used:.0f} B/s used by the other streams"
-        if granted is None:
-            return None, f"{name} at {1e6 / interval:g} Hz refused: no bandwidth left ({budget})"
-        if granted > interval:
-            return granted, f"{name} limited to {1e6 / granted:.3g} Hz instead of {1e6 / interval:g} Hz ({budget})"
-        return granted, ""
-
-    def _set_interval(self, ls: LinkState, msg_id: float, interval: float) -> CommandResult:
-        mid = int(msg_id) if math.isfinite(msg_id) else -1
-        if mid not in self.telemetry.streamable:
-            return CommandResult(DENIED, f"SET_MESSAGE_INTERVAL: message {mid} cannot be streamed", 4)
-        if not math.isfinite(interval) or (interval < 0 and interval != -1):
-            return CommandResult(DENIED, f"SET_MESSAGE_INTERVAL: interval {interval} is not valid "
-                                         f"(µs > 0, -1 stops, 0 restores the default)", 4)
-        iv = int(interval)
-        if iv == 0:
-            iv = ls.schedule.defaults.get(mid, -1)
-        if iv < 0:
-            ls.schedule.set_interval(mid, -1, self.t_us)
-            return CommandResult(ACCEPTED)
-        granted, why = self._grant(ls, mid, iv)
-        if granted is None:  # PX4 accepts and scales; with nothing left a refusal is the honest answer
-            return CommandResult(DENIED, f"SET_MESSAGE_INTERVAL: {why}", 4)
-        ls.schedule.set_interval(mid, granted, self.t_us)
-        # clamped: ACCEPTED as PX4 answers, the granted rate in a STATUSTEXT (and GET_MESSAGE_INTERVAL)
-        return CommandResult(ACCEPTED, f"SET_MESSAGE_INTERVAL: {why}" if why else "", 4)
-
-    def _request_data_stream(self, ls: LinkState, msg) -> None:
-        group = DATA_STREAM_GROUPS.get(msg.req_stream_id)
-        if group is None:
-            return
-        rate = msg.req_message_rate if msg.start_stop else 0
-        clamped = []
-        for mid in group:
-            if mid not in self.telemetry.streamable:
-                continue
-            if rate <= 0:
-                ls.schedule.set_rate(mid, 0, self.t_us)
-                continue
-            granted, why = self._grant(ls, mid, interval_us(rate))
-            if granted is not None:
-                ls.schedule.set_interval(mid, granted, self.t_us)
-            if why:
-                clamped.append(why)
-        if clamped:  # REQUEST_DATA_STREAM has no ACK: the operator hears it once per request
-            self.vehicle.say(4, f"REQUEST_DATA_STREAM {msg.req_stream_id}: {'; '.join(clamped)}"[:400])
 
     # ================================================================ parameters
     def _send_param(self, ls: LinkState, name: str) -> None:
