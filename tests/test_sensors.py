@@ -105,3 +105,12 @@ def test_noiseless_models_isa_and_the_earth_field_in_the_body_frame():
     # FLU body facing north: forward = north, left = west, up = up
     n, e, d = MAG_NED_GAUSS
     assert frames.flu_to_frd(m.mag_flu_gauss) == pytest.approx((n, e, d), abs=1e-12)
+
+
+@settings(max_examples=50, deadline=None)
+@given(st.lists(st.floats(-1, 1), min_size=4, max_size=4).filter(lambda q: sum(c * c for c in q) > 0.01),
+       st.lists(st.floats(-10, 10), min_size=3, max_size=3))
+def test_world_to_body_is_the_transpose_of_quat_to_matrix(q, v):
+    n = math.sqrt(sum(c * c for c in q))
+    q = [c / n for c in q]
+    assert frames.world_to_body(q, v) == pytest.approx(tuple(frames.quat_to_matrix(q).T @ np.array(v)), abs=1e-9)

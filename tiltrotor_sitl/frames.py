@@ -90,6 +90,16 @@ def quat_to_matrix(q_wxyz) -> np.ndarray:
     ])
 
 
+def world_to_body(q_wxyz, v) -> tuple[float, float, float]:
+    """R(q)^T v: a world vector in the body frame (q world <- body; the transpose of
+    quat_to_matrix's rows, in plain floats: a sensor model calls it 50 times a simulated second)."""
+    w, x, y, z = q_wxyz
+    a, b, c = v
+    return ((1 - 2 * (y * y + z * z)) * a + 2 * (x * y + w * z) * b + 2 * (x * z - w * y) * c,
+            2 * (x * y - w * z) * a + (1 - 2 * (x * x + z * z)) * b + 2 * (y * z + w * x) * c,
+            2 * (x * z + w * y) * a + 2 * (y * z - w * x) * b + (1 - 2 * (x * x + y * y)) * c)
+
+
 def matrix_to_quat(r: np.ndarray) -> np.ndarray:
     """Rotation matrix -> unit quaternion (w, x, y, z) with w >= 0 (Shepperd's method)."""
     m = np.asarray(r, dtype=float)

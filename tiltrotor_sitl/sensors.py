@@ -132,9 +132,9 @@ class SensorStage:
     """Every sensor's schedule, generator and latest sample.
 
     ``due(t_us)``: the sensors with a sample in (last sample, t_us] and that sample's instant;
-    the caller supplies the truth at each instant to ``take``.  (Lists indexed by the sensor,
-    and a cached ``measured()``: the service asks once per loop iteration, thousands of times
-    per wall second at --speedup max.)"""
+    the caller supplies the truth at each instant to ``take``, then calls ``scheduled()``.
+    (Lists indexed by the sensor, and a cached ``measured()``: the service asks once per loop
+    iteration, thousands of times per wall second at --speedup max.)"""
 
     def __init__(self, seed: int, dt_us: int, noise: NoiseStd, origin_alt_m: float = 0.0, gravity_m_s2: float = 9.81):
         self.set_noise(noise)
@@ -172,7 +172,6 @@ class SensorStage:
         n = self._noise(i, k)
         self._index[i] = k
         self._next[i] = (k + 1) * period
-        self.next_due_us = min(self._next)
         self._measured = None
         if i == 0:  # Sensor.IMU
             acc = (0.0, 0.0, self.gravity_m_s2) if truth.on_ground else truth.specific_force_flu_m_s2
@@ -189,9 +188,13 @@ class SensorStage:
             p = isa_pressure_hpa(alt) + self.noise.baro_hpa * n[0]
             self._sample[i] = (truth.t_us, p, isa_altitude_m(p), ISA_T0_C - ISA_LAPSE_K_M * alt)
         else:  # Sensor.MAG
-            m = (frames.quat_to_matrix(truth.quat_enu_flu).T @ MAG_ENU_GAUSS).tolist()  # world -> body
+            m = frames.world_to_body(truth.quat_enu_flu, MAG_ENU_GAUSS)
             sd = self.noise.mag_gauss
             self._sample[i] = (truth.t_us, (m[0] + sd * n[0], m[1] + sd * n[1], m[2] + sd * n[2]))
+
+    def scheduled(self) -> None:
+        """After the samples ``due`` named are taken: when the next one is due."""
+        self.next_due_us = min(self._next)
 
     def _noise(self, i: int, k: int):
         """Block k of sensor i's stream (zeros, and nothing drawn, while its noise is off)."""

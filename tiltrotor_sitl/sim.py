@@ -50,11 +50,13 @@ class ExitReason(enum.Enum):
 
 #: where kernel.snapshot_values puts the specific force f_B / m (after the row and two extras)
 _FORCE = kernel.N_LOG + 2
+_NO_FORCE = (0.0, 0.0, 0.0)
 #: the state X from a state-table row (kernel.write_log_row: position, velocity, then the
 #: quaternion, body rates, rotor speeds and tilts from column qw on)
 _ROW_TO_X = np.empty(kernel.N_X, dtype=np.int64)
 _ROW_TO_X[kernel.X_P:kernel.X_P + 6] = range(1, 7)
-_ROW_TO_X[kernel.X_Q:kernel.N_X] = range(kernel.LOG_COLUMNS.index("qw"), kernel.LOG_COLUMNS.index("qw") + kernel.N_X - 6)
+_QW = kernel.LOG_COLUMNS.index("qw")
+_ROW_TO_X[kernel.X_Q:kernel.N_X] = range(_QW, _QW + kernel.N_X - kernel.X_Q)
 
 _EXIT_BY_CODE = {
     kernel.EXIT_RUNNING: ExitReason.RUNNING,
@@ -395,16 +397,20 @@ class Simulation:
     # ------------------------------------------------------------ the sensor stage
     def _truth(self, t_us: int, row: np.ndarray) -> Truth:
         """The sensors' view of a state-table row (LOG_COLUMNS layout) at ``t_us``; the specific
-        force is the kernel's rotor force of that row's rotor speeds and tilts."""
-        X = self._wrench_x
-        X[:] = row[_ROW_TO_X]
-        w = self._wrench
-        kernel.body_wrench(X, self._P, w[2], w[0, :3], w[1, :3])
-        m = self._P[kernel.P_M]
-        fx, fy, fz = w[0, :3].tolist()
+        force is the kernel's rotor force of that row's rotor speeds and tilts (not needed, and
+        not computed, on the ground: the IMU then reads the floor's reaction)."""
         v = row.tolist()
-        return Truth(t_us, tuple(v[1:4]), tuple(v[4:7]), tuple(v[10:14]), tuple(v[14:17]), (fx / m, fy / m, fz / m),
-                     self._on_ground_row(v))
+        on_ground = self._on_ground_row(v)
+        f = _NO_FORCE
+        if not on_ground:
+            X = self._wrench_x
+            X[:] = row[_ROW_TO_X]
+            w = self._wrench
+            kernel.body_wrench(X, self._P, w[2], w[0, :3], w[1, :3])
+            m = self._P[kernel.P_M]
+            fx, fy, fz = w[0, :3].tolist()
+            f = (fx / m, fy / m, fz / m)
+        return Truth(t_us, tuple(v[1:4]), tuple(v[4:7]), tuple(v[10:14]), tuple(v[14:17]), f, on_ground)
 
     def _on_ground_row(self, v) -> bool:
         return bool(self.config.plant.ground and v[3] <= 0.0 and v[4] == v[5] == v[6] == 0.0)
@@ -415,21 +421,21 @@ class Simulation:
         the batch path (``run``) leaves no rows: its pending samples take the state now."""
         if self.t_us < self.sensors.next_due_us:
             return
-        due = self.sensors.due(self.t_us)
-        grid = self.sensors.grid_us
+        stage = self.sensors
+        grid = stage.grid_us
         first = -(-t0_us // grid) * grid  # the first instant the kernel logged
-        truths: dict[int, Truth] = {}
-        for sensor, t in due:
-            tr = truths.get(t)
-            if tr is None:
+        t_prev, tr = -1, None
+        for sensor, t in stage.due(self.t_us):  # sensors sharing an instant share its truth
+            if t != t_prev:
+                t_prev = t
                 i = (t - first) // grid
                 if t != self.t_us and 0 <= i < rows.shape[0] and round(rows[i, 0] * 1e6) == t:
                     tr = self._truth(t, rows[i])
                 else:
                     tr = Truth(t, tuple(v_now[1:4]), tuple(v_now[4:7]), tuple(v_now[10:14]), tuple(v_now[14:17]),
                                tuple(v_now[_FORCE:_FORCE + 3]), on_ground_now)
-                truths[t] = tr
-            self.sensors.take(sensor, tr)
+            stage.take(sensor, tr)
+        stage.scheduled()
 
     def snapshot(self, rows: np.ndarray | None = None, t0_us: int | None = None) -> Snapshot:
         """The state now, with the latest sensor samples (``rows``/``t0_us``: what ``advance`` logged)."""
@@ -437,7 +443,9 @@ class Simulation:
         # wall second at high speed-up), then one tolist() and slicing build the tuples.
         v = kernel.snapshot_values(self.X, self.D, self._P).tolist()  # LOG_COLUMNS + extras
         on_ground = self._on_ground_row(v)
-        self._sample_sensors(v, on_ground, self._no_log if rows is None else rows, self.t_us if t0_us is None else t0_us)
+        if rows is None:
+            rows, t0_us = self._no_log, self.t_us
+        self._sample_sensors(v, on_ground, rows, t0_us)
         return Snapshot(
             t_us=self.t_us,
             position_enu_m=tuple(v[1:4]),
