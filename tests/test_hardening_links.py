@@ -273,6 +273,44 @@ def test_descriptors_above_1024_and_the_client_cap(tmp_path):
     assert "Traceback" not in svc.log()
 
 
+@pytest.mark.parametrize("how", ["reset", "not reading"])
+def test_a_dropped_client_leaves_the_selector_before_its_socket_closes(how):
+    """The found ValueError: the link closed a client during a send while the loop still waited
+    on it.  In process, on real sockets: after the drop the selector holds only the server,
+    and waiting on it works."""
+    from tiltrotor_sitl.mavlink.links import LinkSpec
+    from tiltrotor_sitl.mavlink.tcp_link import TcpServerLink
+
+    sel = selectors.DefaultSelector()
+    link = TcpServerLink(LinkSpec("tcpin", "127.0.0.1", 0, "gcs"), max_buffer=4096)
+    link.attach(sel, "link")
+    c = _connect(link.local[1], rcvbuf=4096)
+    try:
+        end = time.time() + 10
+        while not link.clients and time.time() < end:
+            for key, _ in sel.select(0.1):
+                link.poll(key.fileobj)
+        (server_side,) = link.clients
+        assert len(sel.get_map()) == 2
+        if how == "reset":
+            c.setsockopt(socket.SOL_SOCKET, socket.SO_LINGER, struct.pack("ii", 1, 0))
+            c.close()
+        for _ in range(2000):  # until the link drops it (an error, or the buffer limit)
+            link.send(b"\xfd" + bytes(1399))
+            if not link.clients:
+                break
+            time.sleep(0.001)
+        assert not link.clients and server_side.fileno() == -1
+        assert [k.fileobj for k in sel.get_map().values()] == [link.server]
+        sel.select(0)  # select() on the closed socket raised ValueError before
+        assert (link.dropped_error if how == "reset" else link.dropped_slow) == 1
+    finally:
+        c.close()
+        link.close()
+        assert not sel.get_map()
+        sel.close()
+
+
 @pytest.fixture(scope="module", autouse=True)
 def _report():
     yield
