@@ -20,7 +20,8 @@ import zenoh
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from support.logger_harness import Vehicle, meta_of, start_logger, stop_line, stop_logger, wait_meta
+from support.logger_harness import ROOT, Vehicle, meta_of, start_logger, stop_line, stop_logger, wait_meta
+from support.net import free_port
 from tiltrotor_sitl import zenoh_pub as zp
 from tiltrotor_sitl.log_schema import MAX_PAYLOAD_BYTES, MAX_TEXT_CHARS
 
@@ -345,3 +346,54 @@ def test_sighup_with_the_terminal_gone_still_closes_the_log(vehicle, tmp_path):
     assert proc.returncode == 0 and "Traceback" not in stderr, stderr
     assert m["status"] == "stopped by SIGHUP" and out.is_file() and pq.read_table(out).num_rows == m["samples_written"]
     REPORT.append(f"  SIGHUP with stdout closed: rc 0, {m['samples_written']} rows compacted, sidecar says SIGHUP")
+
+
+# ------------------------------------------------------------------ Zenoh access control (docs/)
+def _docs_config(name: str, **inserts) -> zenoh.Config:
+    """One of the repo's example configs, loaded as the CLI loads it, with test endpoints."""
+    config = zp.load_config_file(ROOT / "docs" / name)
+    for key, value in inserts.items():
+        config.insert_json5(key, json.dumps(value))
+    return config
+
+
+@pytest.mark.parametrize("acl", [True, False], ids=["ACL on", "ACL off (control)"])
+def test_the_documented_router_acl_keeps_forged_samples_out(tmp_path, acl):
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    router = zenoh.open(_docs_config("zenoh-acl-router.json5", **{
+        "listen/endpoints": [endpoint], "access_control/enabled": acl,
+        "transport/auth/usrpwd/dictionary_file": str(ROOT / "docs" / "zenoh-credentials.example.txt")}))
+    vehicle = attacker = None
+    try:
+        vehicle = Vehicle(config=_docs_config("zenoh-acl-vehicle.json5", **{"connect/endpoints": [endpoint]}),
+                          endpoint=endpoint)
+        out = tmp_path / "acl.parquet"
+        proc = start_logger(vehicle, out, "--flush-s", "0.05", "--zenoh-config", str(ROOT / "docs" / "zenoh-acl-logger.json5"))
+        # someone holding a reader's credentials, in another process-like session
+        attacker = zenoh.open(_docs_config("zenoh-acl-logger.json5", **{"connect/endpoints": [endpoint]}))
+        with pytest.raises(Exception):  # and someone without credentials cannot even connect
+            zenoh.open(_docs_config("zenoh-acl-logger.json5", **{
+                "connect/endpoints": [endpoint], "transport/auth/usrpwd/password": "guessed"})).close()
+        vehicle.publish(300)
+        for seq in range(100, 175):
+            vehicle.put(orjson.dumps(vehicle.sample(seq, x_m=1e6)), session=attacker)  # re-used seqs
+            vehicle.put(orjson.dumps(vehicle.sample(seq, x_m="oops")), session=attacker)  # mistyped
+        vehicle.publish(300)
+        wait_meta(out, lambda m: m["samples_written"] + m["missing_by_sequence"] >= 600
+                  and (acl or m["bad_samples"] + m["seq_conflicts"] >= 150), proc=proc)
+        rc, _, _ = stop_logger(proc)
+    finally:
+        for s in (attacker, router):
+            if s is not None:
+                s.close()
+        if vehicle is not None:
+            vehicle.close()
+    m = meta_of(out)
+    assert rc == 0
+    if acl:
+        assert m["bad_samples"] == 0 and m["seq_conflicts"] == 0 and 1e6 not in pq.read_table(out).column("x_m").to_pylist()
+    else:
+        assert m["bad_samples"] == 75 and m["seq_conflicts"] == 75  # what the ACL stopped
+    REPORT.append(f"  docs/zenoh-acl-router.json5, {'ACL on' if acl else 'ACL off'}: 150 forged puts by a reader's "
+                  f"credentials -> bad_samples {m['bad_samples']}, seq_conflicts {m['seq_conflicts']}; "
+                  f"wrong password: cannot connect")

@@ -32,11 +32,12 @@ BLOCK = zenoh.CongestionControl.BLOCK
 class Vehicle:
     """A Zenoh sink (peer, listening on a free loopback port) publishing a real Simulation."""
 
-    def __init__(self, state_hz: float = 1000):
+    def __init__(self, state_hz: float = 1000, config: zenoh.Config | None = None, endpoint: str | None = None):
+        """Default: a peer listening on a free port; else ``config`` (e.g. a client of a router at ``endpoint``)."""
         self.port = free_port()
-        self.endpoint = f"tcp/127.0.0.1:{self.port}"
-        self.sink = zp.ZenohTelemetrySink(zp.build_config(mode="peer", listen=[self.endpoint]), 1,
-                                          state_hz=state_hz)
+        self.endpoint = endpoint or f"tcp/127.0.0.1:{self.port}"
+        config = config or zp.build_config(mode="peer", listen=[self.endpoint])
+        self.sink = zp.ZenohTelemetrySink(config, 1, state_hz=state_hz)
         self.sim = Simulation()
         self.published = 0
 
