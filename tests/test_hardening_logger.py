@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import signal
+import time
 
 import orjson
 import pyarrow.csv as pacsv
@@ -127,7 +128,7 @@ def _dumps(obj) -> bytes:
 @st.composite
 def malformed(draw, base: dict) -> bytes:
     """One payload that is not a valid v1 state sample."""
-    kind = draw(st.sampled_from(["wrong type", "missing key", "NaN", "Infinity", "huge number", "huge payload",
+    kind = draw(st.sampled_from(["wrong type", "missing key", "NaN", "Infinity", "huge number", "huge integer", "huge payload",
                                  "nested object", "deep nesting", "not JSON", "not UTF-8", "UTF-16", "array",
                                  "scalar", "wrong schema", "wrong sysid", "out of range"]))
     d = dict(base)
@@ -147,6 +148,8 @@ def malformed(draw, base: dict) -> bytes:
         d[field] = 12345.678
         token = {"NaN": "NaN", "Infinity": draw(st.sampled_from(["Infinity", "-Infinity"])), "huge number": "1e999"}[kind]
         return _dumps(d).replace(b"12345.678", token.encode(), 1)
+    elif kind == "huge integer":  # valid JSON, beyond any float
+        d[draw(st.sampled_from(_FLOAT_FIELDS))] = draw(st.sampled_from([10**400, -(10**309)]))
     elif kind == "huge payload":
         d["padding"] = "x" * draw(st.integers(MAX_PAYLOAD_BYTES, 3 * MAX_PAYLOAD_BYTES))  # < Zenoh's 64 KiB batch
     elif kind == "nested object":
@@ -397,3 +400,35 @@ def test_the_documented_router_acl_keeps_forged_samples_out(tmp_path, acl):
     REPORT.append(f"  docs/zenoh-acl-router.json5, {'ACL on' if acl else 'ACL off'}: 150 forged puts by a reader's "
                   f"credentials -> bad_samples {m['bad_samples']}, seq_conflicts {m['seq_conflicts']}; "
                   f"wrong password: cannot connect")
+
+
+def test_a_service_restart_is_a_new_epoch_not_duplicates(tmp_path):
+    """The vehicle restarts under a running logger: its liveliness token goes and comes back
+    and its seq starts again at 0 (identical payloads, as the simulation is deterministic):
+    that is a new epoch, written, not duplicates or conflicts."""
+    first = Vehicle()
+    out = tmp_path / "restart.csv"
+    proc = start_logger(first, out, "--flush-s", "0.05")
+    try:
+        first.publish(200)
+        wait_meta(out, lambda m: m["samples_written"] + m["missing_by_sequence"] >= 200, proc=proc)
+    finally:
+        first.close()
+    second = Vehicle(config=zp.build_config(mode="peer", listen=[first.endpoint]), endpoint=first.endpoint)
+    try:
+        deadline = time.monotonic() + 60  # the logger's client session reconnects by itself
+        while not second.sink._pub_state.matching_status.matching:
+            assert time.monotonic() < deadline and proc.poll() is None, "the logger never came back"
+            time.sleep(0.05)
+        second.publish(200)
+        wait_meta(out, lambda m: m["state"]["1"]["restarts"] == 1
+                  and m["samples_written"] + m["missing_by_sequence"] >= 400, proc=proc)
+        rc, _, _ = stop_logger(proc)
+    finally:
+        second.close()
+    m = meta_of(out)
+    s = m["state"]["1"]
+    assert rc == 0 and s["duplicates"] == 0 and s["seq_conflicts"] == 0 and s["restarts"] == 1
+    assert len(_table(out)["seq"]) == m["samples_written"] == 400 - s["missing"]
+    REPORT.append(f"  the vehicle restarted under the logger: restarts 1, duplicates 0, conflicts 0, "
+                  f"{m['samples_written']} rows")

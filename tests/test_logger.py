@@ -140,6 +140,11 @@ def test_gaps_are_counted_by_sequence_number():
     assert tr.add(1, 8) is Verdict.CONFLICT and tr.add(1, 7) is Verdict.DUPLICATE
     d = tr.as_dict()
     assert d["restarts"] == 1 and d["missing"] == 5 and d["seq_conflicts"] == 1 and d["received"] == 10
+    # the token went away but the stream goes on (a forged token's undeclare, say): no new epoch
+    tr.epoch_pending = True
+    assert tr.add(2, 7) is Verdict.NEW and tr.as_dict()["restarts"] == 1
+    tr.epoch_pending = True
+    assert tr.add(0, 9) is Verdict.NEW and tr.as_dict()["restarts"] == 2  # it went back: restarted
 
 
 def test_logger_reports_gaps_from_the_stream(sink, tmp_path):

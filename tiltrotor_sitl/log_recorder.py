@@ -12,8 +12,8 @@ deployment that needs publisher authenticity uses Zenoh access control (README, 
 access control").  A sample with a new seq below the highest seen arrived *late* (out of
 order) and is written.  ``missing`` is the seq range seen minus the distinct samples
 received.  A sample older than the fingerprint window (``stale``) cannot be checked and is
-dropped, counted.  When the vehicle's liveliness token goes away and comes back (the
-service restarted), a new *epoch* starts: its seq begins again and is not a conflict.
+dropped, counted.  When the vehicle's liveliness token goes away and its seq then goes back
+(the service restarted), a new *epoch* starts: its seq begins again and is not a conflict.
 """
 
 from __future__ import annotations
@@ -64,6 +64,8 @@ class SequenceTracker:
     _unique: int = 0
     _seen: dict[int, int | None] = field(default_factory=dict)
     _evicted_max: int = -1
+    #: the publisher's liveliness token went away: a seq that goes back starts a new epoch
+    epoch_pending: bool = False
 
     @property
     def missing(self) -> int:
@@ -71,6 +73,10 @@ class SequenceTracker:
         return self._missing_before + now
 
     def add(self, seq: int, fingerprint: int | None = None) -> Verdict:
+        if self.epoch_pending:
+            self.epoch_pending = False
+            if self.last_seq is not None and seq <= self.last_seq:  # it restarted (a continuing stream did not)
+                self.new_epoch()
         if seq in self._seen:
             if self._seen[seq] == fingerprint:
                 self.duplicates += 1
@@ -149,7 +155,6 @@ class Recorder:
         self.disk_error: str | None = None
         self.lost_rows = 0
         self.vehicle_gone = False
-        self._epoch_ended: set[int] = set()
         self._last_flush = time.monotonic()
         self.write_meta()
 
@@ -162,28 +167,27 @@ class Recorder:
         if reason in self.bad_reasons or len(self.bad_reasons) < MAX_REASONS:
             self.bad_reasons[reason] = self.bad_reasons.get(reason, 0) + 1
 
-    def _tracker(self, table: dict[int, SequenceTracker], sysid: int) -> SequenceTracker:
-        tracker = table.setdefault(sysid, SequenceTracker())
-        if sysid in self._epoch_ended and table is self.trackers:
-            self._epoch_ended.discard(sysid)
-            tracker.new_epoch()
-            self.status_trackers.setdefault(sysid, SequenceTracker()).new_epoch()
-        return tracker
+    @staticmethod
+    def _tracker(table: dict[int, SequenceTracker], sysid: int) -> SequenceTracker:
+        return table.setdefault(sysid, SequenceTracker())
 
     def add_state_payload(self, payload: bytes, key_sysid: int | None, loads) -> None:
-        """A state sample as received: checked, counted, written or not (never raises)."""
-        sample, reason = decode_payload(payload, loads)
-        row = None
-        if reason is None:
-            row, reason = validate_state(sample, key_sysid)
-        if row is None:
-            self.bad(reason)
-            return
-        if self.add_state(row, digest(payload)) is Verdict.CONFLICT:
-            if self.conflicts_kept < MAX_CONFLICT_RECORDS:
+        """A state sample as received: checked, counted, written or not.  Never raises: a
+        sample is data, and no data may end the recording."""
+        try:
+            sample, reason = decode_payload(payload, loads)
+            row = None
+            if reason is None:
+                row, reason = validate_state(sample, key_sysid)
+            if row is None:
+                self.bad(reason)
+                return
+            if self.add_state(row, digest(payload)) is Verdict.CONFLICT and self.conflicts_kept < MAX_CONFLICT_RECORDS:
                 self.conflicts_kept += 1
                 self._conflict_lines.append(self._dumps({"sysid": row["sysid"], "seq": row["seq"],
                                                          "wall_unix_s": time.time(), "sample": sample}) + b"\n")
+        except Exception as exc:  # a check that itself failed: still only a bad sample
+            self.bad(f"payload: unreadable ({type(exc).__name__})")
 
     def add_state(self, row: dict[str, Any], fingerprint: int | None = None) -> Verdict:
         verdict = self._tracker(self.trackers, int(row.get("sysid") or 0)).add(int(row["seq"]), fingerprint)
@@ -197,14 +201,17 @@ class Recorder:
         return verdict
 
     def add_event_payload(self, payload: bytes, loads) -> None:
-        event, reason = decode_payload(payload, loads)
-        seq, sysid = (event.get("seq"), event.get("sysid")) if isinstance(event, dict) else (None, None)
-        if (reason or not isinstance(event, dict) or not isinstance(sysid, int) or isinstance(sysid, bool)
-                or not isinstance(seq, int) or isinstance(seq, bool)):
+        try:
+            event, reason = decode_payload(payload, loads)
+            seq, sysid = (event.get("seq"), event.get("sysid")) if isinstance(event, dict) else (None, None)
+            if (reason or not isinstance(event, dict) or not isinstance(sysid, int) or isinstance(sysid, bool)
+                    or not isinstance(seq, int) or isinstance(seq, bool)):
+                self.bad_status_samples += 1
+                return
+            if self._tracker(self.status_trackers, sysid).add(seq, digest(payload)) is Verdict.NEW:
+                self.add_event(event)
+        except Exception:
             self.bad_status_samples += 1
-            return
-        if self._tracker(self.status_trackers, sysid).add(seq, digest(payload)) is Verdict.NEW:
-            self.add_event(event)
 
     def add_event(self, event: dict[str, Any]) -> None:
         self._event_lines.append(self._dumps(event) + b"\n")
@@ -212,7 +219,9 @@ class Recorder:
     def vehicle_alive(self, sysid: int, alive: bool) -> None:
         """Liveliness of a vehicle's token: when it goes away, its next samples are a new epoch."""
         if not alive:
-            self._epoch_ended.add(sysid)
+            for table in (self.trackers, self.status_trackers):
+                if sysid in table:
+                    table[sysid].epoch_pending = True
 
     def due(self) -> bool:
         return (time.monotonic() - self._last_flush >= self.flush_s

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import hashlib
 import math
+import sys
 from typing import Any
 
 from .zenoh_pub import STATE_FIELDS, STATE_INT_FIELDS, STATE_META_TYPES, STATE_SCHEMA
@@ -30,6 +31,7 @@ MAX_PAYLOAD_BYTES = 16 * 1024
 #: mode, landed_state, failsafe and exit_reason are short names; room for a long failsafe text
 MAX_TEXT_CHARS = 256
 _INT64 = (-(1 << 63), (1 << 63) - 1)
+_FLOAT_MAX = sys.float_info.max
 #: integer fields with a narrower meaning than int64: (low, high) inclusive
 _INT_RANGES = {"seq": (0, _INT64[1]), "t_us": (0, _INT64[1]), "sysid": (1, 255),
                "saturated_steps": (0, _INT64[1])}
@@ -71,7 +73,7 @@ def _check_field(name: str, value: Any) -> str | None:
             return None  # the publisher writes a non-finite number as null
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             return f"{name}: not a number ({_json_type(value)})"
-        if not math.isfinite(float(value)):
+        if not math.isfinite(value) if isinstance(value, float) else abs(value) > _FLOAT_MAX:
             return f"{name}: not finite"
         return None
     if want is int:
@@ -105,7 +107,7 @@ def validate_state(sample: Any, key_sysid: int | None = None) -> tuple[dict[str,
     row = {}
     for name, typ in LOG_COLUMNS_TYPED:
         v = sample[name]
-        row[name] = float(v) if typ == "float64" and v is not None else v
+        row[name] = float(v) if typ == "float64" and v is not None else v  # an int this large: float is finite
     return row, None
 
 
