@@ -6,7 +6,8 @@
   key changes while armed are refused; SETUP_SIGNING while disarmed changes the key; the
   key never reaches the tlog.
 * A service started with the key in $TILTROTOR_SIGNING_KEY signs what it sends.
-* A service started without a key takes one from SETUP_SIGNING while disarmed.
+* A service started without a key takes one from SETUP_SIGNING while disarmed, with
+  ``--allow-setup-signing`` (tests/test_hardening_signing_clock.py: refused without it).
 * Bad keys and exposure: refused or warned at start, one line each.
 """
 
@@ -286,7 +287,7 @@ def test_key_from_the_environment_signs_everything_sent(tmp_path):
 
 
 def test_setup_signing_sets_a_key_on_a_vehicle_started_without_one(tmp_path):
-    svc = ServiceProc(tmp_path, speedup=SPEEDUP)
+    svc = ServiceProc(tmp_path, "--allow-setup-signing", speedup=SPEEDUP)
     c = svc.client
     try:
         c.wait_type("HEARTBEAT", 10)

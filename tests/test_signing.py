@@ -43,8 +43,8 @@ def _radio_status(mav) -> bytes:
     return mav.radio_status_encode(200, 180, 90, 10, 5, 0, 0).pack(mav)
 
 
-def _policy(key: bytes | None = KEY) -> SigningPolicy:
-    p = SigningPolicy(key)
+def _policy(key: bytes | None = KEY, allow_setup: bool = False) -> SigningPolicy:
+    p = SigningPolicy(key, allow_setup_without_key=allow_setup)
     p.advance_clock(NOW_S)
     return p
 
@@ -259,7 +259,7 @@ def test_configure_mavlink_applies_the_policy_to_a_pymavlink_link():
 
 # --- SETUP_SIGNING ----------------------------------------------------------------------------
 def test_setup_signing_only_while_disarmed():
-    policy = _policy(None)
+    policy = _policy(None, allow_setup=True)
     new_key = secrets.token_bytes(32)
     r = policy.setup_signing(list(new_key), NOW_TICKS + 1000, armed=True)
     assert not r.accepted and "armed" in r.text and not policy.enabled

@@ -108,6 +108,9 @@ def register(subparsers) -> None:
     p.add_argument("--signing-key-file", default=None, metavar="FILE",
                    help="MAVLink 2 signing key: 32 raw bytes, 64 hex digits or base64 (or set $TILTROTOR_SIGNING_KEY); "
                         "then only signed messages are accepted, except HEARTBEAT and RADIO_STATUS")
+    p.add_argument("--allow-setup-signing", action="store_true",
+                   help="with no key set, accept a key from SETUP_SIGNING (PX4 does; it lets the first sender "
+                        "take the vehicle over, so it is off by default)")
     p.add_argument("--home", default=None, metavar="LAT,LON,ALT",
                    help="home latitude, longitude (deg) and altitude AMSL (m) (default PX4's 47.397742,8.545594,488)")
     p.add_argument("--config", default=None, metavar="FILE",
@@ -264,7 +267,8 @@ def _run(args, console: con.Console, early: list[int]) -> int:
     if not specs:
         raise CliError("no MAVLink link: drop --no-default-links or add --mavlink URL")
     key = load_key(args.signing_key_file)
-    policy = SigningPolicy(key, timestamp=timestamp_from_unix(time.time()))
+    policy = SigningPolicy(key, timestamp=timestamp_from_unix(time.time()),
+                           allow_setup_without_key=args.allow_setup_signing)
 
     links = []
     try:
@@ -315,6 +319,9 @@ def _run(args, console: con.Console, early: list[int]) -> int:
         src = f"file {args.signing_key_file}" if args.signing_key_file else f"${KEY_ENV}"
         con.out(f"MAVLink signing on (key from {src}): unsigned messages other than HEARTBEAT and RADIO_STATUS "
                 f"are dropped")
+    if key is None and args.allow_setup_signing:
+        con.out("warning: --allow-setup-signing: the first SETUP_SIGNING from anyone who reaches a link sets the "
+                "signing key")
     exposed = [s.text or f"{s.scheme}:{s.host}:{s.port}" for s in specs if not _is_loopback(s.host)]
     if exposed and key is None:
         con.out(f"warning: {', '.join(exposed)} reach beyond this machine and MAVLink signing is off: anyone on "
@@ -342,6 +349,6 @@ def _run(args, console: con.Console, early: list[int]) -> int:
         c = policy.counters
         console.final(f"tiltrotor-sitl: signing: {c.accepted_signed} signed and {c.accepted_unsigned} unsigned "
                       f"(HEARTBEAT/RADIO_STATUS) accepted; dropped {c.dropped_unsigned} unsigned, "
-                      f"{c.dropped_bad_signature} badly signed, {c.dropped_replay} replayed; {c.key_changes} key "
-                      f"changes, {c.key_changes_refused} refused")
+                      f"{c.dropped_bad_signature} badly signed, {c.dropped_replay} replayed, {c.dropped_future} too "
+                      f"far ahead; {c.key_changes} key changes, {c.key_changes_refused} refused")
     return 0

@@ -13,12 +13,37 @@ What the MAVLink signing spec (mavlink.io, "Message Signing") fixes, and this mo
 * The local timestamp starts at the wall clock (or later), goes up by one for every signed
   frame sent, and follows the newest accepted incoming timestamp.
 
+What bounds the clock (issue 11; the spec is silent, and one validly signed frame with a
+timestamp of 2^48-1, or from a key holder whose clock is a year fast, used to move the local
+timestamp without bound: every later GCS was then "more than a minute behind" and locked out,
+and every frame the vehicle sent looked like a replay to clients that know the real time):
+
+* an incoming timestamp more than ``MAX_AHEAD_TICKS`` (60 s) ahead of the wall clock is
+  refused (``dropped_future``), so it moves neither its stream nor the local timestamp.  60 s
+  mirrors the spec's one-minute tolerance behind: a ground station whose clock is up to a
+  minute fast (not yet NTP-synced) still works, while no sender can push the vehicle more
+  than a minute ahead;
+* a stream seen for the first time is judged against ``min(local timestamp, wall clock)``:
+  the local timestamp may lead the wall clock by up to that margin, and a key holder 59 s
+  fast must not lock out a ground station 2 s slow;
+* SETUP_SIGNING's ``initial_timestamp`` is clamped to the same margin;
+* outgoing timestamps strictly increase (one per frame, never back, even when the wall
+  clock steps back), so a poisoned stream recovers: after a far-future frame, a ground
+  station with a sane clock connects at once.
+
+The local timestamp reaches 2^48-1 only when the wall clock passes the year 2104; there it
+stays (and outgoing frames repeat it), since the format has no room beyond.
+
 What is policy (PX4's, which mavlink-surface.md records):
 
 * With a key set, only signed frames pass, except HEARTBEAT and RADIO_STATUS, which may come
   unsigned (a ground station without the key still sees and is seen by the vehicle).
 * The key comes from a file or an environment variable at start, or from SETUP_SIGNING,
-  which is accepted only while disarmed.  SETUP_SIGNING with an all-zero key and a zero
+  which is accepted only while disarmed.  With no key set, SETUP_SIGNING is unauthenticated:
+  PX4 takes a key from anyone then, which hands the vehicle to the first sender; here it is
+  refused unless the service was started with ``--allow-setup-signing``.  With a key set, a
+  SETUP_SIGNING must pass verification (it is signed with the current key), so key holders
+  may change or clear it.  SETUP_SIGNING with an all-zero key and a zero
   timestamp turns signing off (as its message definition says), also only while disarmed.
 
 Two differences from pymavlink's own ``MAVLink.check_signature``, both deliberate:
@@ -60,6 +85,8 @@ EPOCH_2015_UNIX_S = 1_420_070_400
 TICKS_PER_S = 100_000  # the timestamp counts 10 µs
 #: a new stream may start at most one minute behind the local timestamp
 NEW_STREAM_WINDOW_TICKS = 60 * TICKS_PER_S
+#: an accepted timestamp may lead the wall clock by at most this (see the module doc)
+MAX_AHEAD_TICKS = 60 * TICKS_PER_S
 MAX_TIMESTAMP = (1 << 48) - 1
 
 
@@ -147,6 +174,7 @@ class Verdict(enum.Enum):
     DROPPED_UNSIGNED = "unsigned"
     DROPPED_BAD_SIGNATURE = "bad signature"
     DROPPED_REPLAY = "replayed (old timestamp)"
+    DROPPED_FUTURE = "timestamp too far ahead of the wall clock"
 
     @property
     def accepted(self) -> bool:
@@ -160,13 +188,14 @@ class SigningCounters:
     dropped_unsigned: int = 0
     dropped_bad_signature: int = 0
     dropped_replay: int = 0
+    dropped_future: int = 0
     signed_sent: int = 0
     key_changes: int = 0
     key_changes_refused: int = 0
 
     @property
     def dropped(self) -> int:
-        return self.dropped_unsigned + self.dropped_bad_signature + self.dropped_replay
+        return self.dropped_unsigned + self.dropped_bad_signature + self.dropped_replay + self.dropped_future
 
 
 _COUNTER_OF = {
@@ -175,6 +204,7 @@ _COUNTER_OF = {
     Verdict.DROPPED_UNSIGNED: "dropped_unsigned",
     Verdict.DROPPED_BAD_SIGNATURE: "dropped_bad_signature",
     Verdict.DROPPED_REPLAY: "dropped_replay",
+    Verdict.DROPPED_FUTURE: "dropped_future",
 }
 
 
@@ -219,11 +249,17 @@ class SigningPolicy:
     """One vehicle's signing state, shared by all its links (so a frame captured on one link
     and replayed on another is refused too)."""
 
-    def __init__(self, key: bytes | None = None, *, timestamp: int = 0):
+    def __init__(self, key: bytes | None = None, *, timestamp: int = 0, allow_setup_without_key: bool = False):
+        """``timestamp``: the wall clock now (``timestamp_from_unix(time.time())``); the
+        caller keeps it current with :meth:`advance_clock`.  ``allow_setup_without_key``:
+        accept SETUP_SIGNING while no key is set (``run --allow-setup-signing``)."""
         if key is not None and (len(key) != KEY_LEN or key == bytes(KEY_LEN)):
             raise ValueError("a signing key is 32 bytes, not all zero")
         self._key = key
+        self.allow_setup_without_key = allow_setup_without_key
         self.timestamp = min(max(0, timestamp), MAX_TIMESTAMP)
+        #: the wall clock as a signing timestamp, as last given (it may step back; self.timestamp never does)
+        self.wall_timestamp = self.timestamp
         #: (system id, component id, link id) -> last accepted timestamp
         self.streams: dict[tuple[int, int, int], int] = {}
         self.counters = SigningCounters()
@@ -237,8 +273,15 @@ class SigningPolicy:
         return self._key
 
     def advance_clock(self, unix_s: float) -> None:
-        """Keep the local timestamp at least at the wall clock (call it now and then)."""
-        self.timestamp = max(self.timestamp, min(timestamp_from_unix(unix_s), MAX_TIMESTAMP))
+        """Tell the policy the wall clock (call it now and then, and before verifying): the
+        local timestamp is kept at least at it, and incoming timestamps are bounded by it."""
+        self.wall_timestamp = min(timestamp_from_unix(unix_s), MAX_TIMESTAMP)
+        self.timestamp = max(self.timestamp, self.wall_timestamp)
+
+    @property
+    def latest_acceptable(self) -> int:
+        """The newest timestamp an incoming frame may carry: the wall clock + MAX_AHEAD_TICKS."""
+        return min(self.wall_timestamp + MAX_AHEAD_TICKS, MAX_TIMESTAMP)
 
     # -- incoming ---------------------------------------------------------------------------
     def verify(self, frame: bytes) -> Verdict:
@@ -265,12 +308,14 @@ class SigningPolicy:
         ts = int.from_bytes(trailer[1:7], "little")
         if not hmac.compare_digest(signature_of(self._key, frame[:-6]), trailer[7:]):
             return Verdict.DROPPED_BAD_SIGNATURE
+        if ts > self.latest_acceptable:  # checked after the signature: only key holders are counted here
+            return Verdict.DROPPED_FUTURE
         stream = (fid.system_id, fid.component_id, link_id)
         last = self.streams.get(stream)
         if last is not None:
             if ts <= last:
                 return Verdict.DROPPED_REPLAY
-        elif ts + NEW_STREAM_WINDOW_TICKS < self.timestamp:
+        elif ts + NEW_STREAM_WINDOW_TICKS < min(self.timestamp, self.wall_timestamp):
             return Verdict.DROPPED_REPLAY
         self.streams[stream] = ts
         self.timestamp = max(self.timestamp, ts)
@@ -296,6 +341,10 @@ class SigningPolicy:
         if armed:
             self.counters.key_changes_refused += 1
             return SetupResult(False, "SETUP_SIGNING refused: armed (disarm to change the signing key)")
+        if self._key is None and not self.allow_setup_without_key:
+            self.counters.key_changes_refused += 1
+            return SetupResult(False, "SETUP_SIGNING refused: no key is set, so anyone could take the vehicle over "
+                                      "(start it with --allow-setup-signing to accept one, or --signing-key-file)")
         key = bytes(secret_key)
         if len(key) != KEY_LEN:
             self.counters.key_changes_refused += 1
@@ -311,7 +360,7 @@ class SigningPolicy:
             return SetupResult(True, "Signing off (SETUP_SIGNING with a zero key)")
         self._key = key
         self.streams.clear()  # streams authenticated by the old key prove nothing now
-        self.timestamp = max(self.timestamp, min(int(initial_timestamp), MAX_TIMESTAMP))
+        self.timestamp = max(self.timestamp, min(int(initial_timestamp), self.latest_acceptable))
         self.counters.key_changes += 1
         return SetupResult(True, "Signing key set by SETUP_SIGNING: unsigned messages are now dropped "
                                  "(except HEARTBEAT and RADIO_STATUS)")

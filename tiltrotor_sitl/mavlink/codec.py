@@ -477,6 +477,8 @@ def statustext_payloads(severity: int, text: str, text_id: int) -> list[bytes]:
     if len(raw) <= 50:
         return [P[253].payload(severity, raw, 0, 0)]
     chunks = [raw[i:i + 50] for i in range(0, len(raw), 50)]
+    if len(raw) % 50 == 0:
+        chunks.append(b"")  # receivers (QGC, MAVSDK) end a chunked text at a chunk shorter than 50
     return [P[253].payload(severity, c, text_id, k) for k, c in enumerate(chunks)]
 
 

@@ -12,7 +12,9 @@ another component (not 0 and not 1) are ignored, as PX4 does.
 MAVLink 2 signing (:mod:`tiltrotor_sitl.signing`, issue 5): with a key, every frame that
 passed its CRC goes through the policy before it is logged or handled; refused frames are
 counted and reported (STATUSTEXT at most every 5 s of simulation time), and everything sent
-is signed, each link with its own link id.  SETUP_SIGNING is honoured while disarmed.
+is signed, each link with its own link id.  SETUP_SIGNING is honoured while disarmed (and,
+with no key set, only after ``run --allow-setup-signing``: see signing.py).  The policy is
+told the wall clock before each batch of input, which bounds incoming timestamps.
 """
 
 from __future__ import annotations
@@ -255,6 +257,8 @@ class MavlinkEndpoint(StreamRequests):
         """Read every readable socket and handle its messages (at simulation time ``t_us``)."""
         self.t_us = t_us
         self.wall_s = wall_s
+        if self.signing.enabled:
+            self.signing.advance_clock(time.time())  # incoming timestamps are bounded by the wall clock
         for sock in readable:
             ls = self._link_of(sock)
             if ls is None:
@@ -526,11 +530,13 @@ class MavlinkEndpoint(StreamRequests):
         c = self.signing.counters
         self._drops_reported, self._drops_report_us = c.dropped, t_us
         self.vehicle.say(4, f"Signing: dropped {c.dropped} messages so far (unsigned {c.dropped_unsigned}, "
-                            f"bad signature {c.dropped_bad_signature}, replayed {c.dropped_replay})")
+                            f"bad signature {c.dropped_bad_signature}, replayed {c.dropped_replay}, "
+                            f"too far ahead {c.dropped_future})")
 
     def _setup_signing(self, ls: LinkState, msg) -> None:
         if msg.target_system != self.system_id:  # a key is never taken from a broadcast
             return
+        self.signing.advance_clock(time.time())  # the wall clock bounds initial_timestamp
         res = self.signing.setup_signing(msg.secret_key, msg.initial_timestamp, armed=self.vehicle.flight.armed)
         self._apply_signing()
         self.vehicle.say(6 if res.accepted else 4, res.text)
