@@ -21,7 +21,7 @@ import zenoh
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from support.logger_harness import ROOT, Vehicle, meta_of, start_logger, stop_line, stop_logger, wait_meta
+from support.logger_harness import BLOCK, ROOT, Vehicle, meta_of, start_logger, stop_line, stop_logger, wait_meta
 from support.net import free_port
 from tiltrotor_sitl import zenoh_pub as zp
 from tiltrotor_sitl.log_schema import MAX_PAYLOAD_BYTES, MAX_TEXT_CHARS
@@ -184,31 +184,43 @@ def test_malformed_samples_interleaved_with_real_ones_are_all_refused(vehicle, t
     sent = {"bad": 0, "examples": 0}
     base = vehicle.sample(10**9)  # malformed ones carry seqs no real sample has
 
+    bad_status = st.one_of(st.binary(max_size=50).filter(lambda b: not b.strip().startswith(b"{")),
+                           st.builds(lambda v: _dumps({"event": "statustext", "sysid": 1, "seq": v}),
+                                     st.one_of(st.text(max_size=4), st.none(), st.floats(allow_nan=False), st.booleans())),
+                           st.builds(lambda v: _dumps({"event": "statustext", "sysid": v, "seq": 5}),
+                                     st.one_of(st.text(max_size=4), st.none(), st.lists(st.integers(), max_size=2))),
+                           st.builds(_dumps, st.lists(st.integers(), max_size=3)))
+
     @settings(max_examples=80, deadline=None, suppress_health_check=list(HealthCheck), database=None)
-    @given(st.lists(malformed(base), min_size=1, max_size=6), st.integers(1, 15))
-    def campaign(payloads, n_real):
+    @given(st.lists(malformed(base), min_size=1, max_size=6), st.integers(1, 15), bad_status)
+    def campaign(payloads, n_real, status_payload):
         vehicle.publish(n_real)
         for p in payloads:
             vehicle.put(p)
             vehicle.publish(1)
+        vehicle.session.put("tiltrotor/1/status", status_payload, congestion_control=BLOCK)
         sent["bad"] += len(payloads)
         sent["examples"] += 1
         assert proc.poll() is None, proc.communicate()  # still alive after every example
 
     campaign()
-    m = wait_meta(out, lambda m: m["bad_samples"] >= sent["bad"]
+    m = wait_meta(out, lambda m: m["bad_samples"] >= sent["bad"] and m["bad_status_samples"] >= sent["examples"]
                   and m["samples_written"] + m["missing_by_sequence"] >= vehicle.published, proc=proc)
     rc, stdout, stderr = stop_logger(proc)
     m = meta_of(out)
     t = _table(out)
     assert rc == 0 and "Traceback" not in stderr
     assert m["bad_samples"] == sent["bad"]  # every malformed one refused, none twice
+    assert m["bad_status_samples"] == sent["examples"]
+    events = [json.loads(l) for l in out.with_name(out.name + ".events.jsonl").read_text().splitlines()]
+    assert all(isinstance(e, dict) and (e.get("event") == "liveliness" or isinstance(e.get("seq"), int)) for e in events)
     assert len(t["seq"]) == m["samples_written"] == m["samples_received"]
     assert len(t["seq"]) + m["missing_by_sequence"] == vehicle.published  # only real samples in the table
     assert set(t["seq"]) <= set(range(vehicle.published)) and m["seq_conflicts"] == 0
     REPORT.append(f"  {sent['bad']} malformed payloads ({sent['examples']} hypothesis examples, "
                   f"{len(m['bad_sample_reasons'])} distinct reasons) among {vehicle.published} real: rc 0, "
-                  f"bad_samples {m['bad_samples']}, {len(t['seq'])} rows, {m['missing_by_sequence']} real lost by DROP")
+                  f"bad_samples {m['bad_samples']}, {len(t['seq'])} rows, {m['missing_by_sequence']} real lost by DROP; "
+                  f"{sent['examples']} malformed status events: bad_status_samples {m['bad_status_samples']}")
 
 
 def test_fields_added_within_the_version_are_accepted(vehicle, tmp_path):
