@@ -1,11 +1,11 @@
-"""The core (model, gait, kernel, sim, params, frames) imports no sockets, clocks, MAVLink or Zenoh."""
+"""The core (model, gait, kernel, sim, sensors, params, frames) imports no sockets, clocks, MAVLink or Zenoh."""
 
 import ast
 from pathlib import Path
 
 import tiltrotor_sitl
 
-CORE = ["model.py", "gait.py", "kernel.py", "sim.py", "params.py", "frames.py"]
+CORE = ["model.py", "gait.py", "kernel.py", "sim.py", "sensors.py", "params.py", "frames.py"]
 FORBIDDEN = {"socket", "time", "datetime", "pymavlink", "zenoh", "asyncio", "threading", "select",
              "selectors", "logging", "subprocess"}
 
