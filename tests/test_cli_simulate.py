@@ -47,10 +47,17 @@ def test_red_gait_failure_is_reported_not_raised(tmp_path):
     res = run_cli("simulate", "--gait", "gait2", "--duration", "20", "--out", str(tmp_path))
     assert res.returncode == 1
     assert "Traceback" not in res.stderr
-    assert "SATURATED_SINGULAR" in res.stdout
+    assert "exit reason      : LOST_CONTROL" in res.stdout and "non-zero saturation made the decoupling matrix Delta singular" in res.stdout
+    assert "saturated steps  : " in res.stdout and "(first at t = 0.000 s)" in res.stdout
+    assert "failure          : LOST_CONTROL at t = 0." in res.stdout
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["exit_reason"] == "LOST_CONTROL" and summary["first_saturation_s"] == 0.0
+    assert 0.0 < summary["lost_control_s"] == summary["t_end_s"] <= 0.5
+    assert "roll" in summary["failure_detail"]
     assert "warning: gait gait2: hover is out of the saturation's reach" in res.stderr
     table = np.loadtxt(tmp_path / "state.csv", delimiter=",", skiprows=1)
     assert np.all(np.isfinite(table))
+    assert table[-1, 0] == pytest.approx(summary["lost_control_s"])  # the last row is the loss
 
 
 def test_reversible_motors_let_gait3_track(tmp_path):

@@ -137,7 +137,7 @@ def test_red_gait_crash_is_reported_and_the_vehicle_respawns(tmp_path):
         c.wait(lambda m: m.get_type() == "STATUSTEXT" and any("Crash" in t for _, _, t in c.texts[-3:]), 30,
                "the crash report")
         crash = [(sev, t) for _, sev, t in c.texts if "Crash" in t][0]
-        assert crash[0] == M.MAV_SEVERITY_CRITICAL and "SATURATED_SINGULAR" in crash[1] \
+        assert crash[0] == M.MAV_SEVERITY_CRITICAL and "LOST_CONTROL" in crash[1] \
             and "saturation" in crash[1]
         hb = c.wait_type("HEARTBEAT", 5)
         assert not hb.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED and s.alive()

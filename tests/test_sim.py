@@ -84,7 +84,7 @@ def test_disarmed_vehicle_falls_and_the_ground_stops_it():
 def test_failed_run_stops_and_reset_recovers():
     sim = Simulation(dataclasses.replace(CFG, gait="gait2"))
     snap = sim.advance(5000)
-    assert snap.exit_reason is ExitReason.SATURATED_SINGULAR
+    assert snap.exit_reason is ExitReason.LOST_CONTROL
     t_fail = snap.t_us
     assert sim.advance(100).t_us == t_fail  # a failed run does not advance
     snap = sim.advance(10, [ResetState(position_enu_m=(0, 0, 0))])

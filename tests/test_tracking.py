@@ -75,8 +75,17 @@ def test_the_log_never_holds_nan(paper_run):
 
 @pytest.mark.parametrize("name", ["gait2", "gait3"])
 def test_red_gaits_fail_under_sign_fixed_saturation_with_a_named_reason(name):
+    """The paper's red-gait failure, named when it happens: the rotors clip from t = 0 and the
+    roll reaches 90 deg (det Delta = cos(phi) D_z / m = 0) about 0.2 s later."""
     res = run(dataclasses.replace(CFG, gait=name))
-    assert res.exit_reason is ExitReason.SATURATED_SINGULAR
+    assert res.exit_reason is ExitReason.LOST_CONTROL
+    assert res.first_saturation_us == 0
+    assert 0 < res.lost_control_us == res.t_end_us <= 500_000
+    assert "roll" in res.failure_detail and "first rotor saturation at t = 0.000 s" in res.failure_detail
+    c = columns(res)
+    assert c["t_s"][-1] == pytest.approx(res.t_end_us / 1e6)  # the table's last row is the loss
+    assert abs(c["roll_rad"][-1]) >= np.pi / 2 and c["saturated"][-1] == 1.0
+    assert np.all(np.abs(c["roll_rad"][:-1]) < np.pi / 2)  # named the first time, not after many passes
     assert res.saturated_steps > 0
     assert res.gait_check.predicts_saturation
     assert res.t_end_us < TWO_LAPS_US

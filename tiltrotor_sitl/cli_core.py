@@ -193,6 +193,9 @@ def simulate_main(args: argparse.Namespace) -> int:
         "exit_message": result.exit_reason.value,
         "t_end_s": result.t_end_us / 1e6,
         "saturated_steps": result.saturated_steps,
+        "first_saturation_s": None if result.first_saturation_us is None else result.first_saturation_us / 1e6,
+        "lost_control_s": None if result.lost_control_us is None else result.lost_control_us / 1e6,
+        "failure_detail": result.failure_detail,
         "reference_clamped_steps": result.clamped_steps,
         "rows": int(table.shape[0]),
         "gait_warnings": list(sim.gait_check.warnings),
@@ -221,7 +224,9 @@ def _print_summary(s: dict, written: list[Path]) -> None:
         f"last-lap RMS     : {_fmt(s.get('last_lap_rms_m'), ' m')}"
         + (f" (lap {s['laps_complete']} of {s['lap_s']:.2f} s)" if s.get("laps_complete")
            else " (no complete lap: the run is shorter than one lap)"),
-        f"saturated steps  : {s['saturated_steps']}",
+        f"saturated steps  : {s['saturated_steps']}"
+        + (f" (first at t = {s['first_saturation_s']:.3f} s)" if s.get("first_saturation_s") is not None else ""),
+        *([f"failure          : {s['failure_detail']}"] if s.get("failure_detail") else []),
         f"speed            : {_fmt(s['real_time_factor'], 'x real time', digits=4)} ({s['wall_s']:.2f} s wall)",
         "wrote            : " + ", ".join(str(p) for p in written),
     ]

@@ -510,6 +510,6 @@ def check_gait(spec: GaitSpec, config: SimConfig, samples: int = 2000) -> GaitCh
             why = (f"rotor {j + 1} would need |{speeds[i, j]:.0f}| rad/s, outside "
                    f"[{limits.rotor_speed_min_rad_s:g}, {limits.rotor_speed_max_rad_s:g}]")
         warnings.append(f"hover is out of the saturation's reach at t = {t[i]:.3f} s: {why}. "
-                        f"Expect the run to end SATURATED_SINGULAR (the paper's result for red gaits); "
+                        f"Expect the run to end LOST_CONTROL (the paper's result for red gaits); "
                         f"--reversible-motors lifts this")
     return GaitCheck(spec.name, tuple(warnings), predicts, on_surface)

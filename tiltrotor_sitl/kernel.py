@@ -71,11 +71,14 @@ N_X = 21
 N_D = 17
 
 # ---------------------------------------------------------------- counters C
-C_SAT_STEPS, C_LAST_CLIP_US, C_CLAMP_STEPS = range(3)
-N_C = 3
+# C_FIRST_CLIP_US is -1 until a rotor clips; C_PREV_DET is the signed det Delta of the last
+# control step (0: none yet, e.g. after arming); C_LOSS_CAUSE is a LOSS_* code once control is lost.
+C_SAT_STEPS, C_LAST_CLIP_US, C_CLAMP_STEPS, C_FIRST_CLIP_US, C_PREV_DET, C_LOSS_CAUSE = range(6)
+N_C = 6
+LOSS_NONE, LOSS_ROLL, LOSS_PITCH, LOSS_DET_SIGN = range(4)
 
 # ---------------------------------------------------------------- exit codes
-EXIT_RUNNING, EXIT_SINGULAR, EXIT_SATURATED_SINGULAR, EXIT_DIVERGED, EXIT_NONFINITE = range(5)
+EXIT_RUNNING, EXIT_SINGULAR, EXIT_SATURATED_SINGULAR, EXIT_DIVERGED, EXIT_NONFINITE, EXIT_LOST_CONTROL = range(6)
 
 # ---------------------------------------------------------------- log columns
 LOG_COLUMNS = (
@@ -96,8 +99,11 @@ N_LOG = len(LOG_COLUMNS)
 # ground_contact 44-49, advance 50-54.
 SCRATCH_ROWS, SCRATCH_COLS = 55, 24
 
-# A clip within this window before a singular Delta names the failure SATURATED_SINGULAR.
+# A clip within this window before a singular Delta names the failure SATURATED_SINGULAR, and
+# makes an attitude crossing Delta's singular set a loss of control (LOST_CONTROL, see advance).
 SATURATION_BLAME_WINDOW_US = 1_000_000
+# On the gait surface det Delta = cos(phi) D_z / m (model-notes section 4): zero at roll +-90 deg.
+ROLL_LIMIT_RAD = 0.5 * math.pi
 # Beyond this pitch the Euler-rate map T(eta) (1/cos theta) is unusable.
 PITCH_LIMIT_RAD = math.radians(85.0)
 # |cos theta| is never taken below this in T(eta): the controller never sees |theta| > 85 deg
@@ -721,6 +727,8 @@ def advance(X, t_us, dt_us, n_steps, P, G, Rf, D, C, log, log_interval_us):
                 return t_us, EXIT_DIVERGED, rows
             det = control(X, t_s, P, G, Rf, rotor_cmd, D, S)
             if D[D_CLIPPED] > 0.0:
+                if C[C_SAT_STEPS] == 0.0:
+                    C[C_FIRST_CLIP_US] = t_us
                 C[C_SAT_STEPS] += 1.0
                 C[C_LAST_CLIP_US] = t_us
             if D[D_REF_CLAMPED] > 0.0:
@@ -737,15 +745,25 @@ def advance(X, t_us, dt_us, n_steps, P, G, Rf, D, C, log, log_interval_us):
             D[D_REF_CLAMPED] = 0.0
             for i in range(4):
                 rotor_cmd[i] = 0.0
+            C[C_PREV_DET] = 0.0  # the controller is idle: no sign to compare with when it resumes
         if not (math.isfinite(det) and all_bounded(rotor_cmd, STATE_LIMIT) and all_bounded(D, STATE_LIMIT)):
             # drop the failed step's diagnostics with its command: nothing non-finite is reported
             for i in range(N_D):
                 D[i] = d_backup[i]
             return t_us, EXIT_NONFINITE, rows
-        if P[P_ARMED] > 0.0 and D[D_DET_RATIO] < P[P_SINGULAR]:
-            if C[C_SAT_STEPS] > 0.0 and t_us - C[C_LAST_CLIP_US] <= SATURATION_BLAME_WINDOW_US:
-                return t_us, EXIT_SATURATED_SINGULAR, rows
-            return t_us, EXIT_SINGULAR, rows
+        if P[P_ARMED] > 0.0:
+            saturating = C[C_SAT_STEPS] > 0.0 and t_us - C[C_LAST_CLIP_US] <= SATURATION_BLAME_WINDOW_US
+            # det Delta is continuous in the attitude and the tilts: a sign change between two
+            # control steps means the attitude crossed Delta's singular set in between, however
+            # thin the band below P_SINGULAR is at the step's resolution
+            if saturating and C[C_PREV_DET] * det < 0.0:
+                C[C_LOSS_CAUSE] = LOSS_DET_SIGN
+                return t_us, EXIT_LOST_CONTROL, rows
+            C[C_PREV_DET] = det
+            if D[D_DET_RATIO] < P[P_SINGULAR]:
+                if saturating:
+                    return t_us, EXIT_SATURATED_SINGULAR, rows
+                return t_us, EXIT_SINGULAR, rows
         for i in range(4):
             D[D_CMD1 + i] = rotor_cmd[i]
         if log_interval_us > 0 and rows < max_rows and t_us % log_interval_us == 0:
@@ -771,12 +789,27 @@ def advance(X, t_us, dt_us, n_steps, P, G, Rf, D, C, log, log_interval_us):
             gait_alpha(t_us * 1e-6, G, alpha)
             for i in range(4):
                 X[X_TILT + i] = alpha[i]
+        if P[P_ARMED] <= 0.0:
+            continue
+        # loss of control (LOST_CONTROL): with a rotor held at the non-zero saturation within
+        # the blame window, the attitude reached Delta's singular set -- roll +-90 deg, where
+        # det Delta = cos(phi) D_z / m on the gait surface -- or left the Euler chart.  The
+        # saturated rotors cannot give the linearising input that would bring it back, and on
+        # the far side det Delta has the other sign: feedback linearisation cannot recover
+        # (paper section 4.1: "the non-zero saturation ... makes the decoupling matrix singular").
+        phi, theta, psi = euler_zyx(X[X_Q:X_Q + 4])
+        if C[C_SAT_STEPS] > 0.0 and t_us - C[C_LAST_CLIP_US] <= SATURATION_BLAME_WINDOW_US:
+            if abs(phi) >= ROLL_LIMIT_RAD:
+                C[C_LOSS_CAUSE] = LOSS_ROLL
+                return t_us, EXIT_LOST_CONTROL, rows
+            if abs(theta) > PITCH_LIMIT_RAD:
+                C[C_LOSS_CAUSE] = LOSS_PITCH
+                return t_us, EXIT_LOST_CONTROL, rows
         # divergence: position error or an attitude beyond the Euler-angle chart
         e2 = 0.0
         for i in range(3):
             e = X[X_P + i] - D[D_REF_PX + i]
             e2 += e * e
-        phi, theta, psi = euler_zyx(X[X_Q:X_Q + 4])
-        if P[P_ARMED] > 0.0 and (e2 > P[P_DIVERGE] ** 2 or abs(theta) > PITCH_LIMIT_RAD):
+        if e2 > P[P_DIVERGE] ** 2 or abs(theta) > PITCH_LIMIT_RAD:
             return t_us, EXIT_DIVERGED, rows
     return t_us, EXIT_RUNNING, rows

@@ -40,6 +40,8 @@ class ExitReason(enum.Enum):
     SINGULAR = "decoupling matrix Delta near singular (|det| below the threshold) with no recent saturation"
     SATURATED_SINGULAR = "decoupling matrix Delta near singular after rotor saturation (the paper's red-gait failure)"
     DIVERGED = "diverged: position error beyond the limit, or pitch beyond the Euler-angle chart"
+    #: kept short: the service's crash STATUSTEXT carries it whole (see README, Failure is an outcome)
+    LOST_CONTROL = "lost control: the non-zero saturation made the decoupling matrix Delta singular (the attitude reached roll +-90 deg)"
     NONFINITE = ("non-finite number in the controller or plant, or a state beyond 1e12 (SI: numerically blown up); "
                  "state kept at the last good step")
 
@@ -64,6 +66,15 @@ _EXIT_BY_CODE = {
     kernel.EXIT_SATURATED_SINGULAR: ExitReason.SATURATED_SINGULAR,
     kernel.EXIT_DIVERGED: ExitReason.DIVERGED,
     kernel.EXIT_NONFINITE: ExitReason.NONFINITE,
+    kernel.EXIT_LOST_CONTROL: ExitReason.LOST_CONTROL,
+}
+
+#: what crossed the line when control was lost (kernel.C_LOSS_CAUSE), for the failure detail
+_LOSS_CAUSE = {
+    kernel.LOSS_ROLL: "roll {phi:+.1f} deg reached +-90 deg, where det Delta = cos(phi) D_z / m is zero",
+    kernel.LOSS_PITCH: "pitch {theta:+.1f} deg left the 85 deg Euler chart",
+    kernel.LOSS_DET_SIGN: "det Delta changed sign between two control steps (roll {phi:+.1f} deg, pitch {theta:+.1f} "
+                          "deg): the attitude crossed Delta's singular set",
 }
 
 
@@ -229,12 +240,21 @@ class Snapshot(NamedTuple):
 
 @dataclass(frozen=True)
 class RunResult:
+    """A batch run.  The table's last row is the instant the run ended: the requested end, or
+    the failure (the state at which it was detected, never integrated past)."""
+
     table: np.ndarray  # (rows, len(kernel.LOG_COLUMNS))
     exit_reason: ExitReason
     t_end_us: int
     saturated_steps: int
     clamped_steps: int
     gait_check: GaitCheck
+    #: the first control step that clipped a rotor (None: none did)
+    first_saturation_us: int | None = None
+    #: when control was lost (the LOST_CONTROL instant; None otherwise)
+    lost_control_us: int | None = None
+    #: one line naming what happened (Simulation.failure_detail)
+    failure_detail: str = ""
 
     @property
     def columns(self) -> tuple[str, ...]:
@@ -264,7 +284,7 @@ class Simulation:
         self.X = np.zeros(kernel.N_X)
         self.D = np.zeros(kernel.N_D)
         self.C = np.zeros(kernel.N_C)
-        self.C[kernel.C_LAST_CLIP_US] = -1e18
+        self._clear_counters()
         sim = self.config.simulation
         self._reset(sim.initial_position_enu_m, sim.initial_yaw_rad, sim.initial_rotor_speed_rad_s)
         self._no_log = np.zeros((0, kernel.N_LOG))
@@ -275,6 +295,11 @@ class Simulation:
         self.gait_check = check_gait(spec, self.config)  # raises GaitError when refused
         self.gait = spec
         self._G = gait_array(spec, self.config.vehicle)
+
+    def _clear_counters(self) -> None:
+        self.C[:] = 0.0
+        self.C[kernel.C_LAST_CLIP_US] = -1e18
+        self.C[kernel.C_FIRST_CLIP_US] = -1.0
 
     def _reset(self, position, yaw, rotor_speed) -> None:
         self.X[:] = 0.0
@@ -331,13 +356,14 @@ class Simulation:
                     raise ValueError(f"reset state has a non-finite field: {ev!r}")
                 self.armed = False
                 self.exit_reason = ExitReason.RUNNING
-                self.C[:] = 0.0
-                self.C[kernel.C_LAST_CLIP_US] = -1e18
+                self._clear_counters()
                 self._reset(ev.position_enu_m, ev.yaw_rad, 0.0)
             else:
                 raise TypeError(f"unknown event {ev!r}")
         if repack:
             self._P = pack_params(self.config, self.armed)
+            # new gains, gait or arming: det Delta's sign is compared afresh from the next step
+            self.C[kernel.C_PREV_DET] = 0.0
 
     def _run_kernel(self, n_steps: int, log: np.ndarray, log_interval_us: int) -> int:
         if self.exit_reason.failed or n_steps <= 0:
@@ -385,14 +411,38 @@ class Simulation:
             rows += self._run_kernel(n, table[rows:], log_interval_us)
             if progress is not None:
                 progress(self.t_us)
-        # the final instant gets its row too, with the diagnostics of the last step
-        if not self.exit_reason.failed and self.t_us % log_interval_us == 0 and rows < table.shape[0]:
+        # the final instant gets its row too, with the diagnostics of the last step; a failed
+        # run's last row is the state at which the failure was detected, off the log grid
+        final = self.exit_reason.failed or self.t_us % log_interval_us == 0
+        if final and rows < table.shape[0] and (rows == 0 or table[rows - 1, 0] < self.t_us * 1e-6):
             kernel.write_log_row(table[rows], self.t_us * 1e-6, self.X, self.D)
             rows += 1
         if self.exit_reason == ExitReason.RUNNING:
             self.exit_reason = ExitReason.COMPLETED
         return RunResult(table[:rows].copy(), self.exit_reason, self.t_us, int(self.C[kernel.C_SAT_STEPS]),
-                         int(self.C[kernel.C_CLAMP_STEPS]), self.gait_check)
+                         int(self.C[kernel.C_CLAMP_STEPS]), self.gait_check, self.first_saturation_us,
+                         self.t_us if self.exit_reason is ExitReason.LOST_CONTROL else None, self.failure_detail)
+
+    @property
+    def first_saturation_us(self) -> int | None:
+        """The first control step (since start or the last ResetState) that clipped a rotor."""
+        t = self.C[kernel.C_FIRST_CLIP_US]
+        return None if t < 0 else int(t)
+
+    @property
+    def failure_detail(self) -> str:
+        """One line on how the run ended: for LOST_CONTROL what crossed the line, with the time
+        of the first saturation; empty while running or completed."""
+        if not self.exit_reason.failed:
+            return ""
+        t = f"t = {self.t_us / 1e6:.3f} s"
+        first = self.first_saturation_us
+        sat = f"first rotor saturation at t = {first / 1e6:.3f} s" if first is not None else "no rotor saturated"
+        if self.exit_reason is not ExitReason.LOST_CONTROL:
+            return f"{self.exit_reason.name} at {t} ({sat})"
+        phi, theta, _ = (math.degrees(a) for a in kernel.euler_zyx(self.X[kernel.X_Q:kernel.X_Q + 4]))
+        cause = _LOSS_CAUSE.get(int(self.C[kernel.C_LOSS_CAUSE]), "the attitude reached Delta's singular set")
+        return f"LOST_CONTROL at {t}: {cause.format(phi=phi, theta=theta)}; {sat}"
 
     # ------------------------------------------------------------ the sensor stage
     def _truth(self, t_us: int, row: np.ndarray) -> Truth:
