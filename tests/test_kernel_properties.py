@@ -32,6 +32,8 @@ from tiltrotor_sitl.params import (ControllerGains, LimitParams, PlantOptions, S
 from tiltrotor_sitl.sim import (Arm, CircleReference, Disarm, ExitReason, ResetState, SegmentReference, SetConfig,
                                 SetReference, Simulation)
 
+from support.finite import assert_snapshot_finite
+
 #: cases run per test, and the exit reasons they ended with (printed at module teardown)
 CASES: collections.Counter = collections.Counter()
 OUTCOMES: collections.Counter = collections.Counter()
@@ -112,7 +114,13 @@ def configs(draw):
     sim = SimulationParams(physics_rate_hz=draw(st.sampled_from([250.0, 500.0, 1000.0, 2000.0])),
                            initial_rotor_speed_rad_s=draw(st.floats(0.0, 900.0)),
                            initial_position_enu_m=draw(st.tuples(*[st.floats(-100.0, 100.0)] * 3)),
-                           initial_yaw_rad=draw(st.floats(-10.0, 10.0)))
+                           initial_yaw_rad=draw(st.floats(-10.0, 10.0)),
+                           seed=draw(st.integers(0, 2 ** 32)),
+                           accel_noise_m_s2=draw(st.sampled_from([0.0, 0.1, 5.0])),
+                           gyro_noise_rad_s=draw(st.sampled_from([0.0, 0.01, 1.0])),
+                           gps_noise_m=draw(st.sampled_from([0.0, 0.5, 10.0])),
+                           baro_noise_hpa=draw(st.sampled_from([0.0, 0.1, 1.0])),
+                           mag_noise_gauss=draw(st.sampled_from([0.0, 0.005, 0.1])))
     return SimConfig(controller=draw(gains), limits=draw(limits()), plant=draw(plant), simulation=sim,
                      gait=draw(gaits()))
 
@@ -184,15 +192,6 @@ def put_state(sim: Simulation, state) -> None:
     sim.X[kernel.X_W:kernel.X_W + 3] = rates
     sim.X[kernel.X_V:kernel.X_V + 3] = vel
     sim.X[kernel.X_ROT:kernel.X_ROT + 4] = rotors
-
-
-def assert_snapshot_finite(snap) -> None:
-    for name, value in snap._asdict().items():
-        if isinstance(value, tuple):
-            assert all(math.isfinite(v) for v in value), (name, value)
-        elif isinstance(value, float):
-            assert math.isfinite(value), (name, value)
-    assert isinstance(snap.exit_reason, ExitReason)
 
 
 def record(test: str, reason: ExitReason) -> None:

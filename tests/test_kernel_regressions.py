@@ -19,6 +19,7 @@ from tiltrotor_sitl.mavlink import codec
 from tiltrotor_sitl.params import config_from_mapping
 from tiltrotor_sitl.sim import CircleReference, ExitReason, Simulation
 
+from support.finite import assert_snapshot_finite
 from support.flight_driver import Driver
 
 EXE = [sys.executable, "-m", "tiltrotor_sitl.cli"]
@@ -33,11 +34,6 @@ colour = "blue"
 
 AUTHOR_GAINS = {"controller": {"kp_attitude_1_s2": [10.0, 10.0, 10.0], "kd_attitude_1_s": [10.0, 10.0, 10.0],
                                "kp_z_1_s2": 10.0, "kd_z_1_s": 10.0}}
-
-
-def _all_finite(snap) -> bool:
-    return all(math.isfinite(float(x)) for field in snap if isinstance(field, tuple) for x in field) and \
-        all(math.isfinite(float(x)) for x in (snap.reference_yaw_rad, snap.error_m, snap.det_ratio, snap.gait_phase))
 
 
 def test_blue_circle_gait_from_a_config_runs_without_a_traceback(tmp_path):
@@ -64,7 +60,7 @@ def test_author_gains_with_the_default_outer_loop_do_not_raise():
     assert res.exit_reason in (ExitReason.COMPLETED,) or res.exit_reason.failed
     assert res.t_end_us == 20_000_000 or res.exit_reason.failed
     assert np.all(np.isfinite(res.table))
-    assert _all_finite(sim.snapshot())
+    assert_snapshot_finite(sim.snapshot())
 
 
 # ------------------------------------------------------------------ the MAVSDK offboard legs
@@ -141,5 +137,6 @@ def test_mavsdk_offboard_velocity_legs_fly_through_the_core_without_a_crash(star
             d.run_until(min(t_end, d.t + STREAM_PERIOD_US), step_us=STREAM_PERIOD_US)
             snaps.append(d.snap)
         assert not d.snap.exit_reason.failed, f"{leg[0]}: {d.snap.exit_reason.name} at {d.t / 1e6:.3f} s"
-    assert all(_all_finite(s) for s in snaps)
+    for s in snaps:
+        assert_snapshot_finite(s)
     assert d.fl.mode == "OFFBOARD" and d.snap.armed
