@@ -140,3 +140,48 @@ def test_mavsdk_offboard_velocity_legs_fly_through_the_core_without_a_crash(star
     for s in snaps:
         assert_snapshot_finite(s)
     assert d.fl.mode == "OFFBOARD" and d.snap.armed
+
+
+# ------------------------------------------------------------------ simulate: no traceback, ever
+HOSTILE_CONFIGS = {
+    "author gains": "[controller]\nkp_attitude_1_s2 = [10.0, 10.0, 10.0]\nkd_attitude_1_s = [10.0, 10.0, 10.0]\n"
+                    "kp_z_1_s2 = 10.0\nkd_z_1_s = 10.0\n",
+    "huge gains": "[controller]\nkp_attitude_1_s2 = [1e9, 1e9, 1e9]\nkd_attitude_1_s = [1e7, 1e7, 1e7]\n"
+                  "kp_xy_1_s2 = 1e8\nkd_xy_1_s = 1e6\nkp_z_1_s2 = 1e8\nkd_z_1_s = 1e6\n",
+    "rotor lag shorter than RK4 can take": "[plant]\nrotor_time_constant_s = 0.0001\n",
+    "diverged on the first step": "[controller]\ndivergence_error_m = 0.5\n[simulation]\n"
+                                  "initial_position_enu_m = [900.0, -900.0, 50.0]\n",
+    "stopped rotors, tiny limits": "[limits]\nrotor_speed_min_rad_s = 0.0\nrotor_speed_max_rad_s = 1.0\n"
+                                   "[simulation]\ninitial_rotor_speed_rad_s = 0.0\n",
+}
+
+
+@pytest.mark.parametrize("name", list(HOSTILE_CONFIGS))
+def test_simulate_never_prints_a_traceback_for_a_config_that_loads(tmp_path, name):
+    """Exit 0 or 1 (a named exit reason), with the table and the summary written either way."""
+    cfg = tmp_path / "c.toml"
+    cfg.write_text(HOSTILE_CONFIGS[name])
+    out = tmp_path / "out"
+    res = subprocess.run([*EXE, "simulate", "--config", str(cfg), "--duration", "3", "--out", str(out),
+                          "--no-parquet"], capture_output=True, text=True, timeout=300)
+    assert "Traceback" not in res.stderr + res.stdout
+    summary = json.loads((out / "summary.json").read_text())
+    assert res.returncode == (1 if ExitReason[summary["exit_reason"]].failed else 0), res.stderr
+    assert f"exit reason      : {summary['exit_reason']}" in res.stdout
+    table = np.loadtxt(out / "state.csv", delimiter=",", skiprows=1, ndmin=2)
+    assert table.shape[0] >= 1 and np.all(np.isfinite(table))
+    assert table[-1, 0] == pytest.approx(summary["t_end_s"])
+
+
+@pytest.mark.parametrize("toml, key", [
+    ("[controller]\nkp_xy_1_s2 = -1.0\n", "controller.kp_xy_1_s2"),
+    ("[gait]\npath = \"circle\"\ncenter_rad = [0.17, 0.0]\nradius_rad = [0.3, 0.3]\n", "crosses the residual-sign curve"),
+    ("[plant]\nrotor_time_constant_s = nan\n", "plant.rotor_time_constant_s"),
+])
+def test_simulate_answers_bad_input_in_one_line_with_exit_2(tmp_path, toml, key):
+    cfg = tmp_path / "c.toml"
+    cfg.write_text(toml)
+    res = subprocess.run([*EXE, "simulate", "--config", str(cfg), "--duration", "1", "--out", str(tmp_path / "o")],
+                         capture_output=True, text=True, timeout=300)
+    assert res.returncode == 2 and "Traceback" not in res.stderr
+    assert len(res.stderr.strip().splitlines()) == 1 and key in res.stderr
