@@ -288,3 +288,4 @@ def test_the_limiter_collapses_repeats_and_reports_them():
     assert lim.offer(2_000_000, 2, "Crash: ...") == [(2, "Crash: ...")]
     summary = lim.tick(3_000_000)
     assert any(re.fullmatch(r"\d+ messages suppressed \(rate limit 10/s\)", x) for _, x in summary), summary
+

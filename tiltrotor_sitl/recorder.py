@@ -84,6 +84,8 @@ class _Writer:
         self.error: str | None = None
         #: records that could not be written (after an error or the size cap)
         self.dropped = 0
+        #: records of the last block that fitted under the cap (the rest of it was dropped)
+        self.written_at_cap = 0
 
     @property
     def stopped(self) -> bool:
@@ -95,11 +97,26 @@ class _Writer:
             self.error = f"{self.path}: {exc.strerror or exc}"
             self.on_error(f"Logging stopped: cannot write {self.error}; the vehicle keeps flying")
 
+    def _whole_prefix(self, data: bytes, room: int) -> tuple[int, int]:
+        """(bytes, records) of the whole records at the start of ``data`` that fit in ``room``."""
+        raise NotImplementedError
+
     def _write(self, data: bytes, records: int) -> bool:
-        """Write ``data`` whole, or cut the file back to where it was; False if not written."""
-        if self.stopped or not self.budget.admit(len(data)):
+        """Write ``data`` whole, or cut the file back to where it was; False if not all written.
+        At the size cap, the whole records that still fit are written, then the file stops."""
+        if self.stopped:
             self.dropped += records
             return False
+        if not self.budget.admit(len(data)):
+            n_bytes, n_records = self._whole_prefix(data, self.budget.max_bytes - self.budget.used)
+            self.dropped += records - n_records
+            if n_bytes and self._put(data[:n_bytes], n_records):
+                self.written_at_cap = n_records
+            return False
+        return self._put(data, records)
+
+    def _put(self, data: bytes, records: int, reserved: int = 0) -> bool:
+        """Write ``data`` whole or not at all (module doc); ``reserved`` bytes of it were counted already."""
         view = memoryview(data)
         try:
             while view:
@@ -113,7 +130,7 @@ class _Writer:
             self._fail(exc, records)
             return False
         self.size += len(data)
-        self.budget.used += len(data)
+        self.budget.used += len(data) - reserved
         return True
 
     def _close_fd(self) -> None:
@@ -178,9 +195,25 @@ class TlogWriter(_Writer):
         if len(buf) > 1 << 20:
             self.flush()
 
+    def _whole_prefix(self, data: bytes, room: int) -> tuple[int, int]:
+        """Walk the stamped frames (8-byte stamp, then a MAVLink 1 or 2 frame, signed or not)."""
+        pos = n = 0
+        while pos + 10 <= len(data):
+            magic, length = data[pos + 8], data[pos + 9]
+            if magic == 0xFD:
+                size = 12 + length + (13 if data[pos + 10] & 0x01 else 0)  # incompat flags: signed
+            else:
+                size = 8 + length
+            if pos + 8 + size > room:
+                break
+            pos += 8 + size
+            n += 1
+        return pos, n
+
     def flush(self) -> None:
         if self._buf and not self._write(bytes(self._buf), self._buffered):
-            self.frames -= self._buffered
+            self.frames -= self._buffered - self.written_at_cap
+            self.written_at_cap = 0
         self._buf.clear()
         self._buffered = 0
 
@@ -208,12 +241,19 @@ class StateTableWriter(_Writer):
         self._options = pacsv.WriteOptions(include_header=False)
         #: written with the first block (so a failure is reported through on_error, set later)
         self._header = self._encode(self._schema.empty_table(), pacsv.WriteOptions(include_header=True))
+        self._header_in_block = False
+        self.budget.used += len(self._header)  # reserved: the table always gets its header, cap or not
 
     @staticmethod
     def _encode(table: pa.Table, options) -> bytes:
         sink = pa.BufferOutputStream()
         pacsv.write_csv(table, sink, write_options=options)
         return sink.getvalue().to_pybytes()
+
+    def _whole_prefix(self, data: bytes, room: int) -> tuple[int, int]:
+        """Whole lines (the header counts as none) that fit in ``room``."""
+        cut = data.rfind(b"\n", 0, max(0, room)) + 1
+        return cut, max(0, data.count(b"\n", 0, cut) - (1 if self._header_in_block else 0))
 
     def due(self, t_us: int) -> bool:
         return self.interval_us > 0 and t_us >= self.next_us
@@ -230,14 +270,20 @@ class StateTableWriter(_Writer):
             self.flush()
 
     def flush(self, header_only: bool = False) -> None:
+        if self._header and self.error is None and self.budget.full:  # the tlog reached the cap first
+            self._put(self._header, 0, reserved=len(self._header))
+            self._header = b""
         if not self._n and not (header_only and self._header):
             return
         cols = np.ascontiguousarray(self._buf[:self._n].T)  # contiguous columns: zero-copy arrays
         table = pa.Table.from_arrays([pa.array(cols[i]) for i in range(cols.shape[0])], schema=self._schema)
         data = self._encode(table, self._options) if self._n else b""
         header, self._header = self._header, b""
+        self._header_in_block = bool(header)
+        self.budget.used -= len(header)  # no longer reserved: this block carries it
         if not self._write(header + data, self._n):
-            self.rows -= self._n
+            self.rows -= self._n - max(0, self.written_at_cap)
+            self.written_at_cap = 0
         self._n = 0
 
     def close(self) -> None:
