@@ -85,8 +85,8 @@ def limits(draw):
 plant = st.builds(
     PlantOptions,
     gyroscopic=st.booleans(),
-    rotor_time_constant_s=st.one_of(st.just(0.0), log_uniform(1e-4, 0.2)),
-    tilt_time_constant_s=st.one_of(st.just(0.0), log_uniform(1e-4, 0.5)),
+    rotor_time_constant_s=st.one_of(st.just(0.0), log_uniform(2.5e-4, 0.2)),
+    tilt_time_constant_s=st.one_of(st.just(0.0), log_uniform(2.5e-4, 0.5)),
     tilt_rate_max_rad_s=st.one_of(st.just(math.inf), log_uniform(0.05, 100.0)),
     drag_N_s_m=st.one_of(st.just(0.0), log_uniform(1e-3, 10.0)),
     wind_enu_m_s=st.tuples(*[st.floats(-30.0, 30.0)] * 3),
@@ -121,8 +121,17 @@ def configs(draw):
                            gps_noise_m=draw(st.sampled_from([0.0, 0.5, 10.0])),
                            baro_noise_hpa=draw(st.sampled_from([0.0, 0.1, 1.0])),
                            mag_noise_gauss=draw(st.sampled_from([0.0, 0.005, 0.1])))
-    return SimConfig(controller=draw(gains), limits=draw(limits()), plant=draw(plant), simulation=sim,
+    return SimConfig(controller=draw(gains), limits=draw(limits()), plant=fit_lags(draw(plant), sim), simulation=sim,
                      gait=draw(gaits()))
+
+
+def fit_lags(pl: PlantOptions, sim: SimulationParams) -> PlantOptions:
+    """A lag under half the step is refused by SimConfig (ConfigError, tested in test_params):
+    draw it relative to the step instead, down to that bound."""
+    half = 0.5 * sim.dt_us * 1e-6
+    return dataclasses.replace(pl, **{k: max(getattr(pl, k), half) for k in ("rotor_time_constant_s",
+                                                                          "tilt_time_constant_s")
+                                      if getattr(pl, k) > 0.0})
 
 
 def quat_zyx(phi: float, theta: float, psi: float) -> np.ndarray:
@@ -172,7 +181,7 @@ def event_lists(draw, config: SimConfig):
     if kind == "reset":
         return [ResetState(draw(st.tuples(coord_1km, coord_1km, st.floats(0.0, 100.0))), draw(st.floats(-7.0, 7.0)))]
     new = dataclasses.replace(config, controller=draw(gains), limits=draw(limits()),
-                              plant=draw(plant))
+                              plant=fit_lags(draw(plant), config.simulation))
     return [SetConfig(new)]
 
 

@@ -148,7 +148,7 @@ HOSTILE_CONFIGS = {
                     "kp_z_1_s2 = 10.0\nkd_z_1_s = 10.0\n",
     "huge gains": "[controller]\nkp_attitude_1_s2 = [1e9, 1e9, 1e9]\nkd_attitude_1_s = [1e7, 1e7, 1e7]\n"
                   "kp_xy_1_s2 = 1e8\nkd_xy_1_s = 1e6\nkp_z_1_s2 = 1e8\nkd_z_1_s = 1e6\n",
-    "rotor lag shorter than RK4 can take": "[plant]\nrotor_time_constant_s = 0.0001\n",
+    "rotor lag of half a step": "[plant]\nrotor_time_constant_s = 0.0005\ntilt_time_constant_s = 0.0005\n",
     "diverged on the first step": "[controller]\ndivergence_error_m = 0.5\n[simulation]\n"
                                   "initial_position_enu_m = [900.0, -900.0, 50.0]\n",
     "stopped rotors, tiny limits": "[limits]\nrotor_speed_min_rad_s = 0.0\nrotor_speed_max_rad_s = 1.0\n"
@@ -177,6 +177,7 @@ def test_simulate_never_prints_a_traceback_for_a_config_that_loads(tmp_path, nam
     ("[controller]\nkp_xy_1_s2 = -1.0\n", "controller.kp_xy_1_s2"),
     ("[gait]\npath = \"circle\"\ncenter_rad = [0.17, 0.0]\nradius_rad = [0.3, 0.3]\n", "crosses the residual-sign curve"),
     ("[plant]\nrotor_time_constant_s = nan\n", "plant.rotor_time_constant_s"),
+    ("[plant]\nrotor_time_constant_s = 0.0001\n", "plant.rotor_time_constant_s: must be 0 (instant) or at least half"),
 ])
 def test_simulate_answers_bad_input_in_one_line_with_exit_2(tmp_path, toml, key):
     cfg = tmp_path / "c.toml"

@@ -43,6 +43,9 @@ def test_toml_file_loads_and_overrides(tmp_path):
     ({"gait": {"path": "triangle"}}, "gait.path", "must be one of"),
     ({"gait": {"path": "circle", "half_width_rad": [0.1, 0.1]}}, "gait.half_width_rad", "unknown key"),
     ({"gait": {"period_s": -1.0}}, "gait", "period_s must be"),
+    ({"plant": {"rotor_time_constant_s": 1e-4}}, "plant.rotor_time_constant_s", "at least half the physics step"),
+    ({"plant": {"tilt_time_constant_s": 2e-4}, "simulation": {"physics_rate_hz": 500.0}},
+     "plant.tilt_time_constant_s", "at least half the physics step (0.001 s)"),
 ])
 def test_bad_values_are_refused_naming_key_and_reason(data, key, reason):
     with pytest.raises(ConfigError) as exc:

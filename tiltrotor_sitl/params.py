@@ -265,6 +265,17 @@ class SimConfig:
     simulation: SimulationParams = field(default_factory=SimulationParams)
     gait: Any = "gait1"
 
+    def __post_init__(self) -> None:
+        # RK4 integrates a first-order lag stably only for h / tau < 2.785, and damps it without
+        # overshoot only for h / tau < ~1.6: a lag under half the physics step is refused here
+        # rather than left to blow up in flight (the kernel would end it NONFINITE) [ours]
+        half_step_s = 0.5 * self.simulation.dt_us * 1e-6
+        for name in ("rotor_time_constant_s", "tilt_time_constant_s"):
+            tau = getattr(self.plant, name)
+            if 0.0 < tau < half_step_s:
+                raise ConfigError(f"plant.{name}", f"must be 0 (instant) or at least half the physics step "
+                                  f"({half_step_s:g} s), which RK4 can integrate; got {tau!r}")
+
     def replace(self, **changes: Any) -> "SimConfig":
         return dataclasses.replace(self, **changes)
 
