@@ -15,6 +15,9 @@ counted and reported (STATUSTEXT at most every 5 s of simulation time), and ever
 is signed, each link with its own link id.  SETUP_SIGNING is honoured while disarmed (and,
 with no key set, only after ``run --allow-setup-signing``: see signing.py).  The policy is
 told the wall clock before each batch of input, which bounds incoming timestamps.
+
+Peers (issue 11): a frame that passed its CRC (and, with a key, was *signed* and verified)
+admits its sender to the link (``Link.admit``); nothing else is ever answered (links.py).
 """
 
 from __future__ import annotations
@@ -117,13 +120,6 @@ class MavlinkEndpoint(StreamRequests):
             self.handlers[name] = lambda ls, m: self.missions.handle(ls, m, self.wall_s)
 
     # ================================================================ sockets
-    @property
-    def sockets(self):
-        socks = []
-        for ls in self.links:
-            socks.extend(ls.link.sockets)
-        return socks
-
     def _link_of(self, sock) -> LinkState | None:
         for ls in self.links:
             if ls.link.owns(sock):
