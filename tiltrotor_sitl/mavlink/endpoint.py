@@ -90,7 +90,7 @@ class MavlinkEndpoint(StreamRequests):
         self.selector: selectors.BaseSelector = selectors.DefaultSelector()
         for ls in self.links:
             ls.link.attach(self.selector, ls)
-            ls.link.notice.console = vehicle.console
+            ls.link.notice.console = lambda line, v=vehicle: v.console(line)  # whatever console it has then
         self.record = record or (lambda t, frames_, link=None: None)
         #: telemetry waits for this many bytes per link before it is sent (0: send at once);
         #: the service sets it at --speedup max only (see flush)
