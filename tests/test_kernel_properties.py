@@ -257,6 +257,13 @@ def test_run_never_raises_and_logs_only_finite_rows(config, state, reference, du
         assert np.all(np.diff(result.table[:, 0]) > 0)
     if result.exit_reason is ExitReason.COMPLETED:
         assert result.t_end_us >= duration_us - sim.dt_us
+    # the failure names: a loss of control follows a saturation, at the instant the run ended
+    assert (result.first_saturation_us is not None) == (result.saturated_steps > 0)
+    if result.exit_reason in (ExitReason.LOST_CONTROL, ExitReason.SATURATED_SINGULAR):
+        assert result.first_saturation_us is not None and result.first_saturation_us <= result.t_end_us
+    assert (result.lost_control_us is not None) == (result.exit_reason is ExitReason.LOST_CONTROL)
+    assert result.lost_control_us in (None, result.t_end_us)
+    assert bool(result.failure_detail) == result.exit_reason.failed
     assert_snapshot_finite(sim.snapshot())
     record("run", result.exit_reason)
 
