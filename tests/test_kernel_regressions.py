@@ -175,7 +175,8 @@ def test_simulate_never_prints_a_traceback_for_a_config_that_loads(tmp_path, nam
 
 @pytest.mark.parametrize("toml, key", [
     ("[controller]\nkp_xy_1_s2 = -1.0\n", "controller.kp_xy_1_s2"),
-    ("[gait]\npath = \"circle\"\ncenter_rad = [0.17, 0.0]\nradius_rad = [0.3, 0.3]\n", "crosses the residual-sign curve"),
+    ("[gait]\npath = \"circle\"\ncenter_rad = [0.17, 0.0]\nradius_rad = [0.3, 0.3]\n",
+     "crosses the residual-sign curve"),
     ("[plant]\nrotor_time_constant_s = nan\n", "plant.rotor_time_constant_s"),
     ("[plant]\nrotor_time_constant_s = 0.0001\n", "plant.rotor_time_constant_s: must be 0 (instant) or at least half"),
 ])

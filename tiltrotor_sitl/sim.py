@@ -38,10 +38,12 @@ class ExitReason(enum.Enum):
     RUNNING = "running"
     COMPLETED = "completed: reached the requested duration"
     SINGULAR = "decoupling matrix Delta near singular (|det| below the threshold) with no recent saturation"
-    SATURATED_SINGULAR = "decoupling matrix Delta near singular after rotor saturation (the paper's red-gait failure)"
+    SATURATED_SINGULAR = ("decoupling matrix Delta near singular (|det| below the threshold) within 1 s of a rotor "
+                          "saturation, without crossing its singular set")
     DIVERGED = "diverged: position error beyond the limit, or pitch beyond the Euler-angle chart"
     #: kept short: the service's crash STATUSTEXT carries it whole (see README, Failure is an outcome)
-    LOST_CONTROL = "lost control: the non-zero saturation made the decoupling matrix Delta singular (the attitude reached roll +-90 deg)"
+    LOST_CONTROL = ("lost control: the non-zero saturation made the decoupling matrix Delta singular "
+                    "(the attitude reached roll +-90 deg)")
     NONFINITE = ("non-finite number in the controller or plant, or a state beyond 1e12 (SI: numerically blown up); "
                  "state kept at the last good step")
 
