@@ -152,9 +152,13 @@ def test_red_gaits_fail_with_sign_fixed_rotors_and_track_with_reversible_ones(ma
     # issue 2 must-hold #5
     tr = made[1]["tracking"][set_name]
     fixed, rev = tr[f"{gait_name}_sign_fixed"], tr[f"{gait_name}_reversible"]
-    assert fixed["failed"] and fixed["exit_reason"] in ("SATURATED_SINGULAR", "LOST_CONTROL")
-    assert "saturat" in fixed["exit_message"]
+    # issue 8: named when it happens, for the paper's reason: saturated from t = 0, control lost within 0.5 s
+    assert fixed["failed"] and fixed["exit_reason"] == "LOST_CONTROL"
+    assert "saturation" in fixed["exit_message"]
     assert fixed["saturated_steps"] > 0
+    assert fixed["first_saturation_s"] == pytest.approx(0.0, abs=0.01)
+    assert fixed["first_saturation_s"] <= fixed["lost_control_s"] == fixed["t_end_s"] < 0.5
+    assert "LOST_CONTROL" in fixed["failure_detail"]
     assert fixed["gait_predicts_saturation"]
     assert fixed["t_end_s"] < paper_figures.PAPER_DURATION_US / 1e6
     assert math.isfinite(fixed["final_error_m"])
@@ -186,3 +190,18 @@ def test_tracking_plots_skip_what_the_columns_lack(tmp_path):
     # nothing usable: no file, every plot reported
     none = figures.plot_tracking_figures({"t_s": np.arange(3.0)}, tmp_path / "none", skipped=skipped)
     assert none == [] and set(skipped) == set(figures.TRACKING_PLOTS)
+
+
+def test_fig12_marks_first_saturation_and_loss_of_control():
+    # issue 8: the red-gait failure figure shows when the rotors saturated and when control was lost
+    c = presets.load_preset("tuned").config
+    runs = {"gait2_sign_fixed": paper_figures._run(c.replace(gait="gait2"))}
+    s = runs["gait2_sign_fixed"][1]
+    fig = paper_figures._outcomes_figure(runs, "tuned preset")
+    right = fig.axes[1]
+    text = " ".join(t.get_text() for t in right.get_legend().get_texts())
+    assert f"first saturation {s['first_saturation_s']:.3f} s, LOST_CONTROL {s['lost_control_s']:.3f} s" in text
+    markers = {ln.get_marker(): (float(ln.get_xdata()[0]), float(ln.get_ydata()[0]))
+               for ln in right.lines if ln.get_marker() in ("o", "x") and len(ln.get_xdata())}
+    assert markers["o"][0] == pytest.approx(s["first_saturation_s"], abs=0.01)  # at t = 0
+    assert markers["x"][0] == pytest.approx(s["lost_control_s"]) and abs(markers["x"][1]) >= 89.0  # at roll 90 deg

@@ -33,10 +33,12 @@ What each figure shows
   the trajectory (red) against the reference circle (blue), top view and altitude; the
   position error per axis (the paper's "dynamic state error") and its norm on a log scale.
   ``*_tuned.png`` are the same figures for the tuned defaults, drawn beside them.
-* ``fig12_tracking_outcomes.png`` (and ``_tuned``): the error norm of every tracking run of
-  ``summary.json`` (Gait 1 with zero reference acceleration and with full feed-forward; Gaits 2
-  and 3 with sign-fixed and with reversible motors); a failed run ends in a cross labelled with
-  its exit reason.
+* ``fig12_tracking_outcomes.png`` (and ``_tuned``): left, the error norm of every tracking run
+  of ``summary.json`` (Gait 1 with zero reference acceleration and with full feed-forward; Gaits 2
+  and 3 with sign-fixed and with reversible motors), a failed run ending in a cross labelled with
+  its exit reason; right, the roll of the failed runs over the first FAILURE_ZOOM_S with their
+  first rotor saturation (o) and the instant the run ended (x), against roll +-90 deg where
+  det Delta = cos phi D_z / m vanishes on the gait surface.
 * ``gait1_tilts.png``, ``gait1_decoupling_margin.png``, ``gait1_lap_rms.png`` (and ``_tuned``):
   the remaining plots of figures.plot_tracking_figures for the same run.
 
@@ -95,6 +97,10 @@ def tracking_runs(config) -> dict[str, Any]:
     return runs
 
 
+def _seconds(t_us: int | None) -> float | None:
+    return None if t_us is None else t_us / 1e6
+
+
 def _run(config):
     from . import kernel
     from .sim import CircleReference, Simulation
@@ -109,6 +115,8 @@ def _run(config):
               "exit_reason": result.exit_reason.name, "exit_message": result.exit_reason.value,
               "failed": result.exit_reason.failed, "t_end_s": result.t_end_us / 1e6,
               "saturated_steps": result.saturated_steps, "reference_clamped_steps": result.clamped_steps,
+              "first_saturation_s": _seconds(result.first_saturation_us),
+              "lost_control_s": _seconds(result.lost_control_us), "failure_detail": result.failure_detail,
               "gait_warnings": list(result.gait_check.warnings),
               "gait_predicts_saturation": result.gait_check.predicts_saturation})
     return cols, s
@@ -261,27 +269,66 @@ def _gait_title(name: str) -> str:
     return "biased " + GAIT_TITLES.get(name.replace("-biased", ""), name)
 
 
+#: Fig. 12's right panel: the start, where the sign-fixed red gaits fail
+FAILURE_ZOOM_S = 0.5
+
+
 def _outcomes_figure(runs: dict[str, tuple[dict, dict]], set_name: str) -> Figure:
-    fig = Figure(figsize=(10, 5.5), layout="constrained")
-    ax = fig.add_subplot(1, 1, 1)
+    """Left: the error norm of every run (x: the named failure).  Right: the roll of the runs that
+    failed, over the first FAILURE_ZOOM_S, with the instant of the first saturation (o) and of the
+    failure (x): on the gait surface det Delta = cos(phi) D_z / m, so roll +-90 deg is singular."""
+    fig = Figure(figsize=(14, 5.8), layout="constrained")
+    ax, ar = fig.subplots(1, 2, width_ratios=(1.45, 1))
     colours = {"gait1": "tab:blue", "gait1_feedforward": "tab:cyan", "gait2_sign_fixed": "tab:red",
                "gait2_reversible": "tab:orange", "gait3_sign_fixed": "darkred", "gait3_reversible": "tab:pink"}
+    failed = []
     for name, (cols, s) in runs.items():
         t, e = cols["t_s"], np.maximum(analysis._error_column(cols), 1e-6)
         rms = s["last_lap_rms_m"]
-        tail = f"last-lap RMS {100 * rms:.3g} cm" if rms is not None else f"{s['exit_reason']} at {s['t_end_s']:.2f} s"
+        tail = f"last-lap RMS {100 * rms:.3g} cm" if rms is not None else f"{s['exit_reason']} at {s['t_end_s']:.3f} s"
         ls = "--" if "reversible" in name or "feedforward" in name else "-"
         ax.semilogy(t, e, color=colours.get(name), lw=1.3, ls=ls, label=f"{name}: {tail}")
         if s["failed"]:
             ax.semilogy(t[-1:], e[-1:], "x", color=colours.get(name), ms=12, mew=2.5)
+            failed.append((name, cols, s))
     ax.set_xscale("symlog", linthresh=10.0)
     ticks = [0, 2, 4, 6, 8, 10, 20, 50, 100]
     ax.set_xticks(ticks, labels=[str(x) for x in ticks])
     ax.set_xlabel("time [s] (linear to 10 s, then log)")
     ax.set_ylabel("|position error| [m] (log)")
-    ax.set_title(f"Tracking outcomes on the paper's circle, {set_name} (x: the run stopped with the named exit reason)")
+    ax.set_title(f"Tracking outcomes on the paper's circle, {set_name}", fontsize=11)
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(loc="upper right", fontsize=9)
+
+    for y in (-90.0, 90.0):
+        ar.axhline(y, color="0.4", lw=3.0, alpha=0.35)
+    ar.plot([], [], color="0.4", lw=3.0, alpha=0.35, label="roll ±90°: det Δ = 0 on the gait surface")
+    for name, cols, s in failed:
+        c = colours.get(name)
+        t, roll = cols["t_s"], np.degrees(cols["roll_rad"])
+        early = t <= FAILURE_ZOOM_S
+        ar.plot(t[early], roll[early], color=c, lw=1.5, marker=".", ms=4)
+        first = s.get("first_saturation_s")
+        if first is not None and first <= FAILURE_ZOOM_S:
+            k = int(np.argmin(np.abs(t - first)))
+            ar.plot(t[k], roll[k], "o", color=c, ms=9, mfc="none", mew=2)
+        if t[-1] <= FAILURE_ZOOM_S:
+            ar.plot(t[-1], roll[-1], "x", color=c, ms=12, mew=2.5)
+        sat = f"first saturation {first:.3f} s, " if first is not None else "no saturation, "
+        ar.plot([], [], color=c, lw=1.5, label=f"{name}: {sat}{s['exit_reason']} {s['t_end_s']:.3f} s")
+    if failed:
+        ar.plot([], [], "o", color="k", mfc="none", mew=2, ms=9, label="first rotor saturation")
+        ar.plot([], [], "x", color="k", mew=2.5, ms=12, label="the run ends: the named exit reason")
+    else:
+        ar.text(0.5, 0.5, "no run failed", ha="center", va="center", transform=ar.transAxes)
+    ar.set_xlim(-0.02 * FAILURE_ZOOM_S, FAILURE_ZOOM_S)  # room for a marker at t = 0
+    ar.set_ylim(-120, 120)
+    ar.set_yticks(np.arange(-90, 91, 30))
+    ar.set_xlabel("time [s]")
+    ar.set_ylabel("roll $\\phi$ [deg]")
+    ar.set_title(f"The failed runs' roll over the first {FAILURE_ZOOM_S:g} s", fontsize=11)
+    ar.grid(True, alpha=0.3)
+    ar.legend(loc="center right", fontsize=8)
     return fig
 
 
