@@ -9,17 +9,19 @@ when nothing is left; REQUEST_DATA_STREAM likewise, reported in one STATUSTEXT.
 The campaign: the found 31 requests; a property test of the schedule (any request sequence,
 any budget: never above the budget, a request that fits is granted exactly); a live flood of
 300 random requests in random order under a small budget.  The bytes the vehicle sent per
-simulated second are measured from the run's tlog (frames from system 1, by their stamps).
+simulated second are measured from every datagram the client received, by the vehicle's clock.
 """
 
 from __future__ import annotations
 
-import math
 import random
+import socket
+import threading
+import time
 
 import pytest
 from hypothesis import given, settings, strategies as st
-from pymavlink import mavutil
+from pymavlink.dialects.v20 import common as mavlink2
 
 from conftest_mavlink import Client, ServiceProc
 from tiltrotor_sitl.mavlink.streams import DEFAULT_BUDGET_B_S, MAX_INTERVAL_US, MIN_INTERVAL_US, StreamSchedule
@@ -29,34 +31,76 @@ REPORT: list[str] = []
 STREAMABLE = (0, 1, 24, 30, 31, 32, 33, 36, 42, 74, 85, 105, 111, 147, 242, 245, 251, 252, 331, 2, 375)
 
 
-def _tlog_rate(path, t_from_s: float, t_to_s: float) -> float:
-    """Bytes the vehicle sent per simulated second between two simulation times (tlog stamps)."""
-    log = mavutil.mavlink_connection(str(path), dialect="common")
-    t0 = None
-    total = 0
-    while True:
-        m = log.recv_match()
-        if m is None:
-            break
-        if t0 is None:
-            t0 = m._timestamp
-        t = m._timestamp - t0
-        if m.get_srcSystem() == 1 and t_from_s <= t < t_to_s:
-            total += len(m.get_msgbuf())
-    log.close()
-    return total / (t_to_s - t_from_s)
+class Capture:
+    """Every datagram the vehicle sent to the client, kept raw by a thread (so this Python
+    client never has to keep up with a fast stream) and parsed after the run: bytes by the
+    vehicle's own clock (the latest time_boot_ms), the COMMAND_ACKs of SET_MESSAGE_INTERVAL,
+    STATUSTEXTs (chunks joined) and MESSAGE_INTERVALs.  (The tlog is no measure of what was
+    sent: it keeps a rate floor of its own.)"""
+
+    def __init__(self, client: Client):
+        self.sock = client.conn.port
+        self.sock.settimeout(0.2)
+        self.datagrams: list[bytes] = []
+        self.running = True
+        self.thread = threading.Thread(target=self._read, daemon=True)
+        self.thread.start()
+
+    def _read(self) -> None:
+        while self.running:
+            try:
+                self.datagrams.append(self.sock.recv(65535))
+            except socket.timeout:
+                continue
+            except OSError:
+                return
+
+    def finish(self) -> None:
+        self.running = False
+        self.thread.join(5)
+        dec = mavlink2.MAVLink(None)
+        dec.robust_parsing = True
+        self.sent: list[tuple[float, int]] = []
+        self.acks: list[tuple[float, int]] = []
+        self.intervals: dict[int, int] = {}
+        self.texts: list[str] = []
+        chunks: dict[int, dict[int, str]] = {}
+        t = 0.0
+        for data in self.datagrams:
+            for m in dec.parse_buffer(data) or []:
+                kind = m.get_type()
+                if kind == "BAD_DATA":
+                    continue
+                tb = getattr(m, "time_boot_ms", None)
+                if tb is not None and kind != "SYSTEM_TIME":
+                    t = max(t, tb / 1000)
+                self.sent.append((t, len(m.get_msgbuf())))
+                if kind == "COMMAND_ACK" and m.command == M.MAV_CMD_SET_MESSAGE_INTERVAL:
+                    self.acks.append((t, m.result))
+                elif kind == "MESSAGE_INTERVAL":
+                    self.intervals[m.message_id] = m.interval_us
+                elif kind == "STATUSTEXT":
+                    part = chunks.setdefault(m.id, {})
+                    part[m.chunk_seq] = m.text
+                    if len(m.text) < 50 or not m.id:
+                        self.texts.append("".join(part[k] for k in sorted(part)))
+                        del chunks[m.id]
+
+    def rate(self, t_from_s: float, t_to_s: float) -> float:
+        """Bytes per simulated second sent between two simulation times."""
+        return sum(n for t, n in self.sent if t_from_s <= t < t_to_s) / (t_to_s - t_from_s)
+
+    def summary(self) -> dict[str, int]:
+        return {"accepted": sum(r == M.MAV_RESULT_ACCEPTED for _, r in self.acks),
+                "denied": sum(r == M.MAV_RESULT_DENIED for _, r in self.acks),
+                "limited": sum("limited to" in t for t in self.texts),
+                "no_room": sum("no bandwidth left" in t for t in self.texts)}
 
 
-def _requests(c: Client, reqs) -> dict[str, int]:
-    """Send SET_MESSAGE_INTERVAL requests; count the ACK results and clamp STATUSTEXTs."""
-    seen = {"accepted": 0, "denied": 0, "limited": 0, "refused_text": 0}
-    for mid, iv in reqs:
-        ack = c.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, mid, iv)
-        seen["accepted" if ack.result == M.MAV_RESULT_ACCEPTED else "denied"] += 1
-    c.wait_sim(c.t_ms + 500)
-    seen["limited"] = sum("limited to" in t for _, _, t in c.texts)
-    seen["refused_text"] = sum("no bandwidth left" in t for _, _, t in c.texts)
-    return seen
+def _send_requests(c: Client, reqs) -> None:
+    for mid, iv in reqs:  # fire and forget: the answers are read from the capture
+        c.mav.command_long_send(1, 1, M.MAV_CMD_SET_MESSAGE_INTERVAL, 0, mid, iv, 0, 0, 0, 0, 0)
+        time.sleep(0.002)
 
 
 def test_found_31_rate_requests_stay_within_the_budget(tmp_path):
@@ -64,19 +108,24 @@ def test_found_31_rate_requests_stay_within_the_budget(tmp_path):
     c = svc.client
     try:
         c.wait_type("HEARTBEAT", 30)
-        reqs = [(mid, 1000) for mid in STREAMABLE] + [(mid, 1000) for mid in STREAMABLE[:10]]
-        seen = _requests(c, reqs)
-        # what the vehicle says it grants, per stream (MESSAGE_INTERVAL)
-        c.command(M.MAV_CMD_GET_MESSAGE_INTERVAL, M.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW)
-        mi = c.wait_type("MESSAGE_INTERVAL", 5, lambda m: m.message_id == M.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW)
-        t_req = c.t_ms / 1000
+        cap = Capture(c)
+        _send_requests(c, [(mid, 1000) for mid in STREAMABLE] + [(mid, 1000) for mid in STREAMABLE[:10]])
+        c.mav.command_long_send(1, 1, M.MAV_CMD_GET_MESSAGE_INTERVAL, 0, M.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW,
+                                0, 0, 0, 0, 0, 0)
         assert svc.proc.wait(120) == 0
     finally:
+        if "cap" in locals():
+            cap.running = False
         svc.close()
+    cap.finish()
+    log = cap
+    seen = log.summary()
     assert seen["accepted"] + seen["denied"] == 31 and seen["denied"] >= 1 and seen["limited"] >= 1, seen
-    assert mi.interval_us >= MIN_INTERVAL_US
-    rate = _tlog_rate(svc.out / "flight.tlog", t_req + 2, 38)
-    tlog_mb_s = (svc.out / "flight.tlog").stat().st_size / 40 / 1e6
+    assert seen["denied"] == seen["no_room"]  # every refusal says why
+    assert log.intervals[M.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW] >= MIN_INTERVAL_US  # the granted interval, readable
+    t_req = log.acks[-1][0]
+    rate = log.rate(t_req + 2, 38)
+    tlog_mb_s = (svc.out / "flight.tlog").stat().st_size / 40 / 1e6  # with the tlog's own rate floor
     REPORT.append(f"  31 requests for 1 kHz: {seen}; the vehicle then sent {rate:.0f} B per simulated s "
                   f"(budget {DEFAULT_BUDGET_B_S}); tlog {tlog_mb_s:.3f} MB per simulated s (was 1.24)")
     # the budget counts frames at full signed size: what goes out (zero-trimmed, unsigned) is below
@@ -127,24 +176,27 @@ def test_a_flood_of_random_requests_under_a_small_budget(tmp_path):
     c = svc.client
     try:
         c.wait_type("HEARTBEAT", 30)
-        assert any("need" in t and "link budget" in t for _, _, t in c.texts) or "streams need" in svc.log()
+        cap = Capture(c)
         for _ in range(30):  # MAVProxy's request, every group at 1 kHz, interleaved
             c.mav.request_data_stream_send(1, 1, rng.choice([0, 1, 2, 3, 6, 10, 11, 12]), 1000, 1)
-        reqs = [(rng.choice(STREAMABLE), rng.choice([1000, 2000, 5000, 20_000, 0, -1, rng.randrange(1000, 10**6)]))
-                for _ in range(270)]
-        seen = _requests(c, reqs)
-        for mid in (M.MAVLINK_MSG_ID_HEARTBEAT, M.MAVLINK_MSG_ID_SYS_STATUS):  # keep two alive for the check
-            c.command(M.MAV_CMD_SET_MESSAGE_INTERVAL, mid, 0)
-        t_req = c.t_ms / 1000
+        _send_requests(c, [(rng.choice(STREAMABLE), rng.choice([1000, 2000, 5000, 20_000, 0, -1,
+                                                                 rng.randrange(1000, 10**6)]))
+                           for _ in range(270)])
         assert svc.proc.wait(120) == 0
     finally:
+        if "cap" in locals():
+            cap.running = False
         svc.close()
-    rate = _tlog_rate(svc.out / "flight.tlog", t_req + 2, 58)
+    cap.finish()
+    log = cap
+    seen = log.summary()
+    rate = log.rate(log.acks[-1][0] + 2, 58)
     REPORT.append(f"  300 random requests (30 REQUEST_DATA_STREAM at 1 kHz) under --mavlink-rate {budget}: "
                   f"{seen['accepted']} accepted ({seen['limited']} limited), {seen['denied']} denied; then "
                   f"{rate:.0f} B per simulated s")
     assert rate <= budget and seen["accepted"] + seen["denied"] == 270
-    assert "REQUEST_DATA_STREAM" in svc.log()  # its clamps said in a STATUSTEXT
+    assert "streams need" in svc.log()  # the gcs profile (22 kB/s) was slowed to fit, and said so
+    assert any(t.startswith("REQUEST_DATA_STREAM") for t in log.texts)  # its clamps said in a STATUSTEXT
     assert "Traceback" not in svc.log()
 
 
