@@ -255,6 +255,11 @@ def test_descriptors_above_1024_and_the_client_cap(tmp_path):
                     g.pump()
                 time.sleep(0.01)
             assert gcs.stamps, f"client {i} got nothing"
+        settle = time.time() + 0.5  # every one's HEARTBEAT read: all four have proven themselves
+        while time.time() < settle:
+            for g in conns:
+                g.pump()
+            time.sleep(0.01)
         fifth = _connect(svc.tcp_port)
         fifth.sendall(HEARTBEAT)
         assert _stream_ends(fifth, 1 << 20, 10.0) == 0  # closed at once, nothing sent
