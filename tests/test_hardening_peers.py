@@ -24,6 +24,7 @@ import socket
 import time
 
 import pytest
+from hypothesis import given, settings, strategies as st
 
 from conftest_mavlink import ServiceProc
 from support.hostile import M, RawMav, UdpGcs, stop_stats
@@ -202,6 +203,34 @@ def test_without_a_key_junk_is_never_answered_and_live_peers_are_never_evicted(t
     REPORT.append(f"  no-key link stop line: {st}")
     assert st["admitted"] == 1 + 7 + 1 and st["expired"] >= 7 and st["refused"] >= 5
     assert "Traceback" not in svc.log()
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.lists(st.tuples(st.integers(0, 19), st.floats(0.0, 3.0)), max_size=200))
+def test_the_peer_table_never_evicts_a_live_peer(events):
+    """Any order of valid frames from 20 senders, any spacing (the real UdpLink, wall times
+    handed in): at most MAX_PEERS; a peer heard within PEER_EXPIRY_S is never dropped; a
+    newcomer is refused exactly when every slot holds a live peer."""
+    from tiltrotor_sitl.mavlink.links import MAX_PEERS, PEER_EXPIRY_S, LinkSpec
+    from tiltrotor_sitl.mavlink.udp_link import UdpLink
+
+    link = UdpLink(LinkSpec("udpin", "127.0.0.1", 0, "minimal"))
+    try:
+        heard: dict[int, float] = {}  # sender -> its last admitted frame
+        now = 1000.0
+        for who, dt in events:
+            now += dt
+            addr = ("127.0.0.1", 20000 + who)
+            live = {p for p, t in heard.items() if now - t <= PEER_EXPIRY_S}
+            was_in = addr in link.peers
+            ok = link.admit(addr, now)
+            assert ok == (was_in or who in live or len(live) < MAX_PEERS)
+            if ok:
+                heard[who] = now
+            assert len(link.peers) <= MAX_PEERS
+            assert all(("127.0.0.1", 20000 + p) in link.peers for p in live)  # never evicted
+    finally:
+        link.close()
 
 
 @pytest.fixture(scope="module", autouse=True)
