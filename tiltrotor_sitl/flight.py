@@ -478,7 +478,10 @@ class FlightLogic:
         if self.mode == "AUTO.TAKEOFF":
             self._start_takeoff(t_us, snap)
         elif self.mode == "AUTO.MISSION":
-            self._mission_begin(t_us, snap)
+            why = self._mission_begin(t_us, snap)
+            if why:  # armed for this mission only: disarm again, and stay in AUTO.MISSION (PX4 refuses the arm)
+                self.disarm(t_us, snap, force=True, reason="the mission could not start")
+                return CommandResult(FAILED, f"Arming failed: {why}; disarmed", CRITICAL)
         elif self.mode == "OFFBOARD" and self._setpoint is not None:
             self._apply_setpoint(t_us, snap, self._setpoint)
         else:
@@ -518,10 +521,15 @@ class FlightLogic:
             return CommandResult(DENIED, "Switching to AUTO.MISSION is not possible: no mission loaded", WARNING)
         if mode == "AUTO.RTL" and self.armed and self._on_ground:
             return CommandResult(DENIED, "RTL denied: landed", WARNING)
-        self._enter_mode(t_us, snap, mode)
+        why = self._enter_mode(t_us, snap, mode)
+        if why:  # only a mission start can fail here: hold where the vehicle is (PX4's Hold), armed as it was
+            self._enter_mode(t_us, snap, "AUTO.LOITER")
+            return CommandResult(FAILED, f"Mission start failed: {why}; holding in AUTO.LOITER", CRITICAL)
         return CommandResult(ACCEPTED)
 
-    def _enter_mode(self, t_us: int, snap: Snapshot, mode: str, announce: bool = True) -> None:
+    def _enter_mode(self, t_us: int, snap: Snapshot, mode: str, announce: bool = True) -> str:
+        """Switch to ``mode`` and start what it does when armed; the reason when it could not
+        start (a mission only: see :meth:`_mission_begin`), else ""."""
         old = self.mode
         self.mode = mode
         self.failsafe = ""
@@ -531,7 +539,7 @@ class FlightLogic:
             self._say(INFO, f"Mode {mode}")
         if not self.armed:
             self._plan = None
-            return
+            return ""
         if mode in ("AUTO.LOITER", "POSCTL"):
             self._hold(t_us, snap)
         elif mode == "AUTO.LAND":
@@ -541,10 +549,11 @@ class FlightLogic:
         elif mode == "AUTO.TAKEOFF":
             self._start_takeoff(t_us, snap)
         elif mode == "AUTO.MISSION":
-            self._mission_begin(t_us, snap)
+            return self._mission_begin(t_us, snap)
         elif mode == "OFFBOARD":
             if self._setpoint is not None:
                 self._apply_setpoint(t_us, snap, self._setpoint)
+        return ""
 
     # ---------------------------------------------------------------- takeoff / land / rtl / reposition
     def takeoff(self, t_us: int, snap: Snapshot, altitude_m: float | None) -> CommandResult:
@@ -747,19 +756,49 @@ class FlightLogic:
             return 3
         return 2 if m.current == 0 and m.state == "idle" else 4
 
-    def _mission_begin(self, t_us: int, snap: Snapshot) -> None:
+    def _mission_begin(self, t_us: int, snap: Snapshot) -> str:
+        """Start (or resume) the mission; "" when it started, else why not.
+
+        A mission that cannot start must not leave the vehicle armed in a mission it does
+        not fly (issue 11: it was left in AUTO.MISSION, stuck at item 328).  Uploads are
+        validated (missions.resolve) and items are passed in a bounded loop, so nothing is
+        known to raise here; the guard is what keeps the state sane if something does.  The
+        callers decide the state: arming disarms again (the mode stays), a mode switch holds."""
         m = self.mission
         if m.state == "done" or m.current >= len(m.items):
             m.current = 0
         m.state = "idle"
         self.mission_changed = True
-        self._mission_start_item(t_us, snap)
+        try:
+            self._mission_start_item(t_us, snap)
+        except Exception as exc:  # noqa: BLE001 - a core invariant: no input raises out of the logic
+            seq = m.current
+            m.state = "idle"
+            self._plan = None
+            return f"item {seq}: {type(exc).__name__}: {exc}"[:160]
+        return ""
 
     def _item_target(self, item: MissionItem, snap: Snapshot) -> tuple[float, float, float]:
         return tuple(snap.position_enu_m[k] if math.isnan(item.position_enu_m[k]) else item.position_enu_m[k]
                      for k in range(3))
 
     def _mission_start_item(self, t_us: int, snap: Snapshot) -> None:
+        """Start the current item.  Items that are done at once (DO_CHANGE_SPEED; LAND or RTL
+        on the ground) are passed in a loop, never by recursion: 600 DO_CHANGE_SPEED items in
+        a row used to overflow Python's stack (issue 11).  Each pass moves to a later item,
+        so the loop ends within len(items) passes."""
+        m = self.mission
+        for _ in range(len(m.items)):
+            if not self._mission_start_one(t_us, snap) or not self._mission_advance(t_us, snap):
+                return
+
+    def _mission_mark_reached(self, item: MissionItem) -> None:
+        if not self.mission.reached_sent:
+            self._reached.append(item.seq)
+            self.mission.reached_sent = True
+
+    def _mission_start_one(self, t_us: int, snap: Snapshot) -> bool:
+        """Start the current item; True when it was done at once (and reported reached)."""
         m = self.mission
         item = m.items[m.current]
         m.reached_sent = False
@@ -768,19 +807,19 @@ class FlightLogic:
         if item.command == DO_CHANGE_SPEED:
             if item.param2 > 0:
                 self.change_speed(item.param2)
-            self._mission_reached(t_us, snap)
-            return
+            self._mission_mark_reached(item)
+            return True
         if self._on_ground and item.command not in (NAV_TAKEOFF,):
             if item.command in (NAV_LAND, NAV_RETURN_TO_LAUNCH):
-                self._mission_reached(t_us, snap)
-                return
+                self._mission_mark_reached(item)
+                return True
             # PX4 takes off first when a mission starts on the ground without a takeoff item
             alt = max(target[2], self.params.takeoff_alt_m)
             self._say(INFO, f"Mission: taking off to {alt:.1f} m first")
             m.state = "takeoff_implicit"
             self._takeoff_target_m = alt
             self._start_takeoff(t_us, snap)
-            return
+            return False
         if item.command == NAV_TAKEOFF:
             x, y, _ = snap.position_enu_m
             alt = target[2] if not math.isnan(item.position_enu_m[2]) else self.params.takeoff_alt_m
@@ -797,13 +836,12 @@ class FlightLogic:
         elif item.command == NAV_RETURN_TO_LAUNCH:
             m.state = "rtl"
             self._rtl(t_us, snap)
+        return False
 
     def _mission_reached(self, t_us: int, snap: Snapshot) -> None:
         m = self.mission
         item = m.items[m.current]
-        if not m.reached_sent:
-            self._reached.append(item.seq)
-            m.reached_sent = True
+        self._mission_mark_reached(item)
         if item.command in (NAV_WAYPOINT, NAV_LOITER_TIME) and item.param1 > 0:
             m.state = "wait"
             m.wait_until_us = t_us + int(item.param1 * 1e6)
@@ -815,6 +853,12 @@ class FlightLogic:
         self._mission_next(t_us, snap)
 
     def _mission_next(self, t_us: int, snap: Snapshot) -> None:
+        if self._mission_advance(t_us, snap):
+            self._mission_start_item(t_us, snap)
+
+    def _mission_advance(self, t_us: int, snap: Snapshot) -> bool:
+        """Move past the current item: True when there is a next one to start; False when
+        the mission is finished (after LAND/RTL, or the last item), holding if airborne."""
         m = self.mission
         item = m.items[m.current]
         if item.command in (NAV_LAND, NAV_RETURN_TO_LAUNCH) or m.current + 1 >= len(m.items):
@@ -823,10 +867,10 @@ class FlightLogic:
             self._say(INFO, "Mission finished" + ("" if self._on_ground else ", holding"))
             if not self._on_ground:
                 self._hold(t_us, snap)
-            return
+            return False
         m.current += 1
         self.mission_changed = True
-        self._mission_start_item(t_us, snap)
+        return True
 
     def _mission_tick(self, t_us: int, snap: Snapshot) -> None:
         m = self.mission

@@ -33,6 +33,11 @@ NAV_FRAMES = (mav.MAV_FRAME_GLOBAL, mav.MAV_FRAME_GLOBAL_INT, mav.MAV_FRAME_GLOB
 RELATIVE_FRAMES = (mav.MAV_FRAME_GLOBAL_RELATIVE_ALT, mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)
 RETRY_S = 0.5
 MAX_RETRIES = 5
+#: the most mission items one upload may hold (a resource bound: an upload is kept in memory
+#: and a mission is flown item by item).  PX4 stores up to ~2000 on a NuttX board and fewer
+#: on small ones; 1000 covers any hand-made or QGC SimpleItem mission, and a larger
+#: MISSION_COUNT is answered MAV_MISSION_NO_SPACE with a STATUSTEXT, as PX4 does.
+MAX_MISSION_ITEMS = 1000
 
 
 @dataclass(frozen=True)
@@ -175,7 +180,8 @@ class MissionProtocol:
             self.ep.vehicle.set_mission([])
             self._ack(link, src, mav.MAV_MISSION_ACCEPTED, mtype)
             return
-        if count > 1000:
+        if count > MAX_MISSION_ITEMS:
+            self.ep.vehicle.say(4, f"Mission rejected: {count} items, at most {MAX_MISSION_ITEMS} fit")
             self._ack(link, src, mav.MAV_MISSION_NO_SPACE, mtype)
             return
         self._upload = {"link": link, "src": src, "count": count, "items": [], "wall": wall_s, "retries": 0}
