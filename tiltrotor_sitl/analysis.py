@@ -264,9 +264,9 @@ class UnacceptableSet:
         return self.phi_rad[ok], self.theta_rad[ok]
 
     def line_rolls(self) -> np.ndarray:
-        """The distinct rolls of the lines phi = const (rounded to 1e-9 rad), sorted."""
-        r = self.line_phi_rad[np.isfinite(self.line_phi_rad)]
-        return np.unique(np.round(r, 9))
+        """The distinct rolls of the lines phi = const (those within 1e-9 rad of another counted once), sorted."""
+        r = np.sort(self.line_phi_rad[np.isfinite(self.line_phi_rad)])
+        return r[np.r_[True, np.diff(r) > 1e-9]] if r.size else r
 
 
 def _gait_d(spec: GaitSpec, vehicle: VehicleParams, n_instants: int):

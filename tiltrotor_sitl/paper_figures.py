@@ -328,7 +328,8 @@ def _outcomes_figure(runs: dict[str, tuple[dict, dict]], set_name: str) -> Figur
     ar.set_ylabel("roll $\\phi$ [deg]")
     ar.set_title(f"The failed runs' roll over the first {FAILURE_ZOOM_S:g} s", fontsize=11)
     ar.grid(True, alpha=0.3)
-    ar.legend(loc="center right", fontsize=8)
+    # the failed rolls climb toward +90 deg: between the roll -90 deg line and 0 the right side is empty
+    ar.legend(loc="lower right", bbox_to_anchor=(1.0, 0.15), fontsize=8)
     return fig
 
 
