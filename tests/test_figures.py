@@ -10,7 +10,7 @@ import struct
 import numpy as np
 import pytest
 
-from tiltrotor_sitl import analysis, figures, gait, kernel, paper_figures, presets
+from tiltrotor_sitl import analysis, figures, gait, kernel, map_figures, paper_figures, presets
 from tiltrotor_sitl.params import VehicleParams
 from tiltrotor_sitl.sim import Simulation
 
@@ -95,11 +95,11 @@ def test_figs_5_to_7_draw_red_and_blue_sets_over_the_full_window(made, name):
     spec = gait.get_gait(name)
     fractions = {n: {w.name: g[n][f"acceptable_fraction_{w.name}"] for w in analysis.WINDOWS}
                  for n in (name, f"{name}-biased")}
-    fig = paper_figures.unacceptable_figure(spec, spec.biased(0.8), VehicleParams(), fractions)
+    fig = map_figures.unacceptable_figure(spec, spec.biased(0.8), VehicleParams(), fractions)
     ax = fig.axes[0]
     assert ax.get_xlim() == (-180.0, 180.0) and ax.get_ylim() == (-90.0, 90.0)
-    red = _coloured_lines(fig, paper_figures.PLOT_COLOUR["red"])
-    blue = _coloured_lines(fig, paper_figures.PLOT_COLOUR["blue"])
+    red = _coloured_lines(fig, map_figures.PLOT_COLOUR["red"])
+    blue = _coloured_lines(fig, map_figures.PLOT_COLOUR["blue"])
     assert red and blue
     # on the gait surface the red set is the two vertical lines roll = +-90 deg
     red_x = sorted({float(x) for ln in red for x in ln.get_xdata()})
