@@ -1,9 +1,11 @@
 """MAVLink endpoints with pymavlink's URL syntax.
 
 * ``udpout:HOST:PORT`` - send to HOST:PORT from a local port (ephemeral, or the fixed port
-  PX4 SITL uses for its default links); answer every peer that talks to that local port.
-* ``udpin:HOST:PORT`` (also ``udp:``) - listen on HOST:PORT; send to every peer heard from.
+  PX4 SITL uses for its default links); also answer the peers that talk to that local port.
+* ``udpin:HOST:PORT`` (also ``udp:``) - listen on HOST:PORT; send to the admitted peers.
 * ``tcpin:HOST:PORT`` - a TCP server; every accepted client gets the stream.
+  (:mod:`.udp_link` and :mod:`.tcp_link` implement them; this module has the URL, the
+  framing, the base class and the bounds.)
 
 A link may be prefixed with a stream profile, ``PROFILE@URL`` (``gcs``, ``api``,
 ``minimal``; default ``gcs``), see :mod:`.streams`.
@@ -26,15 +28,17 @@ Resource bounds (issue 11; README "Resource bounds"), each a module constant:
   (counted, one console line per ``NOTICE_EVERY_S`` at most) - unless an *unproven* client (no
   valid frame within ``PEER_EXPIRY_S``) holds a slot: the oldest such client makes room;
 * every TCP client has a user-space send buffer of ``MAX_CLIENT_BUFFER`` bytes on top of the
-  kernel's (fixed at ``CLIENT_SNDBUF``, no auto-tuning): sends never block, and a client that cannot keep up is disconnected, never the
-  vehicle waiting for it;
+  kernel's (fixed at ``CLIENT_SNDBUF``, no auto-tuning): sends never block, and a client that
+  cannot keep up is disconnected, never the vehicle waiting for it;
 * UDP peers (``udpin``, and whoever talks to a ``udpout`` link's local port) are admitted only
-  by :meth:`UdpLink.admit`, which the endpoint calls for a frame that passed its CRC - and,
+  by ``UdpLink.admit``, which the endpoint calls for a frame that passed its CRC - and,
   with a signing key, its signature.  A datagram from anyone else is read, counted and never
   answered: **0 bytes out per byte in from an unadmitted source**.  At most ``MAX_PEERS``
   peers; a peer expires ``PEER_EXPIRY_S`` after its last valid frame (PX4's datalink-loss time,
   COM_DL_LOSS_T = 10 s: a GCS sends HEARTBEAT at 1 Hz); while the table is full of live peers
-  newcomers are refused, so nobody can evict a ground station that is talking.
+  newcomers are refused, so nobody can evict a ground station that is talking.  Without a key
+  any CRC-valid frame admits (as in PX4): such a peer is streamed to for at most
+  ``PEER_EXPIRY_S`` after its last valid frame, within the link's bandwidth budget.
 """
 
 from __future__ import annotations
