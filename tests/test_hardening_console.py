@@ -171,38 +171,44 @@ def test_a_flood_with_the_console_unread_never_stops_the_vehicle(tmp_path, kind,
                   f"limit; console dropped {dropped} lines; exit 0 with the stop line")
 
 
-def test_a_sustained_flood_at_max_speed_fills_the_unread_console_and_only_drops_lines(tmp_path):
-    """At --speedup max the rate-limited texts still outrun an unread pipe: the console queue
-    fills, lines are dropped and counted, and the loop goes on at full speed."""
+def test_bursts_at_max_speed_fill_the_unread_console_and_only_drop_lines(tmp_path):
+    """At --speedup max the rate-limited texts still outrun an unread pipe: bursts of refused
+    PARAM_SETs, each followed by about 10 simulated seconds (20 texts let out per burst),
+    until far more lines than the pipe and the console queue hold; the console drops and
+    counts, the loop goes on.  (A continuous flood at max speed is a different thing: the
+    loop then spends its time on the input, about 8000 PARAM_SETs per wall second, and the
+    clock follows that; paced runs keep their pace, as the floods above show.)"""
     svc = Unread(tmp_path, "max", profile="minimal")
     c = svc.client
     try:
         c.wait_type("HEARTBEAT", 60)
         c.set_interval(M.MAVLINK_MSG_ID_ATTITUDE, 5)  # the clock, at a rate this client can follow
         c.wait_sim(1000, 60)
-        t0 = c.t_ms
-        target_ms = t0 + 400_000  # 400 s of texts at 10/s: 4000 lines, beyond pipe + queue
+        t0, n0 = c.t_ms, len(c.texts)
+        need = con.QUEUE_LINES + (1 << 16) // 40 + 200  # queue + a 64 KiB pipe of short lines, and more
         mav = _encoder()
-        end = time.time() + 240
         i = 0
-        while c.t_ms < target_ms and time.time() < end:  # bounded by both
-            for _ in range(20):
+        end = time.time() + 240
+        for _burst in range(400):  # bounded, and by the wall clock
+            if len(c.texts) - n0 >= need or time.time() > end:
+                break
+            for _ in range(40):
                 i += 1
-                svc.attacker.sendto(mav.param_set_encode(1, 1, b"TR_GAIT", 99 + i, 6).pack(mav),
-                                    _vehicle_addr(c))
-            for _ in range(20):
-                if c.recv(0.005) is None:
-                    break
-        assert c.t_ms >= target_ms, f"the clock only reached {c.t_ms} ms (from {t0})"
-        _alive_after(c, "the max-speed flood")
+                svc.attacker.sendto(mav.param_set_encode(1, 1, b"TR_GAIT", 99 + i, 6).pack(mav), _vehicle_addr(c))
+            t_burst = c.t_ms
+            c.wait(lambda m: c.t_ms >= t_burst + 10_000, 30, "10 s of simulation after a burst")
+        echoed = len(c.texts) - n0
+        assert echoed >= need, (echoed, need)
+        _alive_after(c, "the max-speed bursts")
         rc, out, err = svc.stop()
     finally:
         svc.close()
     assert rc == 0 and "Traceback" not in out + err, (out[-1000:], err[-1000:])
     dropped = int(re.search(r"console: (\d+) lines dropped", out)[1])
     assert dropped > 0, out[-1500:]
-    REPORT.append(f"  {i} refused PARAM_SETs over {(c.t_ms - t0) / 1000:.0f} s sim at max speed, console unread: "
-                  f"the clock went on, {dropped} console lines dropped and counted, exit 0 with the stop line")
+    REPORT.append(f"  {i} refused PARAM_SETs in bursts over {(c.t_ms - t0) / 1000:.0f} s sim at max speed, console "
+                  f"unread: {echoed} texts (each also a console line), the clock went on, {dropped} console lines "
+                  f"dropped and counted, exit 0 with the stop line")
 
 
 # ------------------------------------------------------------------ the console itself
