@@ -219,8 +219,9 @@ SIGNALS = [signal.SIGHUP, signal.SIGQUIT, signal.SIGTERM, signal.SIGINT]
 
 @pytest.mark.parametrize("case", range(12))
 def test_stop_signals_at_random_moments_leave_whole_files_and_the_stop_line(tmp_path, case):
-    """From the first start-up line on (the stop handlers are installed before it), a stop
-    signal at any moment: during the kernel warm-up, before the first heartbeat, in flight."""
+    """From the first start-up line on (the stop handlers are installed before it, ahead of
+    the kernel warm-up), a stop signal at any moment: before the loop starts, before the
+    first heartbeat, in flight."""
     import random
 
     rng = random.Random(SIGNAL_SEED * 100 + case)
