@@ -27,7 +27,7 @@ WORKDIR /home/sitl
 RUN mkdir -p "$NUMBA_CACHE_DIR" /home/sitl/runs && tiltrotor-sitl warmup
 
 # MAVLink over UDP as PX4 SITL: GCS link to 14550, API link to 14540 (+instance);
-# the vehicle's local ports of those links, which answer any peer: 18570 and 14580.
+# the vehicle's local ports of those links, which answer any peer that sends a valid frame: 18570 and 14580.
 EXPOSE 14550/udp 14540/udp 18570/udp 14580/udp
 # the embedded Zenoh peer (loopback unless --zenoh-connect / --zenoh-config)
 EXPOSE 7447/tcp

@@ -90,7 +90,8 @@ def register(subparsers) -> None:
     p = subparsers.add_parser(
         "run", help="start the simulated vehicle on MAVLink (PX4 SITL ports)",
         description="Start one simulated tilt-rotor, landed and disarmed at home, on MAVLink as PX4 SITL does: "
-                    "GCS link to 127.0.0.1:14550, API link to 127.0.0.1:14540+N, answering any peer.")
+                    "GCS link to 127.0.0.1:14550, API link to 127.0.0.1:14540+N, answering any peer that sends a valid "
+                    "(with a key: signed) frame.")
     p.add_argument("--instance", type=int, default=0, metavar="N",
                    help="vehicle instance: system id N+1, API port 14540+N (default 0)")
     p.add_argument("--speedup", type=_speedup, default=1.0, metavar="X",
