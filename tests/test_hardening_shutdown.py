@@ -308,3 +308,34 @@ def test_a_disk_that_fills_mid_run_leaves_whole_records(tmp_path, how):
             subprocess.run(["umount", "-l", str(mnt)], capture_output=True)  # lazy: the parsers may hold files
     REPORT.append(f"  disk full mid-run ({how}): both files stopped at a whole record ({sizes}); tlog {len(frames)} "
                   f"frames parse to the end, state table {rows} rows parse; flew on; the stop line names the loss")
+
+
+@pytest.mark.parametrize("sig", [signal.SIGHUP, signal.SIGTERM], ids=["SIGHUP", "SIGTERM"])
+def test_the_terminal_gone_then_a_stop_signal(tmp_path, sig):
+    """A closed terminal: stdout and stderr lead nowhere (every write EPIPE), then SIGHUP.  The
+    console counts the lost lines; the service still closes its files and exits 0."""
+    from conftest_mavlink import Client
+
+    client = Client()
+    out = tmp_path / "run"
+    proc = subprocess.Popen([sys.executable, "-m", "tiltrotor_sitl.cli", "run", "--no-zenoh", "--no-default-links",
+                             "--speedup", "10", "--mavlink", f"api@udpout:127.0.0.1:{client.port}", "--out", str(out)],
+                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            env={**os.environ, "PYTHONUNBUFFERED": "1"})
+    try:
+        client.wait_type("HEARTBEAT", 60)
+        proc.stdout.close()  # the reader is gone
+        client.mav.param_set_send(1, 1, b"NO_SUCH_PARAM", 1.0, 9)  # something to print into the void
+        client.wait_sim(client.t_ms + 3000)
+        proc.send_signal(sig)
+        rc = proc.wait(30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(10)
+        client.close()
+    assert rc == 0, rc
+    frames = _tlog_frames(out / "flight.tlog")
+    rows = _state_whole(out / "state.csv")
+    REPORT.append(f"  the terminal gone, then {sig.name}: exit 0, tlog {len(frames)} whole frames, state table {rows} "
+                  f"whole rows")
