@@ -52,24 +52,36 @@ class Item:
 # ---------------------------------------------------------------------- building the mission
 def items_from_plan(path: Path) -> list[Item]:
     """The SimpleItems of a QGC .plan (JSON); anything else is refused with its index."""
+    raw = m.read_input_file(str(path))
     try:
-        plan = json.loads(path.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise m.MissionError(f"cannot read {path}: {exc.strerror or exc}") from None
+        plan = json.loads(raw.decode("utf-8"))
+    except UnicodeDecodeError as exc:
+        raise m.MissionError(f"{path} is not UTF-8 text (byte {exc.start})") from None
+    except RecursionError:
+        raise m.MissionError(f"{path} is nested too deep to be a QGroundControl plan") from None
     except ValueError as exc:
         raise m.MissionError(f"{path} is not JSON: {exc}") from None
-    if not isinstance(plan, dict) or plan.get("fileType") != "Plan" or "mission" not in plan:
+    if not isinstance(plan, dict) or plan.get("fileType") != "Plan" or not isinstance(plan.get("mission"), dict):
         raise m.MissionError(f"{path} is not a QGroundControl plan (fileType 'Plan' with a 'mission')")
+    listed = plan["mission"].get("items", [])
+    if not isinstance(listed, list):
+        raise m.MissionError(f"{path}: mission.items is not a list")
     items = []
-    for i, it in enumerate(plan["mission"].get("items", [])):
-        if it.get("type") != "SimpleItem":
-            raise m.MissionError(f"{path}: item {i} is a {it.get('type')!r} (e.g. a survey); "
+    for i, it in enumerate(listed):
+        if not isinstance(it, dict) or it.get("type") != "SimpleItem":
+            kind = it.get("type") if isinstance(it, dict) else type(it).__name__
+            raise m.MissionError(f"{path}: item {i} is a {kind!r} (e.g. a survey); "
                                  "only SimpleItems can be flown from this script")
-        p = [math.nan if x is None else float(x) for x in it.get("params", [])]
-        if len(p) != 7:
-            raise m.MissionError(f"{path}: item {i} has {len(p)} params, expected 7")
-        items.append(Item(int(it["command"]), int(it.get("frame", mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT)),
-                          (p[0], p[1], p[2], p[3]), p[4], p[5], p[6], int(bool(it.get("autoContinue", True)))))
+        try:
+            params = it.get("params", [])
+            p = [math.nan if x is None else float(x) for x in (params if isinstance(params, list) else [params])]
+            if len(p) != 7:
+                raise m.MissionError(f"{path}: item {i} has {len(p)} params, expected 7")
+            items.append(Item(int(it["command"]), int(it.get("frame", mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT)),
+                              (p[0], p[1], p[2], p[3]), p[4], p[5], p[6], int(bool(it.get("autoContinue", True)))))
+        except (KeyError, TypeError, ValueError, OverflowError) as exc:
+            what = f"no {exc}" if isinstance(exc, KeyError) else str(exc)
+            raise m.MissionError(f"{path}: item {i} is malformed ({what})") from None
     if not items:
         raise m.MissionError(f"{path}: the mission has no items")
     return items
@@ -146,20 +158,13 @@ def _waypoint(text: str) -> tuple[float, float, float]:
     return n, e, alt
 
 
-def _plan(text: str) -> list[Item]:
-    """--plan FILE, read and checked while the arguments are parsed, so that a malformed plan
-    is refused like any other bad argument (exit 2, naming the file and the item)."""
-    try:
-        return items_from_plan(Path(text))
-    except m.MissionError as exc:
-        raise argparse.ArgumentTypeError(str(exc)) from None
 
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     m.add_common_arguments(p)
     src = p.add_mutually_exclusive_group(required=True)
-    src.add_argument("--plan", type=_plan, metavar="FILE",
+    src.add_argument("--plan", metavar="FILE",
                      help="a QGroundControl .plan file (checked before connecting: a bad file is a usage error)")
     src.add_argument("--wp", type=_waypoint, action="append", metavar="NORTH,EAST,ALT",
                      help="a waypoint in metres from home, altitude above home (repeatable)")
@@ -168,6 +173,13 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--timeout", type=m.positive, default=600.0, metavar="S",
                    help="vehicle seconds allowed for the whole mission (default 600)")
     args = p.parse_args(argv)
+    if args.plan is not None:
+        # read and checked before connecting: a malformed plan is a usage error, one line, exit 2
+        try:
+            args.plan = items_from_plan(Path(args.plan))
+        except m.MissionError as exc:
+            print(f"{p.prog}: error: --plan {exc}", file=sys.stderr, flush=True)
+            return m.EXIT_USAGE
     return m.run_mission(lambda: fly(args))
 
 

@@ -19,11 +19,22 @@ from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any, Mapping
 
+from .safe_files import UnsafeFileError, max_nesting, read_small_regular_file
+
+#: a config file is at most this big (a full config is ~2 kB): a resource bound, README
+CONFIG_MAX_BYTES = 1 << 20
+#: tables and arrays may nest this deep (a config needs 3: a table, a key, a list)
+CONFIG_MAX_DEPTH = 8
+#: a refusal's reason is cut to this many characters (it may quote a value from the file)
+REASON_MAX_CHARS = 300
+
 
 class ConfigError(ValueError):
     """A configuration value was refused.  ``key`` names it, dotted (``vehicle.mass_kg``)."""
 
     def __init__(self, key: str, reason: str):
+        if len(reason) > REASON_MAX_CHARS:  # a quoted value can be as long as the file: keep one short line
+            reason = reason[:REASON_MAX_CHARS - 1] + "…"
         self.key = key
         self.reason = reason
         super().__init__(f"{key}: {reason}")
@@ -324,17 +335,38 @@ def config_from_mapping(data: Mapping[str, Any], base: SimConfig | None = None) 
     return dataclasses.replace(base, **changes)
 
 
+def read_toml(path: str | Path, what: str = "--config") -> tuple[str, dict]:
+    """The text and tables of a TOML config file, read safely (safe_files: a regular file of
+    at most CONFIG_MAX_BYTES), UTF-8, nested at most CONFIG_MAX_DEPTH deep.  Every problem is
+    an :class:`UnsafeFileError` (one line: ``what path: reason``).  Both config loaders
+    (``load_config`` and ``service_cli.load_settings``) read through here."""
+    raw = read_small_regular_file(path, CONFIG_MAX_BYTES, what)
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        line = raw[:exc.start].count(b"\n") + 1
+        raise UnsafeFileError(what, str(path), f"not UTF-8 text (line {line}: byte {exc.start} is "
+                                               f"0x{raw[exc.start]:02x})") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise UnsafeFileError(what, str(path), f"not valid TOML: {exc}") from None
+    except RecursionError:  # tomllib recurses into nested arrays and inline tables
+        raise UnsafeFileError(what, str(path), f"arrays or inline tables nested too deep to read (at most "
+                                               f"{CONFIG_MAX_DEPTH} levels are allowed)") from None
+    depth = max_nesting(data, CONFIG_MAX_DEPTH)
+    if depth > CONFIG_MAX_DEPTH:
+        raise UnsafeFileError(what, str(path), f"tables or arrays nested more than {CONFIG_MAX_DEPTH} levels deep")
+    return text, data
+
+
 def load_config(path: str | Path, base: SimConfig | None = None) -> SimConfig:
     """Read a TOML config.  Syntax errors name the line and column (tomllib's message)."""
     p = Path(path)
     try:
-        text = p.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise ConfigError(str(p), f"cannot read: {exc.strerror or exc}") from None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(str(p), f"not valid TOML: {exc}") from None
+        text, data = read_toml(p)
+    except UnsafeFileError as exc:
+        raise ConfigError(str(p), exc.reason) from None
     try:
         return config_from_mapping(data, base)
     except ConfigError as exc:

@@ -13,9 +13,9 @@ import argparse
 import dataclasses
 import importlib
 import math
+import os
 import signal
 import time
-import tomllib
 from datetime import datetime
 from pathlib import Path
 
@@ -24,7 +24,7 @@ from .errors import CliError
 from .flight import FlightParams
 from .gait import GaitError, check_gait, get_gait
 from .geodesy import Home
-from .params import ConfigError, config_from_mapping, key_line
+from .params import ConfigError, config_from_mapping, key_line, read_toml
 from .presets import preset_config
 from .signing import KEY_ENV, SigningPolicy, load_key, timestamp_from_unix
 from .sim import Simulation
@@ -122,7 +122,10 @@ def register(subparsers) -> None:
     p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
                    help="set a MAVLink parameter at start (validated like PARAM_SET); repeatable")
     p.add_argument("--out", default=None, metavar="DIR",
-                   help="run folder for flight.tlog and state.csv (default runs/run-<time>-i<N>)")
+                   help="run folder for flight.tlog and state.csv (default runs/run-<time>-i<N>); a folder "
+                        "holding an earlier run is refused unless --overwrite")
+    p.add_argument("--overwrite", action="store_true",
+                   help="let --out replace the flight.tlog and state.csv of an earlier run in that folder")
     p.add_argument("--state-rate", type=float, default=50.0, metavar="HZ",
                    help="state-table rows per simulated second (0: no state table; default 50)")
     p.add_argument("--duration", type=float, default=None, metavar="S",
@@ -143,18 +146,7 @@ def load_settings(config_path: str | None, gait: str | None, preset: str | None 
     data: dict = {}
     text = ""
     if config_path:
-        p = Path(config_path)
-        try:
-            text = p.read_text(encoding="utf-8")
-            data = tomllib.loads(text)
-        except OSError as exc:
-            raise CliError(f"--config {config_path}: cannot read: {exc.strerror or exc}") from None
-        except tomllib.TOMLDecodeError as exc:
-            raise CliError(f"--config {config_path}: not valid TOML: {exc}") from None
-        except UnicodeDecodeError as exc:
-            line = exc.object[:exc.start].count(b"\n") + 1
-            raise CliError(f"--config {config_path}: not UTF-8 text (line {line}: byte {exc.start} is "
-                           f"0x{exc.object[exc.start]:02x})") from None
+        text, data = read_toml(config_path, "--config")  # one line, exit 2 on any problem (params.read_toml)
     flight_tbl = data.pop("flight", {})
     try:
         sim = config_from_mapping(data, preset_config(preset))
@@ -217,6 +209,21 @@ def link_specs(args):
     return specs
 
 
+#: what a run folder holds (recorder.RunRecorder); a folder with any of them is an earlier run
+RUN_FILES = ("flight.tlog", "state.csv")
+
+
+def check_run_folder(out: Path, overwrite: bool) -> None:
+    """Refuse an --out that is not a folder, or that holds an earlier run (issue 11: its tlog
+    was silently overwritten), unless ``--overwrite``."""
+    if out.exists() and not out.is_dir():
+        raise CliError(f"--out {out}: exists and is not a folder")
+    found = [name for name in RUN_FILES if os.path.lexists(out / name)]
+    if found and not overwrite:
+        raise CliError(f"--out {out}: holds an earlier run ({', '.join(found)}); choose another folder, or give "
+                       f"--overwrite to replace it")
+
+
 # ---------------------------------------------------------------- the command
 def run_command(args) -> int:
     """Start the console (lines that never block the loop) and stop on any of the service's
@@ -270,6 +277,8 @@ def _run(args, console: con.Console, early: list[int]) -> int:
     key = load_key(args.signing_key_file)
     policy = SigningPolicy(key, timestamp=timestamp_from_unix(time.time()),
                            allow_setup_without_key=args.allow_setup_signing)
+    out = Path(args.out) if args.out else Path("runs") / f"run-{datetime.now():%Y%m%d-%H%M%S}-i{n}"
+    check_run_folder(out, args.overwrite)
 
     links = []
     try:
@@ -280,7 +289,6 @@ def _run(args, console: con.Console, early: list[int]) -> int:
             link.close()
         raise
 
-    out = Path(args.out) if args.out else Path("runs") / f"run-{datetime.now():%Y%m%d-%H%M%S}-i{n}"
     epoch_us = int(time.time() * 1e6)
     state_interval_us = 0
     if args.state_rate > 0:

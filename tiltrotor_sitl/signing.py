@@ -69,8 +69,12 @@ from pathlib import Path
 from typing import Mapping, Sequence
 
 from .errors import CliError
+from .safe_files import UnsafeFileError, read_small_regular_file
 
 KEY_LEN = 32
+#: a key file holds 32 raw bytes, 64 hex digits or base64 (with whitespace): this is plenty,
+#: and bounds what is read (safe_files)
+KEY_FILE_MAX_BYTES = 4096
 #: the environment variable a key may be given in (hex or base64)
 KEY_ENV = "TILTROTOR_SIGNING_KEY"
 MSG_ID_HEARTBEAT = 0
@@ -152,13 +156,9 @@ def load_key(path: str | os.PathLike | None = None, env: Mapping[str, str] | Non
                                   f"give one")
         p = Path(path)
         try:
-            data = p.read_bytes()
-        except FileNotFoundError:
-            raise SigningKeyError(f"signing key file {p}: no such file") from None
-        except IsADirectoryError:
-            raise SigningKeyError(f"signing key file {p}: is a folder, not a file") from None
-        except OSError as exc:
-            raise SigningKeyError(f"signing key file {p}: cannot read it ({exc.strerror or exc})") from None
+            data = read_small_regular_file(p, KEY_FILE_MAX_BYTES, "signing key file")  # a FIFO, /dev/zero: refused
+        except UnsafeFileError as exc:
+            raise SigningKeyError(str(exc)) from None
         return parse_key(data, f"file {p}")
     if from_env:
         return parse_key(from_env.encode("utf-8", "surrogateescape"), f"${KEY_ENV}")

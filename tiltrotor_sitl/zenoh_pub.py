@@ -44,6 +44,7 @@ from . import console as con
 from .adapters import TelemetrySink, VehicleStatus
 from .argtypes import positive_float
 from .errors import CliError
+from .safe_files import bracket_nesting, read_small_regular_file
 from .sim import Snapshot
 
 SCHEMA_VERSION = 1
@@ -58,6 +59,10 @@ DEFAULT_STATE_HZ = 50.0
 DEFAULT_GAIT_HZ = 10.0
 #: how long a client session (``--zenoh-connect``) keeps trying to reach its router
 CONNECT_TIMEOUT_MS = 5000
+#: a --zenoh-config file is at most this big, and nests at most this deep (Zenoh's own
+#: default config nests 6 deep); resource bounds, README
+ZENOH_CONFIG_MAX_BYTES = 1 << 20
+ZENOH_CONFIG_MAX_DEPTH = 32
 
 #: numeric fields of a state sample, in order (names as in kernel.LOG_COLUMNS where the
 #: quantity is the same; world frame ENU, body frame FLU, SI units)
@@ -212,14 +217,19 @@ def _endpoints_of(config: zenoh.Config, key: str) -> list[str]:
 
 
 def load_config_file(path: str | Path) -> zenoh.Config:
-    """Zenoh's own JSON5 config, refused with ``file:line:column: reason`` when bad."""
+    """Zenoh's own JSON5 config, refused with ``file:line:column: reason`` when bad.  Read
+    safely (safe_files: a regular file of at most ZENOH_CONFIG_MAX_BYTES), and nested at most
+    ZENOH_CONFIG_MAX_DEPTH deep before Zenoh's parser sees it."""
     path = str(path)
+    raw = read_small_regular_file(path, ZENOH_CONFIG_MAX_BYTES, "--zenoh-config")
     try:
-        text = Path(path).read_text(encoding="utf-8")
-    except OSError as exc:
-        raise CliError(f"--zenoh-config {path}: cannot read: {exc.strerror or exc}") from None
+        text = raw.decode("utf-8")
     except UnicodeDecodeError as exc:
         raise CliError(f"--zenoh-config {path}: not UTF-8 text (byte {exc.start})") from None
+    depth = bracket_nesting(text, ZENOH_CONFIG_MAX_DEPTH)
+    if depth > ZENOH_CONFIG_MAX_DEPTH:
+        raise CliError(f"--zenoh-config {path}: objects or arrays nested more than {ZENOH_CONFIG_MAX_DEPTH} "
+                       f"levels deep")
     try:
         config = zenoh.Config.from_json5(text)
     except Exception as exc:  # zenoh.ZError
