@@ -43,7 +43,7 @@ def _kind(mode: int) -> str | None:
 
 
 def _size(n: int) -> str:
-    return f"{n} bytes" if n < 1 << 20 else f"{n / (1 << 20):.1f} MiB"
+    return f"{n >> 20} MiB" if n and n % (1 << 20) == 0 else f"{n} bytes"
 
 
 def read_small_regular_file(path: str | os.PathLike, cap_bytes: int, what: str) -> bytes:
