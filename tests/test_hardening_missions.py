@@ -171,7 +171,11 @@ def _upload(c, items, expect=M.MAV_MISSION_ACCEPTED, count=None):
 @pytest.fixture(scope="module")
 def svc(tmp_path_factory):
     s = ServiceProc(tmp_path_factory.mktemp("chains"), speedup=40, profile="minimal")
-    s.client.wait_type("HEARTBEAT", 30)
+    try:
+        s.client.wait_type("HEARTBEAT", 30)
+    except AssertionError:
+        s.close()  # never leave the service running
+        raise
     yield s
     s.close()
 

@@ -186,7 +186,11 @@ def keyed(tmp_path_factory):
     keyfile.write_text(KEY.hex() + "\n")
     client = Client()
     svc = ServiceProc(tmp, "--signing-key-file", str(keyfile), speedup=10, client=client)
-    client.wait_type("HEARTBEAT", 30)
+    try:
+        client.wait_type("HEARTBEAT", 30)
+    except AssertionError:
+        svc.close()  # never leave the service running
+        raise
     svc.addr = next(iter(client.conn.clients))
     svc.gcs = Gcs(svc.addr)
     svc.model = SigningPolicy(KEY, timestamp=signing.timestamp_from_unix(time.time()))
