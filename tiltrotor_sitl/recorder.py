@@ -7,7 +7,8 @@
   once per link it went out on (with that link's sequence number); received frames appear
   as received.  **Rate floor** (issue 11, class 8): a streamed telemetry message is
   recorded at most :data:`TLOG_MAX_HZ` per link (a token bucket, bursts of
-  :data:`TLOG_BURST`), whatever rate a client requested; PX4's fastest default stream
+  :data:`TLOG_BURST`, on a link while any of its streams runs faster than that), whatever
+  rate a client requested; PX4's fastest default stream
   (ATTITUDE at 100 Hz on the API link) is never thinned.  As PX4's ulog and ArduPilot's
   dataflash log record at the logger's own rates, not the GCS's.  Received frames, replies
   and STATUSTEXT are recorded in full (the operator messages are rate-limited at their
@@ -52,6 +53,7 @@ DEFAULT_MAX_LOG_MB = 1024
 #: the tlog's rate ceiling per streamed message per link (Hz of simulation time), and burst
 TLOG_MAX_HZ = 100.0
 TLOG_BURST = 5.0
+_FLOOR_INTERVAL_US = int(round(1e6 / TLOG_MAX_HZ))
 
 
 class LogBudget:
@@ -179,12 +181,16 @@ class TlogWriter(_Writer):
         return False
 
     def write(self, t_us: int, frames: list[bytes], link: object = None) -> None:
-        """Record ``frames`` at ``t_us``; ``link`` (sent frames) subjects them to the rate floor."""
+        """Record ``frames`` at ``t_us``.  Sent frames name their ``link`` (the endpoint's
+        LinkState): while one of that link's streams runs faster than the floor, its
+        streamable messages pass the rate floor (a link within it costs nothing here)."""
         if self.stopped:
             self.dropped += len(frames)
             return
         if link is not None and self.thin_ids:
-            frames = [f for f in frames if len(f) > 9 and self._keep(t_us, link, f)]
+            schedule = getattr(link, "schedule", None)
+            if schedule is None or schedule.min_interval_us() < _FLOOR_INTERVAL_US:
+                frames = [f for f in frames if len(f) > 9 and self._keep(t_us, link, f)]
         self._buffered += len(frames)
         stamp = _STAMP.pack(self.epoch_us + t_us)
         buf = self._buf

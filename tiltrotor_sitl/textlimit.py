@@ -69,7 +69,7 @@ class TextLimiter:
 
     @property
     def pending(self) -> bool:
-        return bool(self._recent) or any(b.suppressed for b in self._buckets)
+        return bool(self._recent or self._buckets[0].suppressed or self._buckets[1].suppressed)
 
     def offer(self, t_us: int, severity: int, text: str) -> list[Message]:
         """What to send now for this message (possibly nothing)."""
