@@ -15,7 +15,7 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 # Compile and cache the numba kernels once (again whenever the kernel changes), so no run pays for it.
-$(WARM): $(STAMP) tiltrotor_sitl/kernel.py
+$(WARM): $(STAMP) tiltrotor_sitl/core/kernel.py
 	$(BIN)/tiltrotor-sitl warmup
 	touch $(WARM)
 

@@ -386,7 +386,7 @@ def read_input_file(path: str, cap_bytes: int = INPUT_MAX_BYTES) -> bytes:
     """The bytes of a small regular file, or MissionError naming the path and why not: a FIFO,
     device (/dev/zero) or folder is refused before it is opened, and at most cap+1 bytes are
     read, so no input file can hang or exhaust the script.  The same rule as the simulator's
-    tiltrotor_sitl/safe_files.py, kept here because these scripts never import the simulator."""
+    tiltrotor_sitl/core/safe_files.py, kept here because these scripts never import the simulator."""
     try:
         st = os.stat(path)
         if not stat.S_ISREG(st.st_mode):

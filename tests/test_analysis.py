@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from tiltrotor_sitl import analysis
+from tiltrotor_sitl.analysis import metrics as analysis
 
 
 # --------------------------------------------------------------------- tracking metrics
@@ -64,8 +64,9 @@ def test_tracking_summary_derives_the_error_from_positions_when_err_is_missing()
 
 
 # --------------------------------------------------------------------- the Two Color Map
-from tiltrotor_sitl import gait, model  # noqa: E402
-from tiltrotor_sitl.params import VehicleParams  # noqa: E402
+from tiltrotor_sitl.core import gait
+from tiltrotor_sitl.core import model  # noqa: E402
+from tiltrotor_sitl.core.params import VehicleParams  # noqa: E402
 
 V = VehicleParams()
 

@@ -9,7 +9,7 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
-from tiltrotor_sitl import kernel
+from tiltrotor_sitl.core import kernel
 
 EXE = [sys.executable, "-m", "tiltrotor_sitl.cli"]
 

@@ -5,7 +5,7 @@ from pathlib import Path
 
 import tiltrotor_sitl
 
-CORE = ["model.py", "gait.py", "kernel.py", "sim.py", "sensors.py", "params.py", "frames.py"]
+CORE = ["core/model.py", "core/gait.py", "core/kernel.py", "core/sim.py", "core/sensors.py", "core/params.py", "core/frames.py"]
 FORBIDDEN = {"socket", "time", "datetime", "pymavlink", "zenoh", "asyncio", "threading", "select",
              "selectors", "logging", "subprocess"}
 

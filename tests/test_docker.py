@@ -170,7 +170,7 @@ def test_compose_references():
         assert services[name]["image"] == sitl["image"]  # the image the sitl service builds
 
     # every command parses with the real CLI (Dockerfile ENTRYPOINT or the service's own)
-    from tiltrotor_sitl.cli import build_parser
+    from tiltrotor_sitl.cli.main import build_parser
     parser = build_parser()
 
     def expand(args):

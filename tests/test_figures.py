@@ -10,9 +10,15 @@ import struct
 import numpy as np
 import pytest
 
-from tiltrotor_sitl import analysis, figures, gait, kernel, map_figures, paper_figures, presets
-from tiltrotor_sitl.params import VehicleParams
-from tiltrotor_sitl.sim import Simulation
+from tiltrotor_sitl.analysis import metrics as analysis
+from tiltrotor_sitl.analysis import figures
+from tiltrotor_sitl.core import gait
+from tiltrotor_sitl.core import kernel
+from tiltrotor_sitl.analysis import map_figures
+from tiltrotor_sitl.analysis import paper_figures
+from tiltrotor_sitl.core import presets
+from tiltrotor_sitl.core.params import VehicleParams
+from tiltrotor_sitl.core.sim import Simulation
 
 PAPER_FIGURES = [
     "fig02_colour_map_positive.png", "fig03_colour_map_negative.png", "fig04_gaits.png",

@@ -7,7 +7,7 @@ import math
 
 import pytest
 
-from tiltrotor_sitl.flight import (ACCEPTED, DENIED, FlightParams, MissionItem,
+from tiltrotor_sitl.flight.logic import (ACCEPTED, DENIED, FlightParams, MissionItem,
                                    NAV_LAND, NAV_TAKEOFF, NAV_WAYPOINT, Setpoint)
 from support.flight_driver import Driver
 

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from tiltrotor_sitl import frames
+from tiltrotor_sitl.core import frames
 
 
 def test_enu_to_ned_maps_east_north_up():

@@ -6,10 +6,11 @@ import math
 import numpy as np
 import pytest
 
-from tiltrotor_sitl import gait, model
-from tiltrotor_sitl.gait import (BUILTIN_GAITS, GaitError, GaitSpec, RectanglePath, CirclePath, check_gait,
+from tiltrotor_sitl.core import gait
+from tiltrotor_sitl.core import model
+from tiltrotor_sitl.core.gait import (BUILTIN_GAITS, GaitError, GaitSpec, RectanglePath, CirclePath, check_gait,
                                  robust_tilts, surface_tilts)
-from tiltrotor_sitl.params import SimConfig, VehicleParams
+from tiltrotor_sitl.core.params import SimConfig, VehicleParams
 
 V = VehicleParams()
 CFG = SimConfig()

@@ -27,8 +27,8 @@ from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as v20
 
 from conftest_mavlink import ROOT, Client
-from tiltrotor_sitl import console as con
-from tiltrotor_sitl import textlimit as tl
+from tiltrotor_sitl.service import console as con
+from tiltrotor_sitl.service import textlimit as tl
 
 M = mavutil.mavlink
 REPORT: list[str] = []

@@ -22,8 +22,8 @@ from hypothesis import strategies as st
 
 from support.logger_harness import BLOCK, ROOT, Vehicle, meta_of, start_logger, stop_line, stop_logger, wait_meta
 from support.net import free_port
-from tiltrotor_sitl import zenoh_pub as zp
-from tiltrotor_sitl.log_schema import MAX_PAYLOAD_BYTES, MAX_TEXT_CHARS
+from tiltrotor_sitl.telemetry import zenoh_sink as zp
+from tiltrotor_sitl.telemetry.log_schema import MAX_PAYLOAD_BYTES, MAX_TEXT_CHARS
 
 REPORT: list[str] = []
 

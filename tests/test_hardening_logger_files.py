@@ -30,7 +30,7 @@ import pytest
 
 from support.logger_harness import ROOT, Vehicle, meta_of, start_logger, stop_line, stop_logger, wait_meta
 from support.net import free_port
-from tiltrotor_sitl.log_schema import CSV_HEADER
+from tiltrotor_sitl.telemetry.log_schema import CSV_HEADER
 
 REPORT: list[str] = []
 

@@ -30,8 +30,8 @@ from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink2
 
 from conftest_mavlink import Client, ServiceProc
-from tiltrotor_sitl import signing
-from tiltrotor_sitl.signing import MAX_AHEAD_TICKS, MAX_TIMESTAMP, TICKS_PER_S, SigningPolicy, Verdict
+from tiltrotor_sitl.mavlink import signing
+from tiltrotor_sitl.mavlink.signing import MAX_AHEAD_TICKS, MAX_TIMESTAMP, TICKS_PER_S, SigningPolicy, Verdict
 
 M = mavutil.mavlink
 KEY = secrets.token_bytes(32)

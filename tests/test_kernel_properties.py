@@ -26,10 +26,10 @@ import pytest
 from hypothesis import HealthCheck, Phase, event, given, settings
 from hypothesis import strategies as st
 
-from tiltrotor_sitl import kernel
-from tiltrotor_sitl.gait import BUILTIN_GAITS, CirclePath, GaitError, GaitSpec, RectanglePath
-from tiltrotor_sitl.params import (ControllerGains, LimitParams, PlantOptions, SimConfig, SimulationParams)
-from tiltrotor_sitl.sim import (Arm, CircleReference, Disarm, ExitReason, ResetState, SegmentReference, SetConfig,
+from tiltrotor_sitl.core import kernel
+from tiltrotor_sitl.core.gait import BUILTIN_GAITS, CirclePath, GaitError, GaitSpec, RectanglePath
+from tiltrotor_sitl.core.params import (ControllerGains, LimitParams, PlantOptions, SimConfig, SimulationParams)
+from tiltrotor_sitl.core.sim import (Arm, CircleReference, Disarm, ExitReason, ResetState, SegmentReference, SetConfig,
                                 SetReference, Simulation)
 
 from support.finite import assert_snapshot_finite

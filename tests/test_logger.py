@@ -18,10 +18,10 @@ import pyarrow.parquet as pq
 import pytest
 import zenoh
 
-from tiltrotor_sitl import zenoh_pub as zp
-from tiltrotor_sitl.adapters import VehicleStatus
-from tiltrotor_sitl.sim import Simulation
-from tiltrotor_sitl.telemetry_log import SequenceTracker, Verdict
+from tiltrotor_sitl.telemetry import zenoh_sink as zp
+from tiltrotor_sitl.service.sinks import VehicleStatus
+from tiltrotor_sitl.core.sim import Simulation
+from tiltrotor_sitl.cli.log import SequenceTracker, Verdict
 
 SITL = str(Path(sys.executable).parent / "tiltrotor-sitl")
 STATUS = VehicleStatus(system_id=1, mode="OFFBOARD", armed=True, landed_state="IN_AIR", gait="gait1")

@@ -13,10 +13,11 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 
-from tiltrotor_sitl import analysis, kernel
+from tiltrotor_sitl.analysis import metrics as analysis
+from tiltrotor_sitl.core import kernel
 from tiltrotor_sitl.errors import CliError
-from tiltrotor_sitl.log_analysis import analyze, infer_lap_s, select_window
-from tiltrotor_sitl.sim import Simulation
+from tiltrotor_sitl.analysis.logs import analyze, infer_lap_s, select_window
+from tiltrotor_sitl.core.sim import Simulation
 
 SITL = str(Path(sys.executable).parent / "tiltrotor-sitl")
 LAP_S = 2 * math.pi / 0.1

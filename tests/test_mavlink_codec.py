@@ -15,14 +15,15 @@ import pytest
 from pymavlink.dialects.v20 import common as mav
 
 import tiltrotor_sitl
-from tiltrotor_sitl import frames, vehicle_params
-from tiltrotor_sitl.flight import FlightParams
-from tiltrotor_sitl.geodesy import Home, LocalGeodetic
+from tiltrotor_sitl.core import frames
+from tiltrotor_sitl.service import param_table as vehicle_params
+from tiltrotor_sitl.flight.logic import FlightParams
+from tiltrotor_sitl.core.geodesy import Home, LocalGeodetic
 from tiltrotor_sitl.mavlink import codec, px4
 from tiltrotor_sitl.mavlink.links import FrameSplitter, LinkError, parse_link
 from tiltrotor_sitl.mavlink.streams import PROFILE_RATES_HZ, StreamSchedule
 from tiltrotor_sitl.mavlink.wire import Framer, packer
-from tiltrotor_sitl.params import ConfigError, SimConfig
+from tiltrotor_sitl.core.params import ConfigError, SimConfig
 
 
 # ------------------------------------------------------------------ framing
@@ -159,7 +160,7 @@ def test_attitude_euler_shortcut_equals_frames():
 
 
 def test_setpoint_frames_and_masks():
-    from tiltrotor_sitl.sim import Simulation
+    from tiltrotor_sitl.core.sim import Simulation
     snap = Simulation(SimConfig()).snapshot()  # at the ENU origin
 
     class Msg:
@@ -225,7 +226,7 @@ def test_link_urls():
 def test_flight_logic_parameters_and_geodesy_do_no_io():
     root = Path(tiltrotor_sitl.__file__).parent
     forbidden = {"socket", "time", "select", "selectors", "pymavlink", "zenoh", "threading", "asyncio"}
-    for name in ("flight.py", "vehicle_params.py", "geodesy.py"):
+    for name in ("flight/logic.py", "service/param_table.py", "core/geodesy.py"):
         tree = ast.parse((root / name).read_text())
         for node in ast.walk(tree):
             mods = []

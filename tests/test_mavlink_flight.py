@@ -16,7 +16,7 @@ import pytest
 from pymavlink import mavutil
 
 from conftest_mavlink import ServiceProc, circle_ned
-from tiltrotor_sitl import vehicle_params
+from tiltrotor_sitl.service import param_table as vehicle_params
 
 from pymavlink.dialects.v20 import common as M  # noqa: E402  (the dialect the service speaks)
 SPEEDUP = 25

@@ -25,7 +25,7 @@ import pyarrow.parquet as pq
 import pytest
 import zenoh
 
-from tiltrotor_sitl import zenoh_pub as zp
+from tiltrotor_sitl.telemetry import zenoh_sink as zp
 
 ROOT = Path(__file__).resolve().parents[1]
 BIN = Path(sys.executable).parent

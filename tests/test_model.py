@@ -5,9 +5,10 @@ import math
 import numpy as np
 import pytest
 
-from tiltrotor_sitl import kernel, model
-from tiltrotor_sitl.params import VehicleParams
-from tiltrotor_sitl.sim import pack_params
+from tiltrotor_sitl.core import kernel
+from tiltrotor_sitl.core import model
+from tiltrotor_sitl.core.params import VehicleParams
+from tiltrotor_sitl.core.sim import pack_params
 
 V = VehicleParams()
 
@@ -45,7 +46,7 @@ def test_F_and_tau_equal_paper_equations_2_and_4(seed):
     np.testing.assert_allclose(model.thrust_matrix(alpha, V), Fg, rtol=0, atol=1e-18)
     np.testing.assert_allclose(model.torque_matrix(alpha, V), Tg, rtol=0, atol=1e-18)
     # the compiled kernel's copy is the same matrices
-    P = pack_params(__import__("tiltrotor_sitl.params", fromlist=["SimConfig"]).SimConfig(), True)
+    P = pack_params(__import__("tiltrotor_sitl.core.params", fromlist=["SimConfig"]).SimConfig(), True)
     Fk, Tk = np.empty((3, 4)), np.empty((3, 4))
     kernel.fill_F_tau(alpha, P, Fk, Tk)
     np.testing.assert_array_equal(Fk, model.thrust_matrix(alpha, V))

@@ -4,7 +4,7 @@ import math
 
 import pytest
 
-from tiltrotor_sitl.params import (ConfigError, ControllerGains, LimitParams, PlantOptions, SimConfig,
+from tiltrotor_sitl.core.params import (ConfigError, ControllerGains, LimitParams, PlantOptions, SimConfig,
                                    SimulationParams, VehicleParams, config_from_mapping, load_config)
 
 

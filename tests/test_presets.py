@@ -12,10 +12,13 @@ import sys
 import numpy as np
 import pytest
 
-from tiltrotor_sitl import analysis, cli_core, kernel, presets
+from tiltrotor_sitl.analysis import metrics as analysis
+from tiltrotor_sitl.cli import simulate as cli_core
+from tiltrotor_sitl.core import kernel
+from tiltrotor_sitl.core import presets
 from tiltrotor_sitl.errors import CliError
-from tiltrotor_sitl.params import ConfigError, SimConfig
-from tiltrotor_sitl.sim import CircleReference, Simulation
+from tiltrotor_sitl.core.params import ConfigError, SimConfig
+from tiltrotor_sitl.core.sim import CircleReference, Simulation
 
 EXE = [sys.executable, "-m", "tiltrotor_sitl.cli"]
 #: README: `tiltrotor-sitl simulate --preset paper` gives a last-lap RMS of 10.1 cm.  The error is the
@@ -119,7 +122,7 @@ def test_paper_altitude_dips_then_recovers():
 
 
 def test_figures_and_run_take_a_preset_too(tmp_path):
-    from tiltrotor_sitl.service_cli import load_settings
+    from tiltrotor_sitl.cli.run import load_settings
 
     res = run_cli("figures", "--preset", "papper", "--out", str(tmp_path / "figs"))
     assert res.returncode == 2 and "unknown preset 'papper'" in res.stderr and "Traceback" not in res.stderr

@@ -11,10 +11,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from tiltrotor_sitl import frames
-from tiltrotor_sitl.params import SimConfig
-from tiltrotor_sitl.sensors import MAG_NED_GAUSS, RATE_HZ, Sensor, isa_altitude_m, isa_pressure_hpa
-from tiltrotor_sitl.sim import SegmentReference, SetReference, Simulation
+from tiltrotor_sitl.core import frames
+from tiltrotor_sitl.core.params import SimConfig
+from tiltrotor_sitl.core.sensors import MAG_NED_GAUSS, RATE_HZ, Sensor, isa_altitude_m, isa_pressure_hpa
+from tiltrotor_sitl.core.sim import SegmentReference, SetReference, Simulation
 
 NOISY = dataclasses.replace(SimConfig(), simulation=dataclasses.replace(
     SimConfig().simulation, seed=7, accel_noise_m_s2=0.2, gyro_noise_rad_s=0.02, gps_noise_m=0.5,
@@ -97,7 +97,7 @@ def test_noiseless_models_isa_and_the_earth_field_in_the_body_frame():
     quiet = SimConfig()
     yaw = math.pi / 2  # facing north (ENU yaw 90 deg): body x = north
     sim = Simulation(quiet, reference=SegmentReference((0, 0, 0), yaw_rad=yaw), armed=False, origin_alt_m=488.0)
-    from tiltrotor_sitl.sim import ResetState
+    from tiltrotor_sitl.core.sim import ResetState
     sim.apply([ResetState((0.0, 0.0, 10.0), yaw)])
     m = sim.snapshot().measured
     assert m.pressure_hpa == pytest.approx(isa_pressure_hpa(498.0)) and m.pressure_altitude_m == pytest.approx(498.0)

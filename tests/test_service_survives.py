@@ -20,9 +20,10 @@ import time
 import pytest
 import zenoh
 
-from tiltrotor_sitl import cli, service
-from tiltrotor_sitl import zenoh_pub as zp
-from tiltrotor_sitl.sim import Simulation
+from tiltrotor_sitl import cli
+from tiltrotor_sitl.service import loop as service
+from tiltrotor_sitl.telemetry import zenoh_sink as zp
+from tiltrotor_sitl.core.sim import Simulation
 
 from conftest_mavlink import Client
 from support.pilot import arm_and_takeoff
@@ -148,7 +149,7 @@ def test_a_fault_anywhere_in_the_loop_is_reported_and_the_clock_runs_on(in_proce
     """No inner guard catches these: a flight-logic timer that always raises, and three loop
     iterations that raise before they advance.  The vehicle's clock keeps running and the
     vehicle still flies; each fault is said once (STATUSTEXT ERROR)."""
-    from tiltrotor_sitl.flight import FlightLogic
+    from tiltrotor_sitl.flight.logic import FlightLogic
 
     c, fault, out, zport, services, result = in_process_service
     c.wait_type("HEARTBEAT", 60)

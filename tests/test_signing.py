@@ -9,9 +9,9 @@ import pytest
 from pymavlink.dialects.v10 import common as v10
 from pymavlink.dialects.v20 import common as mavlink2
 
-from tiltrotor_sitl import signing
+from tiltrotor_sitl.mavlink import signing
 from tiltrotor_sitl.errors import CliError
-from tiltrotor_sitl.signing import SigningKeyError, SigningPolicy, Verdict
+from tiltrotor_sitl.mavlink.signing import SigningKeyError, SigningPolicy, Verdict
 
 KEY = bytes(range(1, 33))
 OTHER_KEY = bytes(range(101, 133))

@@ -6,9 +6,10 @@ import math
 import numpy as np
 import pytest
 
-from tiltrotor_sitl import frames, kernel
-from tiltrotor_sitl.params import PlantOptions, SimConfig, SimulationParams
-from tiltrotor_sitl.sim import (Arm, CircleReference, Disarm, ExitReason, ResetState, SegmentReference,
+from tiltrotor_sitl.core import frames
+from tiltrotor_sitl.core import kernel
+from tiltrotor_sitl.core.params import PlantOptions, SimConfig, SimulationParams
+from tiltrotor_sitl.core.sim import (Arm, CircleReference, Disarm, ExitReason, ResetState, SegmentReference,
                                 SetConfig, SetReference, Simulation)
 
 CFG = SimConfig()

@@ -7,9 +7,9 @@ import math
 import numpy as np
 import pytest
 
-from tiltrotor_sitl import kernel
-from tiltrotor_sitl.params import SimConfig
-from tiltrotor_sitl.sim import ExitReason, Simulation
+from tiltrotor_sitl.core import kernel
+from tiltrotor_sitl.core.params import SimConfig
+from tiltrotor_sitl.core.sim import ExitReason, Simulation
 
 LAP_S = 2 * math.pi / 0.1
 TWO_LAPS_US = int(2 * LAP_S * 1e6) // 1000 * 1000

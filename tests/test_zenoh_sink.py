@@ -12,11 +12,11 @@ import time
 import pytest
 import zenoh
 
-from tiltrotor_sitl import kernel
-from tiltrotor_sitl import zenoh_pub as zp
-from tiltrotor_sitl.adapters import VehicleStatus
+from tiltrotor_sitl.core import kernel
+from tiltrotor_sitl.telemetry import zenoh_sink as zp
+from tiltrotor_sitl.service.sinks import VehicleStatus
 from tiltrotor_sitl.errors import CliError
-from tiltrotor_sitl.sim import Simulation
+from tiltrotor_sitl.core.sim import Simulation
 
 
 def free_port() -> int:

@@ -10,8 +10,9 @@ import time
 
 import numpy as np
 
-from tiltrotor_sitl import analysis, gait
-from tiltrotor_sitl.params import VehicleParams
+from tiltrotor_sitl.analysis import metrics as analysis
+from tiltrotor_sitl.core import gait
+from tiltrotor_sitl.core.params import VehicleParams
 
 V = VehicleParams()
 

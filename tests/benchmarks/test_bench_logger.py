@@ -20,9 +20,9 @@ from pathlib import Path
 
 import pyarrow.parquet as pq
 
-from tiltrotor_sitl import zenoh_pub as zp
-from tiltrotor_sitl.adapters import VehicleStatus
-from tiltrotor_sitl.sim import Simulation
+from tiltrotor_sitl.telemetry import zenoh_sink as zp
+from tiltrotor_sitl.service.sinks import VehicleStatus
+from tiltrotor_sitl.core.sim import Simulation
 
 SITL = str(Path(sys.executable).parent / "tiltrotor-sitl")
 TICK = os.sysconf("SC_CLK_TCK")

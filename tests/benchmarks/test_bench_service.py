@@ -189,13 +189,14 @@ def test_setpoint_to_control_latency():
     """In process: the service loop at --speedup 1 with a real UDP client; for every setpoint, the
     number of physics steps between its arrival (wall clock mapped to simulation time) and the
     control step that first uses it."""
-    from tiltrotor_sitl.geodesy import Home
+    from tiltrotor_sitl.core.geodesy import Home
     from tiltrotor_sitl.mavlink.endpoint import MavlinkEndpoint
     from tiltrotor_sitl.mavlink.links import LinkSpec, open_link
-    from tiltrotor_sitl.pacing import Pacer
-    from tiltrotor_sitl.service import Service, Vehicle
-    from tiltrotor_sitl.service_cli import load_settings
-    from tiltrotor_sitl.sim import SetReference
+    from tiltrotor_sitl.service.pacing import Pacer
+    from tiltrotor_sitl.service.loop import Service
+    from tiltrotor_sitl.service.vehicle import Vehicle
+    from tiltrotor_sitl.cli.run import load_settings
+    from tiltrotor_sitl.core.sim import SetReference
 
     client = mavutil.mavlink_connection("udpin:127.0.0.1:0", source_system=255, dialect="common")
     link = open_link(LinkSpec("udpout", "127.0.0.1", client.port.getsockname()[1], "api"))

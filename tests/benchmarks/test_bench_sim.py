@@ -22,7 +22,7 @@ import time
 import numpy as np
 import pytest
 
-from tiltrotor_sitl.sim import Simulation
+from tiltrotor_sitl.core.sim import Simulation
 
 TWO_LAPS_US = int(4 * math.pi / 0.1 * 1e6) // 1000 * 1000
 

@@ -25,9 +25,9 @@ from pathlib import Path
 
 import zenoh
 
-from tiltrotor_sitl import zenoh_pub as zp
-from tiltrotor_sitl.adapters import VehicleStatus
-from tiltrotor_sitl.sim import Simulation
+from tiltrotor_sitl.telemetry import zenoh_sink as zp
+from tiltrotor_sitl.service.sinks import VehicleStatus
+from tiltrotor_sitl.core.sim import Simulation
 
 SITL = str(Path(sys.executable).parent / "tiltrotor-sitl")
 WARM_S, WINDOW_S = 3.0, 12.0

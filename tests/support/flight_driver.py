@@ -6,10 +6,10 @@ from __future__ import annotations
 
 import dataclasses
 
-from tiltrotor_sitl.flight import GROUND_PUSH_M, FlightLogic, FlightParams
-from tiltrotor_sitl.gait import check_gait, resolve_gait
-from tiltrotor_sitl.params import SimConfig
-from tiltrotor_sitl.sim import SegmentReference, Simulation
+from tiltrotor_sitl.flight.logic import GROUND_PUSH_M, FlightLogic, FlightParams
+from tiltrotor_sitl.core.gait import check_gait, resolve_gait
+from tiltrotor_sitl.core.params import SimConfig
+from tiltrotor_sitl.core.sim import SegmentReference, Simulation
 
 
 def service_config(gait="gait1", base: SimConfig | None = None) -> SimConfig:

@@ -19,9 +19,9 @@ import orjson
 import zenoh
 
 from support.net import free_port
-from tiltrotor_sitl import zenoh_pub as zp
-from tiltrotor_sitl.adapters import VehicleStatus
-from tiltrotor_sitl.sim import Simulation
+from tiltrotor_sitl.telemetry import zenoh_sink as zp
+from tiltrotor_sitl.service.sinks import VehicleStatus
+from tiltrotor_sitl.core.sim import Simulation
 
 ROOT = Path(__file__).resolve().parents[2]
 STATUS = VehicleStatus(system_id=1, mode="OFFBOARD", armed=True, landed_state="IN_AIR", gait="gait1")

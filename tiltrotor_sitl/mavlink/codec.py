@@ -26,10 +26,10 @@ import struct
 
 from pymavlink.dialects.v20 import common as mav
 
-from .. import frames
-from ..flight import Setpoint
-from ..geodesy import LocalGeodetic
-from ..sim import Snapshot
+from ..core import frames
+from ..flight.logic import Setpoint
+from ..core.geodesy import LocalGeodetic
+from ..core.sim import Snapshot
 from . import px4
 from .wire import packer
 

@@ -1,6 +1,6 @@
 """The vehicle's MAVLink endpoint: links + framing + streams + the protocols.
 
-It is the service's MAVLink :class:`~tiltrotor_sitl.adapters.TelemetrySink`
+It is the service's MAVLink :class:`~tiltrotor_sitl.service.sinks.TelemetrySink`
 (``publish`` sends what is due, ``status_text`` sends STATUSTEXT, ``close``), and it
 turns incoming messages into calls on the service's vehicle (``vehicle.flight``,
 ``vehicle.set_param`` ...).  Every handler runs under the loop's exception guard, and a
@@ -9,7 +9,7 @@ message that cannot be understood is answered or counted, never raised.
 Incoming messages addressed to another system (target_system not 0 and not ours) or to
 another component (not 0 and not 1) are ignored, as PX4 does.
 
-MAVLink 2 signing (:mod:`tiltrotor_sitl.signing`, issue 5): with a key, every frame that
+MAVLink 2 signing (:mod:`tiltrotor_sitl.mavlink.signing`, issue 5): with a key, every frame that
 passed its CRC goes through the policy before it is logged or handled; refused frames are
 counted and reported (STATUSTEXT at most every 5 s of simulation time), and everything sent
 is signed, each link with its own link id.  SETUP_SIGNING is honoured while disarmed (and,
@@ -29,10 +29,10 @@ from typing import Callable
 
 from pymavlink.dialects.v20 import common as mav
 
-from .. import frames
-from ..signing import MSG_ID_SETUP_SIGNING, SigningPolicy, Verdict, redact_setup_signing
-from ..vehicle_params import decode_wire, encode_wire
-from ..flight import ACCEPTED, DENIED, FORCE_MAGIC, UNSUPPORTED, CommandResult, Setpoint
+from ..core import frames
+from .signing import MSG_ID_SETUP_SIGNING, SigningPolicy, Verdict, redact_setup_signing
+from ..service.param_table import decode_wire, encode_wire
+from ..flight.logic import ACCEPTED, DENIED, FORCE_MAGIC, UNSUPPORTED, CommandResult, Setpoint
 from . import codec, px4
 from .codec import P, SetpointError, Telemetry
 from .links import MAX_DATAGRAM, FrameSplitter, Link

@@ -25,8 +25,8 @@ from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import common as mav
 
-from ..flight import MISSION_COMMANDS, MissionItem
-from ..geodesy import LocalGeodetic
+from ..flight.logic import MISSION_COMMANDS, MissionItem
+from ..core.geodesy import LocalGeodetic
 
 NAV_FRAMES = (mav.MAV_FRAME_GLOBAL, mav.MAV_FRAME_GLOBAL_INT, mav.MAV_FRAME_GLOBAL_RELATIVE_ALT,
               mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)

@@ -16,7 +16,7 @@ from typing import TYPE_CHECKING
 
 from pymavlink.dialects.v20 import common as mav
 
-from ..flight import ACCEPTED, DENIED, CommandResult
+from ..flight.logic import ACCEPTED, DENIED, CommandResult
 from .codec import P
 from .streams import DATA_STREAM_GROUPS, interval_us
 

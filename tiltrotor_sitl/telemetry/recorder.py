@@ -12,7 +12,7 @@
   (ATTITUDE at 100 Hz on the API link) is never thinned.  As PX4's ulog and ArduPilot's
   dataflash log record at the logger's own rates, not the GCS's.  Received frames, replies
   and STATUSTEXT are recorded in full (the operator messages are rate-limited at their
-  source, :mod:`tiltrotor_sitl.textlimit`).
+  source, :mod:`tiltrotor_sitl.service.textlimit`).
 * ``state.csv``: the core's state table (kernel.LOG_COLUMNS, rows written by the core's
   own ``kernel.write_log_row``) every ``interval_us`` of simulation time.  Each row is the
   state at t with the controller diagnostics (reference, det ratio, ...) of the control step
@@ -45,7 +45,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.csv as pacsv
 
-from . import kernel
+from ..core import kernel
 
 _STAMP = struct.Struct(">Q")
 #: run --max-log-mb default: about 5.5 h of a default run (README, resource bounds)

@@ -11,7 +11,7 @@ from typing import Mapping
 import numpy as np
 from matplotlib.figure import Figure
 
-from . import analysis
+from . import metrics as analysis
 
 GAIT_TITLES = {"gait1": "Gait 1", "gait2": "Gait 2", "gait3": "Gait 3"}
 PLOT_COLOUR = {"blue": "tab:blue", "red": "tab:red"}
@@ -70,7 +70,7 @@ def colour_map_figure(cm: analysis.ColourMapGrid, sign: int) -> Figure:
 
 
 def gaits_figure(specs, vehicle) -> Figure:
-    from .gait import alpha_at
+    from ..core.gait import alpha_at
 
     # a square view around every path, with room for the residual-sign curve nearby
     paths = [alpha_at(spec, np.linspace(0.0, spec.period_s, 801), vehicle)[0] for spec in specs]

@@ -1,4 +1,4 @@
-"""Zenoh telemetry: a :class:`~tiltrotor_sitl.adapters.TelemetrySink` that publishes the
+"""Zenoh telemetry: a :class:`~tiltrotor_sitl.service.sinks.TelemetrySink` that publishes the
 vehicle's state over eclipse-zenoh.
 
 Key expressions (``<prefix>`` defaults to ``tiltrotor``, ``<sysid>`` is the MAVLink system id):
@@ -40,12 +40,12 @@ from typing import Any, Iterable, Mapping
 import orjson
 import zenoh
 
-from . import console as con
-from .adapters import TelemetrySink, VehicleStatus
-from .argtypes import positive_float
-from .errors import CliError
-from .safe_files import bracket_nesting, read_small_regular_file
-from .sim import Snapshot
+from ..service import console as con
+from ..service.sinks import TelemetrySink, VehicleStatus
+from ..cli.argtypes import positive_float
+from ..errors import CliError
+from ..core.safe_files import bracket_nesting, read_small_regular_file
+from ..core.sim import Snapshot
 
 SCHEMA_VERSION = 1
 STATE_SCHEMA = f"tiltrotor.state/{SCHEMA_VERSION}"
@@ -141,7 +141,7 @@ def encoding_for(schema: str) -> zenoh.Encoding:
 
 
 def _gait_colour(name: str) -> str:
-    from .gait import get_gait  # the core; imported lazily so the CLI starts quickly
+    from ..core.gait import get_gait  # the core; imported lazily so the CLI starts quickly
     try:
         return get_gait(name).colour
     except Exception:

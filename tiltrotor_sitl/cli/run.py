@@ -19,16 +19,16 @@ import time
 from datetime import datetime
 from pathlib import Path
 
-from . import console as con
-from .errors import CliError
-from .flight import FlightParams
-from .gait import GaitError, check_gait, get_gait
-from .geodesy import Home
-from .params import ConfigError, config_from_mapping, key_line, read_toml
-from .presets import preset_config
-from .signing import KEY_ENV, SigningPolicy, load_key, timestamp_from_unix
-from .sim import Simulation
-from .vehicle_params import ParamStore, Settings
+from ..service import console as con
+from ..errors import CliError
+from ..flight.logic import FlightParams
+from ..core.gait import GaitError, check_gait, get_gait
+from ..core.geodesy import Home
+from ..core.params import ConfigError, config_from_mapping, key_line, read_toml
+from ..core.presets import preset_config
+from ..mavlink.signing import KEY_ENV, SigningPolicy, load_key, timestamp_from_unix
+from ..core.sim import Simulation
+from ..service.param_table import ParamStore, Settings
 
 GCS_PORT = 14550
 API_PORT = 14540
@@ -42,9 +42,9 @@ COALESCE_BYTES = 1000
 # ---------------------------------------------------------------- extra sinks (Zenoh, ...)
 def _zenoh_module():
     try:
-        mod = importlib.import_module("tiltrotor_sitl.zenoh_pub")
+        mod = importlib.import_module("tiltrotor_sitl.telemetry.zenoh_sink")
     except ModuleNotFoundError as exc:
-        if exc.name == "tiltrotor_sitl.zenoh_pub":
+        if exc.name == "tiltrotor_sitl.telemetry.zenoh_sink":
             return None
         raise
     if hasattr(mod, "add_zenoh_arguments") and hasattr(mod, "sink_from_args"):
@@ -191,12 +191,12 @@ def apply_params(settings: Settings, assignments: list[str], system_id: int) -> 
 
 
 def _is_loopback(host: str) -> bool:
-    from .mavlink.links import _is_loopback as loopback
+    from ..mavlink.links import _is_loopback as loopback
     return loopback(host)
 
 
 def link_specs(args):
-    from .mavlink.links import LinkSpec, parse_link
+    from ..mavlink.links import LinkSpec, parse_link
     n = args.instance
     specs = []
     if not args.no_default_links:
@@ -229,7 +229,7 @@ def run_command(args) -> int:
     """Start the console (lines that never block the loop) and stop on any of the service's
     stop signals from here on: one that arrives during start-up stops the run as soon as
     the loop starts, with the run folder closed and the stop line printed."""
-    from .service import STOP_SIGNALS
+    from ..service.loop import STOP_SIGNALS
 
     early: list[int] = []
     old = {}
@@ -248,11 +248,12 @@ def run_command(args) -> int:
 
 
 def _run(args, console: con.Console, early: list[int]) -> int:
-    from .mavlink.endpoint import MavlinkEndpoint
-    from .mavlink.links import open_link
-    from .pacing import Pacer
-    from .recorder import DEFAULT_MAX_LOG_MB, RunRecorder
-    from .service import Service, Vehicle
+    from ..mavlink.endpoint import MavlinkEndpoint
+    from ..mavlink.links import open_link
+    from ..service.pacing import Pacer
+    from ..telemetry.recorder import DEFAULT_MAX_LOG_MB, RunRecorder
+    from ..service.loop import Service
+    from ..service.vehicle import Vehicle
 
     n = args.instance
     if not 0 <= n <= 254:
@@ -306,7 +307,7 @@ def _run(args, console: con.Console, early: list[int]) -> int:
     # the pacer starts: a stale cache (after a code change) would otherwise freeze the loop.
     Simulation(settings.sim, armed=False).advance(1)
     recorder.set_on_error(lambda text: vehicle.say(3, text))  # MAV_SEVERITY_ERROR
-    from .mavlink.streams import DEFAULT_BUDGET_B_S
+    from ..mavlink.streams import DEFAULT_BUDGET_B_S
     endpoint = MavlinkEndpoint(vehicle, links, vehicle.t_us, epoch_us, record=recorder.tlog.write, signing=policy,
                                link_rate_B_s=args.mavlink_rate or DEFAULT_BUDGET_B_S)
     recorder.tlog.thin_ids = endpoint.telemetry.streamable  # the tlog's rate floor (recorder module doc)

@@ -20,9 +20,9 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from .gait import GaitSpec, alpha_at, colour_map, plane_a_residual, residual_curve_slope
-from .model import d_components, hover_det
-from .params import VehicleParams
+from ..core.gait import GaitSpec, alpha_at, colour_map, plane_a_residual, residual_curve_slope
+from ..core.model import d_components, hover_det
+from ..core.params import VehicleParams
 
 # --------------------------------------------------------------------- tracking metrics
 

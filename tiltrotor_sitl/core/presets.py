@@ -1,4 +1,4 @@
-"""Named configurations shipped with the package: ``tiltrotor_sitl/presets/<name>.toml``.
+"""Named configurations shipped with the package: ``tiltrotor_sitl/core/presets/<name>.toml``.
 
 A preset is a config TOML (the tables of params.py: ``[vehicle]``, ``[plant]``, ``[limits]``,
 ``[controller]``, ``[simulation]``, ``[gait]``) plus a ``[preset]`` table with a one-line
@@ -30,7 +30,7 @@ from typing import Any
 from .params import ConfigError, SimConfig, config_from_mapping, key_line
 
 #: the package folder the presets ship in (pyproject.toml lists it as package data)
-PRESET_PACKAGE = "tiltrotor_sitl"
+PRESET_PACKAGE = "tiltrotor_sitl.core"
 PRESET_FOLDER = "presets"
 #: the preset the paper's figures draw first; the other is drawn beside it
 PAPER = "paper"

@@ -30,7 +30,7 @@ import shutil
 from pathlib import Path
 from typing import Any
 
-from .errors import CliError
+from ..errors import CliError
 from .log_schema import CSV_HEADER, LOG_COLUMN_NAMES, LOG_COLUMNS_TYPED, LOG_SCHEMA
 
 _PART = re.compile(r"^part-(\d{6,})\.parquet$")

@@ -41,12 +41,12 @@ import sys
 import time
 from pathlib import Path
 
-from .cli_core import _positive_float  # the CLI's "finite number > 0"
-from .errors import CliError
-from .log_recorder import Recorder, SequenceTracker, Verdict, sidecar_paths  # noqa: F401  (re-exported)
-from .log_schema import LOG_COLUMN_NAMES, LOG_COLUMNS_TYPED, LOG_SCHEMA  # noqa: F401  (re-exported)
-from .log_sources import DEFAULT_CONNECT, mavlink_samples, zenoh_samples
-from .log_writers import DiskError, check_resumable
+from .argtypes import positive_float as _positive_float
+from ..errors import CliError
+from ..telemetry.log_recorder import Recorder, SequenceTracker, Verdict, sidecar_paths  # noqa: F401  (re-exported)
+from ..telemetry.log_schema import LOG_COLUMN_NAMES, LOG_COLUMNS_TYPED, LOG_SCHEMA  # noqa: F401  (re-exported)
+from ..telemetry.log_sources import DEFAULT_CONNECT, mavlink_samples, zenoh_samples
+from ..telemetry.log_writers import DiskError, check_resumable
 
 DEFAULT_FLUSH_S = 1.0
 #: how long to wait for a first sample before giving up (wall seconds)

@@ -25,7 +25,6 @@ to the reference's angle about its centre.
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 from pathlib import Path
@@ -33,8 +32,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from .cli_core import _positive_float  # the CLI's "finite number > 0"
-from .errors import CliError
+from ..errors import CliError
 
 
 # ------------------------------------------------------------------ reading
@@ -209,7 +207,8 @@ def infer_lap_s(cols: Mapping[str, np.ndarray]) -> float | None:
 def analyze(log: Path, out_dir: Path, *, lap_s: float | None = None, window: str = "auto",
             prefix: str = "") -> dict[str, Any]:
     """Plots into ``out_dir`` and the summary (also written as ``out_dir/summary.json``)."""
-    from . import analysis, figures
+    from . import metrics as analysis
+    from . import figures
     notes: list[str] = []
     cols = read_log(log, notes)
     sel, info = select_window(cols, window)
@@ -232,47 +231,3 @@ def analyze(log: Path, out_dir: Path, *, lap_s: float | None = None, window: str
     out_dir.mkdir(parents=True, exist_ok=True)
     (out_dir / f"{prefix}summary.json").write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
     return summary
-
-
-def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("analyze", help="plots and summary.json of a logged flight (or a simulate table)",
-                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("log", type=Path, metavar="LOG",
-                   help="a .parquet or .csv log, a Parquet part directory, or a run folder (state.parquet/state.csv)")
-    p.add_argument("--out", type=Path, default=None, help="output folder (default: <LOG without suffix>-analysis)")
-    p.add_argument("--lap-s", type=_positive_float, default=None, metavar="S",
-                   help="lap length in seconds (default: inferred from a circular reference)")
-    p.add_argument("--window", default="auto", metavar="auto|all|T0:T1",
-                   help="which rows to analyse (default auto: the longest OFFBOARD stretch)")
-    p.add_argument("--prefix", default="", help="prefix of the output file names")
-    p.set_defaults(func=analyze_main)
-
-
-def _cm(v: float | None) -> str:
-    return "-" if v is None else f"{v * 100:.2f} cm"
-
-
-def analyze_main(args: argparse.Namespace) -> int:
-    out = args.out or args.log.with_name(args.log.stem + "-analysis")
-    s = analyze(args.log, out, lap_s=args.lap_s, window=args.window, prefix=args.prefix)
-    tr, w = s["tracking"], s["window"]
-    for note in s["read_notes"]:
-        print(f"analyze: note: {s['table']}: {note}")
-    print(f"analyze: {args.log}: {w['rows']} of {s['rows_in_log']} rows ({w['kind']}, "
-          f"{w['t_start_logged_s']:.2f}..{w['t_end_logged_s']:.2f} s as logged)")
-    if s["lap_s"]:
-        laps = ", ".join(_cm(v) for v in tr["lap_rms_m"]) or "no complete lap"
-        print(f"analyze: lap {s['lap_s']:.2f} s ({s['lap_source']}); RMS per lap: {laps}; "
-              f"last lap {_cm(tr['last_lap_rms_m'])}")
-    else:
-        print(f"analyze: no lap metrics: {s['lap_source']}")
-    print(f"analyze: max error {_cm(tr['max_error_m'])}, min decoupling margin "
-          f"{'-' if tr['min_det_ratio'] is None else format(tr['min_det_ratio'], '.3g')}")
-    meta = s["log_meta"]
-    if meta:
-        print(f"analyze: log received {meta.get('samples_received')} samples, "
-              f"{meta.get('missing_by_sequence')} missing by sequence ({meta.get('status')})")
-    for name, why in s["skipped_plots"].items():
-        print(f"analyze: skipped plot {name}: {why}")
-    print(f"analyze: wrote {len(s['plots'])} plots and summary.json to {out}")
-    return 0

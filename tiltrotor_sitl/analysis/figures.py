@@ -14,7 +14,7 @@ from typing import Any, Mapping
 import numpy as np
 from matplotlib.figure import Figure
 
-from . import analysis
+from . import metrics as analysis
 
 #: the plots of plot_tracking_figures: key -> (default file stem, columns it needs)
 TRACKING_PLOTS: dict[str, tuple[str, tuple[str, ...]]] = {

@@ -65,7 +65,7 @@ from typing import Any, Callable, Mapping
 import numpy as np
 from matplotlib.figure import Figure
 
-from . import analysis
+from . import metrics as analysis
 from .figures import _save, _tilts_figure, plot_tracking_figures
 from .map_figures import GAIT_TITLES, colour_map_figure, gaits_figure, unacceptable_figure
 
@@ -101,8 +101,8 @@ def _seconds(t_us: int | None) -> float | None:
 
 
 def _run(config):
-    from . import kernel
-    from .sim import CircleReference, Simulation
+    from ..core import kernel
+    from ..core.sim import CircleReference, Simulation
 
     sim = Simulation(config, reference=CircleReference(PAPER_RADIUS_M, PAPER_OMEGA_RAD_S))
     result = sim.run(PAPER_DURATION_US, LOG_INTERVAL_US)
@@ -197,7 +197,7 @@ def _set_summary(c) -> dict[str, Any]:
 def default_sets() -> dict[str, Any]:
     """The configurations ``figures`` draws by default: the ``paper`` preset, then the tuned
     defaults beside it."""
-    from .presets import PAPER, TUNED, load_preset
+    from ..core.presets import PAPER, TUNED, load_preset
 
     return {PAPER: load_preset(PAPER).config, TUNED: load_preset(TUNED).config}
 
@@ -211,7 +211,7 @@ def make_figures(out_dir, sets: Mapping[str, Any] | None = None, *, titles: Mapp
     ``sets`` maps a name to a SimConfig (default :func:`default_sets`).  The first set draws
     every figure (its vehicle also Figs. 2-8); each further set draws Figs. 9-12 again, beside
     them, as ``<stem>_<name>.png``.  ``titles`` names a set in the figures (default: "<name> preset")."""
-    from .gait import alpha_at, get_gait
+    from ..core.gait import alpha_at, get_gait
 
     sets = dict(sets or default_sets())
     if not sets:

@@ -26,10 +26,10 @@ import struct
 from dataclasses import dataclass
 from typing import Any, Callable
 
-from . import frames
-from .flight import FlightParams
-from .gait import BUILTIN_GAITS, GaitError, check_gait, get_gait
-from .params import ConfigError, SimConfig
+from ..core import frames
+from ..flight.logic import FlightParams
+from ..core.gait import BUILTIN_GAITS, GaitError, check_gait, get_gait
+from ..core.params import ConfigError, SimConfig
 
 MAV_PARAM_TYPE_INT32 = 6
 MAV_PARAM_TYPE_REAL32 = 9

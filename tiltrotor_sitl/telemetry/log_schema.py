@@ -23,7 +23,7 @@ import math
 import sys
 from typing import Any
 
-from .zenoh_pub import STATE_FIELDS, STATE_INT_FIELDS, STATE_META_TYPES, STATE_SCHEMA
+from .zenoh_sink import STATE_FIELDS, STATE_INT_FIELDS, STATE_META_TYPES, STATE_SCHEMA
 
 LOG_SCHEMA = "tiltrotor.log/1"
 #: a real state sample is about 1.4 kB; room for fields added within the version

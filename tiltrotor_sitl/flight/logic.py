@@ -1,7 +1,7 @@
 """The flight logic: PX4-style modes that turn commands and setpoints into core events.
 
 Pure: no sockets, no clocks, no printing.  Every method takes the simulation time
-``t_us`` and the latest :class:`~tiltrotor_sitl.sim.Snapshot`; the logic answers with a
+``t_us`` and the latest :class:`~tiltrotor_sitl.core.sim.Snapshot`; the logic answers with a
 :class:`CommandResult` and queues core events (``SetReference``, ``Arm`` ...) and
 operator messages, which the service drains with :meth:`FlightLogic.drain`.
 
@@ -44,9 +44,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import frames
-from .params import ConfigError, _non_negative, _positive
-from .sim import Arm, Disarm, Event, SegmentReference, SetReference, Snapshot
+from ..core import frames
+from ..core.params import ConfigError, _non_negative, _positive
+from ..core.sim import Arm, Disarm, Event, SegmentReference, SetReference, Snapshot
 
 #: armed on the ground, the reference sits this far below the ground (see module doc)
 GROUND_PUSH_M = 0.25

@@ -68,8 +68,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Mapping, Sequence
 
-from .errors import CliError
-from .safe_files import UnsafeFileError, read_small_regular_file
+from ..errors import CliError
+from ..core.safe_files import UnsafeFileError, read_small_regular_file
 
 KEY_LEN = 32
 #: a key file holds 32 raw bytes, 64 hex digits or base64 (with whitespace): this is plenty,

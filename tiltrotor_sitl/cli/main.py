@@ -11,14 +11,14 @@ import argparse
 import importlib
 import sys
 
-from .errors import CliError
+from ..errors import CliError
 
 #: command modules, in the order ``--help`` lists them
 COMMAND_MODULES = (
-    "tiltrotor_sitl.service_cli",    # run: the MAVLink/Zenoh vehicle service
-    "tiltrotor_sitl.cli_core",       # simulate, figures, warmup
-    "tiltrotor_sitl.telemetry_log",  # log: record telemetry
-    "tiltrotor_sitl.log_analysis",   # analyze: plots and summary of a log
+    "tiltrotor_sitl.cli.run",         # run: the MAVLink/Zenoh vehicle service
+    "tiltrotor_sitl.cli.simulate",   # simulate, figures, warmup
+    "tiltrotor_sitl.cli.log",        # log: record telemetry
+    "tiltrotor_sitl.cli.analyze",     # analyze: plots and summary of a log
 )
 
 

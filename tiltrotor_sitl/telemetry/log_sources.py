@@ -13,7 +13,7 @@ import math
 import time
 from typing import Any, Callable, Iterator
 
-from .errors import CliError
+from ..errors import CliError
 from .log_recorder import Recorder
 
 DEFAULT_CONNECT = "tcp/127.0.0.1:7447"
@@ -40,7 +40,7 @@ def zenoh_samples(args: argparse.Namespace, recorder: Recorder, stop: Callable[[
     import orjson
     import zenoh
 
-    from .zenoh_pub import build_config, check_prefix, open_session
+    from .zenoh_sink import build_config, check_prefix, open_session
     prefix = check_prefix(args.prefix)
     sysid = str(args.sysid)
     if args.zenoh_config:
@@ -88,8 +88,8 @@ def _mavlink_rows(conn, sysid: int | None, is_file: bool) -> Iterator[dict[str, 
     Frames: MAVLink NED/FRD -> the state table's ENU/FLU via frames.py."""
     from pymavlink import mavutil
 
-    from . import frames
-    from .mavlink import px4
+    from ..core import frames
+    from ..mavlink import px4
     latest: dict[str, Any] = {"mode": "", "armed": False}
     seq = 0
     while True:

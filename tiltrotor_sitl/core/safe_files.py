@@ -21,7 +21,7 @@ from __future__ import annotations
 import os
 import stat
 
-from .errors import CliError
+from ..errors import CliError
 
 _KINDS = ((stat.S_ISDIR, "a folder"), (stat.S_ISFIFO, "a FIFO (named pipe)"), (stat.S_ISSOCK, "a socket"),
           (stat.S_ISCHR, "a character device"), (stat.S_ISBLK, "a block device"))

@@ -21,10 +21,10 @@ from pathlib import Path
 import numpy as np
 
 from .argtypes import positive_float as _positive_float
-from .errors import CliError
-from .gait import GaitError, resolve_gait
-from .params import ConfigError, SimConfig, load_config
-from .presets import PAPER, describe, load_preset, preset_config, preset_names
+from ..errors import CliError
+from ..core.gait import GaitError, resolve_gait
+from ..core.params import ConfigError, SimConfig, load_config
+from ..core.presets import PAPER, describe, load_preset, preset_config, preset_names
 
 PAPER_OMEGA_RAD_S = 0.1
 PAPER_RADIUS_M = 5.0
@@ -104,7 +104,7 @@ def _prepare_out(path: Path) -> Path:
 
 def build_run(args: argparse.Namespace):
     """(config, reference, lap_s) for a simulate invocation."""
-    from .sim import CircleReference, SegmentReference
+    from ..core.sim import CircleReference, SegmentReference
 
     config = _load_config(args.config, args.preset)
     if args.gait is not None:
@@ -125,9 +125,9 @@ def build_run(args: argparse.Namespace):
 
 
 def simulate_main(args: argparse.Namespace) -> int:
-    from . import kernel
-    from .analysis import tracking_summary
-    from .sim import Simulation
+    from ..core import kernel
+    from ..analysis.metrics import tracking_summary
+    from ..core.sim import Simulation
 
     if args.list_presets:
         return list_presets()
@@ -236,8 +236,8 @@ def _print_summary(s: dict, written: list[Path]) -> None:
 def figures_main(args: argparse.Namespace) -> int:
     """The paper's figures from ``--preset`` (default paper) with ``--config`` on top, and beside
     them (files ``*_tuned.png``) the tuned defaults with the same ``--config``."""
-    from .paper_figures import make_figures
-    from .presets import TUNED
+    from ..analysis.paper_figures import make_figures
+    from ..core.presets import TUNED
 
     over = f" + {args.config.name}" if args.config is not None else ""
     sets = {args.preset: _load_config(args.config, args.preset)}
@@ -253,7 +253,7 @@ def figures_main(args: argparse.Namespace) -> int:
 def warmup_main(args: argparse.Namespace) -> int:
     """Compile every kernel entry point once; numba caches them next to kernel.py
     (or in $NUMBA_CACHE_DIR), so later runs start in well under a second."""
-    from .sim import Simulation
+    from ..core.sim import Simulation
 
     t0 = time.perf_counter()
     sim = Simulation()

@@ -1,0 +1,1 @@
+"""Offline analysis: tracking metrics, the colour-map checks, figures, logged-flight analysis."""

@@ -1,0 +1,1 @@
+"""The pure autopilot: modes, failsafes, missions, setpoint handling (decisions, no I/O)."""

@@ -1,0 +1,1 @@
+"""The vehicle service: the loop, the vehicle, pacing, the parameter table, the sink contract."""
