@@ -6,7 +6,8 @@ read until memory ran out; ``run --out`` on an earlier run's folder silently ove
 
 The table: a FIFO, /dev/zero, /dev/urandom, a folder, a symlink loop, a missing file, a file
 over the size cap (sparse: its size is what is refused), invalid UTF-8, NUL bytes, and nesting
-at several depths (TOML arrays and inline tables, dotted tables, JSON5 objects up to the depth
+at several depths (TOML arrays, inline tables, dotted keys and tables (tomllib is quadratic
+in a dotted key's length: a 1 MiB one would take minutes), JSON5 objects up to the depth
 that crashed Zenoh's parser with SIGSEGV, JSON arrays in a .plan), for ``run --config``,
 ``simulate --config``, ``figures --config``, ``run --signing-key-file``, ``run --zenoh-config``,
 ``log --zenoh-config`` and ``mission/waypoints.py --plan``.  Each case runs in a subprocess
@@ -49,6 +50,10 @@ def _toml_dotted(d):
     return "[" + ".".join(["vehicle"] + ["a"] * d) + "]\nx = 1\n"
 
 
+def _toml_inline_dotted(d):
+    return "[vehicle]\nmass_kg = {" + ".".join(["a"] * d) + " = 1}\n"
+
+
 def _json5(d):
     return "{ metadata: " + "{a: " * d + "1" + "}" * d + " }\n"
 
@@ -62,6 +67,7 @@ GENERIC = ["fifo", "/dev/zero", "/dev/urandom", "folder", "symlink loop", "missi
 DEPTHS = {
     "toml": [("arrays", _toml_arrays, d) for d in (CONFIG_MAX_DEPTH + 1, 100, 600, 100_000)]
     + [("inline tables", _toml_inline, d) for d in (CONFIG_MAX_DEPTH + 1, 600, 100_000)]
+    + [("inline dotted keys", _toml_inline_dotted, d) for d in (CONFIG_MAX_DEPTH + 1, 100_000)]
     + [("dotted tables", _toml_dotted, d) for d in (CONFIG_MAX_DEPTH + 1, 100_000)],
     "json5": [("objects", _json5, d) for d in (ZENOH_CONFIG_MAX_DEPTH + 1, 1000, 100_000)],
     "plan": [("arrays", _plan, d) for d in (1000, 100_000)],

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 import tomllib
 from dataclasses import dataclass, field, fields
 from pathlib import Path
@@ -347,6 +348,8 @@ def read_toml(path: str | Path, what: str = "--config") -> tuple[str, dict]:
         line = raw[:exc.start].count(b"\n") + 1
         raise UnsafeFileError(what, str(path), f"not UTF-8 text (line {line}: byte {exc.start} is "
                                                f"0x{raw[exc.start]:02x})") from None
+    if _dotted_depth(text) > CONFIG_MAX_DEPTH:  # tomllib takes quadratic time on long dotted keys (1 MiB: minutes)
+        raise UnsafeFileError(what, str(path), f"tables or arrays nested more than {CONFIG_MAX_DEPTH} levels deep")
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
@@ -358,6 +361,25 @@ def read_toml(path: str | Path, what: str = "--config") -> tuple[str, dict]:
     if depth > CONFIG_MAX_DEPTH:
         raise UnsafeFileError(what, str(path), f"tables or arrays nested more than {CONFIG_MAX_DEPTH} levels deep")
     return text, data
+
+
+def _dotted_depth(text: str) -> int:
+    """The most segments in a dotted key, in a table header (``[a.b.c]``), before ``=``
+    (``a.b.c = 1``) or in an inline table (``x = {a.b = 1}``), strings blanked out: linear
+    time, run before tomllib (which is quadratic in a dotted key's length)."""
+    deepest = 0
+    for line in text.splitlines():
+        s = line.strip()
+        if not s or s.startswith("#"):
+            continue
+        if '"' in s or "'" in s:
+            s = re.sub(r""""(?:[^"\\]|\\.)*"|'[^']*'""", '""', s)
+        if s.startswith("["):
+            deepest = max(deepest, s.lstrip("[").split("]", 1)[0].count(".") + 1)
+            continue
+        for part in s.split("=")[:-1]:  # what comes before each '=' ends in a key
+            deepest = max(deepest, re.split(r"[{,]", part)[-1].count(".") + 1)
+    return deepest
 
 
 def load_config(path: str | Path, base: SimConfig | None = None) -> SimConfig:
