@@ -153,7 +153,7 @@ def test_a_full_disk_is_reported_and_the_vehicle_keeps_flying(tmp_path, victim):
     run = tmp_path / "run"
     run.mkdir()
     (run / victim).symlink_to("/dev/full")  # every write: ENOSPC, as on a full disk
-    svc = ServiceProc(tmp_path, speedup=20)
+    svc = ServiceProc(tmp_path, "--overwrite", speedup=20)  # the folder holds the /dev/full link
     c = svc.client
     try:
         c.wait_type("HEARTBEAT", 10)
