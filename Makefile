@@ -6,7 +6,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 WARM   := $(VENV)/.warm
 
-.PHONY: setup run simulate test bench clean
+.PHONY: setup run simulate test test-fast bench clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -31,6 +31,10 @@ simulate: $(WARM)
 
 test: $(WARM)
 	$(BIN)/python -m pytest -q
+
+# The unit tests alone (tests/unit/: in-process, no sockets): under a minute.
+test-fast: $(WARM)
+	$(BIN)/python -m pytest -q -m unit tests/unit
 
 bench: $(WARM)
 	$(BIN)/pip install --quiet -e '.[dev,bench]'

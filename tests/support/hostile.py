@@ -1,4 +1,4 @@
-"""Shared pieces of the issue-11 link campaigns (tests/test_hardening_links.py, _peers.py,
+"""Shared pieces of the issue-11 link campaigns (tests/hardening/test_hardening_links.py, _peers.py,
 _bandwidth.py): how the legitimate client's service is measured, in the vehicle's own time.
 
 ``served`` counts one stream's messages against their own ``time_boot_ms``: the rate per

@@ -19,7 +19,7 @@ from pymavlink import mavutil
 
 M = mavutil.mavlink
 SETPOINT_PERIOD_MS = 50
-HOME_ALT_M = 488.0  # the embedded default home's altitude (AMSL), see conftest_mavlink users
+HOME_ALT_M = 488.0  # the embedded default home's altitude (AMSL), see support.mavlink_client users
 
 
 @dataclass(frozen=True)

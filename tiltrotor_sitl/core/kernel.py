@@ -15,7 +15,7 @@ costs a microsecond of dispatch, which caps a Python simulator near 10x real tim
 Totality: no state, parameter, gait or reference makes :func:`advance` raise.  numba keeps
 Python's semantics for float ``/`` and ``%`` (error_model='python': division by exactly
 0.0 raises ZeroDivisionError), and we keep that model on purpose, so that a division left
-unguarded raises in the property tests (tests/test_kernel_properties.py) instead of hiding as
+unguarded raises in the property tests (tests/unit/test_kernel_properties.py) instead of hiding as
 a NaN.  Every divisor below is therefore one of:
 
 * a parameter that params.py validates as > 0 (mass, inertia, K_f, K_m, arm, gait period,

@@ -11,7 +11,7 @@ GPS_RAW_INT payloads at every sample time they share (time_usec is the sample's 
 The vehicle stays landed: any input that moves it (arm, takeoff) takes effect at the sim
 time it arrives, which at --speedup 1 depends on wall time, so the two true flights would
 differ.  That the samples of a *moving* vehicle are taken at their own instants however the
-advances are split is tests/test_sensors.py's property test.
+advances are split is tests/unit/test_sensors.py's property test.
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ import time
 
 from pymavlink import mavutil
 
-from conftest_mavlink import ServiceProc
+from support.mavlink_client import ServiceProc
 
 M = mavutil.mavlink
 DURATION_S = 8

@@ -15,7 +15,7 @@ import time
 import zenoh
 from pymavlink import mavutil
 
-from conftest_mavlink import ROOT, Client
+from support.mavlink_client import ROOT, Client
 from support.net import free_port
 from support.pilot import arm_and_takeoff
 

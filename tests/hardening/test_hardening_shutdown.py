@@ -27,7 +27,7 @@ import pyarrow.csv as pacsv
 import pytest
 from pymavlink import mavutil
 
-from conftest_mavlink import ROOT, ServiceProc, run_cli
+from support.mavlink_client import ROOT, ServiceProc, run_cli
 from support.net import free_port
 from support.pilot import arm_and_takeoff
 
@@ -274,7 +274,7 @@ def test_a_disk_that_fills_mid_run_leaves_whole_records(tmp_path, how):
     try:
         client = None
         cmd_out = base / "run"
-        from conftest_mavlink import Client
+        from support.mavlink_client import Client
         client = Client()
         cmd = [sys.executable, "-m", "tiltrotor_sitl.cli", "run", "--no-zenoh", "--no-default-links", "--speedup", "20",
                "--mavlink", f"api@udpout:127.0.0.1:{client.port}", "--out", str(cmd_out)]
@@ -314,7 +314,7 @@ def test_a_disk_that_fills_mid_run_leaves_whole_records(tmp_path, how):
 def test_the_terminal_gone_then_a_stop_signal(tmp_path, sig):
     """A closed terminal: stdout and stderr lead nowhere (every write EPIPE), then SIGHUP.  The
     console counts the lost lines; the service still closes its files and exits 0."""
-    from conftest_mavlink import Client
+    from support.mavlink_client import Client
 
     client = Client()
     out = tmp_path / "run"

@@ -1,6 +1,6 @@
 """Helpers for the MAVLink integration tests: the real service as a subprocess, and a
 pymavlink client on a real UDP socket on 127.0.0.1 (an ephemeral port, so tests can run
-next to other helpers' tests).  Imported by tests/test_mavlink_*.py."""
+next to other helpers' tests).  Imported by the integration and hardening tests."""
 
 from __future__ import annotations
 
@@ -15,7 +15,7 @@ from pathlib import Path
 
 from pymavlink import mavutil
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 
 
 class Client:

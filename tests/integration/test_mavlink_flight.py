@@ -15,7 +15,7 @@ import time
 import pytest
 from pymavlink import mavutil
 
-from conftest_mavlink import ServiceProc, circle_ned
+from support.mavlink_client import ServiceProc, circle_ned
 from tiltrotor_sitl.service import param_table as vehicle_params
 
 from pymavlink.dialects.v20 import common as M  # noqa: E402  (the dialect the service speaks)

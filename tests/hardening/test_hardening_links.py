@@ -31,14 +31,14 @@ from pathlib import Path
 import pytest
 from pymavlink import mavutil
 
-from conftest_mavlink import Client, ServiceProc
+from support.mavlink_client import Client, ServiceProc
 from support.hostile import M, raise_nofile, served, stop_stats
 from support.net import free_port
 
 SPEEDUP = 5
 LPN_HZ = 50
 REPORT: list[str] = []
-SUPPORT = Path(__file__).parent / "support"
+SUPPORT = Path(__file__).resolve().parents[1] / "support"
 _ENC = mavutil.mavlink.MAVLink(None, srcSystem=240, srcComponent=190)
 
 

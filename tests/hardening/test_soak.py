@@ -11,7 +11,7 @@ and a Zenoh logger recording ``state``.  Checked:
   service's state table has a row every 20 ms; its heartbeat never skipped.
 
 The default run simulates 5 minutes (CI); the full hour is ``@pytest.mark.slow``:
-    .venv/bin/python -m pytest -s -m slow tests/test_soak.py
+    .venv/bin/python -m pytest -s -m slow tests/hardening/test_soak.py
 """
 
 from __future__ import annotations
@@ -32,7 +32,7 @@ import pyarrow.csv as pacsv
 import pytest
 from pymavlink import mavutil
 
-from conftest_mavlink import ROOT, Client
+from support.mavlink_client import ROOT, Client
 from support.net import free_port
 
 M = mavutil.mavlink
@@ -235,5 +235,5 @@ def test_soak_five_minutes(tmp_path):
 @pytest.mark.timeout(3 * 3600)
 def test_soak_one_hour(tmp_path, request):
     if "slow" not in (request.config.getoption("markexpr") or ""):  # nothing else deselects @slow
-        pytest.skip("the hour-long soak runs only when asked: pytest -m slow tests/test_soak.py")
+        pytest.skip("the hour-long soak runs only when asked: pytest -m slow tests/hardening/test_soak.py")
     check(soak(tmp_path, 3600.0), 3600.0, rtf_ratio=0.85)

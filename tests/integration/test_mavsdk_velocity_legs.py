@@ -28,7 +28,7 @@ import math
 import pytest
 from pymavlink import mavutil
 
-from conftest_mavlink import ServiceProc
+from support.mavlink_client import ServiceProc
 
 M = mavutil.mavlink
 SPEEDUP = 4

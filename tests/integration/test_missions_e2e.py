@@ -27,7 +27,7 @@ import zenoh
 
 from tiltrotor_sitl.telemetry import zenoh_sink as zp
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 BIN = Path(sys.executable).parent
 SITL = str(BIN / "tiltrotor-sitl")
 SPEEDUP = "25"

@@ -29,7 +29,7 @@ from hypothesis import strategies as st
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink2
 
-from conftest_mavlink import Client, ServiceProc
+from support.mavlink_client import Client, ServiceProc
 from tiltrotor_sitl.mavlink import signing
 from tiltrotor_sitl.mavlink.signing import MAX_AHEAD_TICKS, MAX_TIMESTAMP, TICKS_PER_S, SigningPolicy, Verdict
 

@@ -26,7 +26,7 @@ from hypothesis import given, settings, strategies as st
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as v20
 
-from conftest_mavlink import ROOT, Client
+from support.mavlink_client import ROOT, Client
 from tiltrotor_sitl.service import console as con
 from tiltrotor_sitl.service import textlimit as tl
 

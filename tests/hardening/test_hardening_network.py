@@ -19,7 +19,7 @@ import time
 import pytest
 from pymavlink import mavutil
 
-from conftest_mavlink import Client, ServiceProc
+from support.mavlink_client import Client, ServiceProc
 from support.pilot import Pilot, arm_and_takeoff, enter_offboard, still_answers
 from support.udp_proxy import TO_CLIENT, TO_SERVICE, Impairment, UdpProxy
 

@@ -8,7 +8,7 @@ import pymap3d
 import pytest
 from pymavlink import mavutil
 
-from conftest_mavlink import ServiceProc
+from support.mavlink_client import ServiceProc
 
 from pymavlink.dialects.v20 import common as M  # noqa: E402  (the dialect the service speaks)
 HOME = (47.397742, 8.545594, 488.0)

@@ -23,7 +23,7 @@ import time
 import pytest
 from pymavlink import mavutil
 
-from conftest_mavlink import ServiceProc
+from support.mavlink_client import ServiceProc
 from support.pilot import HOME_ALT_M, arm_and_takeoff
 
 M = mavutil.mavlink

@@ -25,7 +25,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from pymavlink.dialects.v20 import common as M
 
-from conftest_mavlink import ServiceProc
+from support.mavlink_client import ServiceProc
 from support.flight_driver import Driver
 from tiltrotor_sitl.flight.logic import (ACCEPTED, DO_CHANGE_SPEED, FAILED, MissionItem, NAV_LAND, NAV_LOITER_TIME,
                                    NAV_RETURN_TO_LAUNCH, NAV_TAKEOFF, NAV_WAYPOINT)

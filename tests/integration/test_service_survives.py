@@ -7,7 +7,7 @@ flies, one ``Simulation._run_kernel`` call raises ZeroDivisionError, as the kern
 ``hx / mu`` did for the MAVSDK velocity legs before it was guarded.  That flight must end
 as a crash (STATUSTEXT CRITICAL naming the exception), the vehicle respawns landed and
 disarmed at home, and every link, the run folder and Zenoh carry on; the vehicle then flies
-again.  The real input that used to raise is flown in tests/test_mavsdk_velocity_legs.py.
+again.  The real input that used to raise is flown in tests/integration/test_mavsdk_velocity_legs.py.
 """
 
 from __future__ import annotations
@@ -25,7 +25,7 @@ from tiltrotor_sitl.service import loop as service
 from tiltrotor_sitl.telemetry import zenoh_sink as zp
 from tiltrotor_sitl.core.sim import Simulation
 
-from conftest_mavlink import Client
+from support.mavlink_client import Client
 from support.pilot import arm_and_takeoff
 
 SPEEDUP = "5"

@@ -7,7 +7,7 @@
   key never reaches the tlog.
 * A service started with the key in $TILTROTOR_SIGNING_KEY signs what it sends.
 * A service started without a key takes one from SETUP_SIGNING while disarmed, with
-  ``--allow-setup-signing`` (tests/test_hardening_signing_clock.py: refused without it).
+  ``--allow-setup-signing`` (tests/hardening/test_hardening_signing_clock.py: refused without it).
 * Bad keys and exposure: refused or warned at start, one line each.
 """
 
@@ -24,7 +24,7 @@ import pytest
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink2
 
-from conftest_mavlink import Client, ServiceProc, run_cli
+from support.mavlink_client import Client, ServiceProc, run_cli
 from support.net import free_port
 
 M = mavutil.mavlink

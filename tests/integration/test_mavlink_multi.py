@@ -12,7 +12,7 @@ import time
 import pytest
 from pymavlink import mavutil
 
-from conftest_mavlink import ROOT, Client, ServiceProc, run_cli
+from support.mavlink_client import ROOT, Client, ServiceProc, run_cli
 from tiltrotor_sitl.cli import run as service_cli
 
 from pymavlink.dialects.v20 import common as M  # noqa: E402  (the dialect the service speaks)
