@@ -21,6 +21,7 @@ from pathlib import Path
 import pyarrow.parquet as pq
 
 from tiltrotor_sitl.telemetry import zenoh_sink as zp
+from tiltrotor_sitl.telemetry import zenoh_config as zc
 from tiltrotor_sitl.service.sinks import VehicleStatus
 from tiltrotor_sitl.core.sim import Simulation
 
@@ -42,7 +43,7 @@ def cpu_s(pid: int) -> float:
 
 def record(tmp: Path, rate_hz: float | None, n: int) -> tuple[int, int, float, float]:
     port = free_port()
-    sink = zp.ZenohTelemetrySink(zp.build_config(mode="peer", listen=[f"tcp/127.0.0.1:{port}"]), 1, state_hz=1000)
+    sink = zp.ZenohTelemetrySink(zc.build_config(mode="peer", listen=[f"tcp/127.0.0.1:{port}"]), 1, state_hz=1000)
     out = tmp / f"bench-{rate_hz}.parquet"
     proc = subprocess.Popen([SITL, "log", "--zenoh-connect", f"tcp/127.0.0.1:{port}", "--out", str(out), "--quiet"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)

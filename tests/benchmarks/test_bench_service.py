@@ -190,7 +190,8 @@ def test_setpoint_to_control_latency():
     control step that first uses it."""
     from tiltrotor_sitl.core.geodesy import Home
     from tiltrotor_sitl.mavlink.endpoint import MavlinkEndpoint
-    from tiltrotor_sitl.mavlink.links import LinkSpec, open_link
+    from tiltrotor_sitl.mavlink.links import LinkSpec
+    from tiltrotor_sitl.mavlink.transports import open_link
     from tiltrotor_sitl.service.pacing import Pacer
     from tiltrotor_sitl.service.loop import Service
     from tiltrotor_sitl.service.vehicle import Vehicle

@@ -26,6 +26,7 @@ from pathlib import Path
 import zenoh
 
 from tiltrotor_sitl.telemetry import zenoh_sink as zp
+from tiltrotor_sitl.telemetry import zenoh_config as zc
 from tiltrotor_sitl.service.sinks import VehicleStatus
 from tiltrotor_sitl.core.sim import Simulation
 
@@ -62,7 +63,7 @@ def service_cpu_fraction(extra: list[str], tmp: Path) -> float:
 
 def test_zenoh_adds_under_5_percent_cpu(tmp_path):
     zport = free_port()
-    router = zenoh.open(zp.build_config(mode="router", listen=[f"tcp/127.0.0.1:{zport}"]))
+    router = zenoh.open(zc.build_config(mode="router", listen=[f"tcp/127.0.0.1:{zport}"]))
     sub = router.declare_subscriber("tiltrotor/**", zenoh.handlers.FifoChannel(1 << 16))
     received = 0
     costs: dict[str, list[float]] = {"no-zenoh": [], "zenoh": []}
@@ -84,8 +85,8 @@ def test_zenoh_adds_under_5_percent_cpu(tmp_path):
 
 def test_publish_call_cost(tmp_path):
     port = free_port()
-    sink = zp.ZenohTelemetrySink(zp.build_config(mode="peer", listen=[f"tcp/127.0.0.1:{port}"]), 1)
-    client = zenoh.open(zp.build_config(mode="client", connect=[f"tcp/127.0.0.1:{port}"]))
+    sink = zp.ZenohTelemetrySink(zc.build_config(mode="peer", listen=[f"tcp/127.0.0.1:{port}"]), 1)
+    client = zenoh.open(zc.build_config(mode="client", connect=[f"tcp/127.0.0.1:{port}"]))
     client.declare_subscriber("tiltrotor/**", zenoh.handlers.RingChannel(16))
     time.sleep(0.3)
     sim = Simulation()

@@ -24,9 +24,9 @@ import sys
 import pytest
 
 from support.mavlink_client import ROOT
-from tiltrotor_sitl.core.params import CONFIG_MAX_BYTES, CONFIG_MAX_DEPTH
+from tiltrotor_sitl.core.config import CONFIG_MAX_BYTES, CONFIG_MAX_DEPTH
 from tiltrotor_sitl.mavlink.signing import KEY_FILE_MAX_BYTES
-from tiltrotor_sitl.telemetry.zenoh_sink import ZENOH_CONFIG_MAX_BYTES, ZENOH_CONFIG_MAX_DEPTH
+from tiltrotor_sitl.telemetry.zenoh_config import ZENOH_CONFIG_MAX_BYTES, ZENOH_CONFIG_MAX_DEPTH
 
 REPORT: list[str] = []
 TIMEOUT_S = 90  # generous on a loaded 2-core machine; a hang is caught, never waited out

@@ -23,6 +23,7 @@ from hypothesis import strategies as st
 from support.logger_harness import BLOCK, ROOT, Vehicle, meta_of, start_logger, stop_line, stop_logger, wait_meta
 from support.net import free_port
 from tiltrotor_sitl.telemetry import zenoh_sink as zp
+from tiltrotor_sitl.telemetry import zenoh_config as zc
 from tiltrotor_sitl.telemetry.log_schema import MAX_PAYLOAD_BYTES, MAX_TEXT_CHARS
 
 REPORT: list[str] = []
@@ -70,7 +71,7 @@ def test_forged_reused_seqs_are_conflicts_not_duplicates(vehicle, tmp_path):
     stream (those forged rows win the race: first received; the real ones are conflicts)."""
     out = tmp_path / "t.parquet"
     proc = start_logger(vehicle, out, "--flush-s", "0.1")
-    attacker = zenoh.open(zp.build_config(mode="client", connect=[vehicle.endpoint]))
+    attacker = zenoh.open(zc.build_config(mode="client", connect=[vehicle.endpoint]))
     try:
         vehicle.publish(300)
         m = wait_meta(out, lambda m: m["samples_written"] + m["missing_by_sequence"] >= 300, proc=proc)
@@ -306,7 +307,7 @@ def test_forged_seq_orderings_are_counted_exactly(vehicle, tmp_path):
 # ------------------------------------------------------------------ Zenoh access control (docs/)
 def _docs_config(name: str, **inserts) -> zenoh.Config:
     """One of the repo's example configs, loaded as the CLI loads it, with test endpoints."""
-    config = zp.load_config_file(ROOT / "docs" / name)
+    config = zc.load_config_file(ROOT / "docs" / name)
     for key, value in inserts.items():
         config.insert_json5(key, json.dumps(value))
     return config
@@ -366,7 +367,7 @@ def test_a_service_restart_is_a_new_epoch_not_duplicates(tmp_path):
         wait_meta(out, lambda m: m["samples_written"] + m["missing_by_sequence"] >= 200, proc=proc)
     finally:
         first.close()
-    second = Vehicle(config=zp.build_config(mode="peer", listen=[first.endpoint]), endpoint=first.endpoint)
+    second = Vehicle(config=zc.build_config(mode="peer", listen=[first.endpoint]), endpoint=first.endpoint)
     try:
         deadline = time.monotonic() + 60  # the logger's client session reconnects by itself
         while not second.sink._pub_state.matching_status.matching:

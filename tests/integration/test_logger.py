@@ -19,6 +19,7 @@ import pytest
 import zenoh
 
 from tiltrotor_sitl.telemetry import zenoh_sink as zp
+from tiltrotor_sitl.telemetry import zenoh_config as zc
 from tiltrotor_sitl.service.sinks import VehicleStatus
 from tiltrotor_sitl.core.sim import Simulation
 from tiltrotor_sitl.cli.log import SequenceTracker, Verdict
@@ -36,7 +37,7 @@ def free_port() -> int:
 @pytest.fixture()
 def sink():
     port = free_port()
-    s = zp.ZenohTelemetrySink(zp.build_config(mode="peer", listen=[f"tcp/127.0.0.1:{port}"]), 1, state_hz=1000)
+    s = zp.ZenohTelemetrySink(zc.build_config(mode="peer", listen=[f"tcp/127.0.0.1:{port}"]), 1, state_hz=1000)
     s.port = port
     yield s
     s.close()

@@ -25,7 +25,7 @@ import pyarrow.parquet as pq
 import pytest
 import zenoh
 
-from tiltrotor_sitl.telemetry import zenoh_sink as zp
+from tiltrotor_sitl.telemetry import zenoh_config as zc
 
 ROOT = Path(__file__).resolve().parents[2]
 BIN = Path(sys.executable).parent
@@ -77,7 +77,7 @@ def mission(script: str, *args: str, timeout: float = 120) -> subprocess.Complet
 def service(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("e2e")
     zport = free_port()
-    router = zenoh.open(zp.build_config(mode="router", listen=[f"tcp/127.0.0.1:{zport}"]))
+    router = zenoh.open(zc.build_config(mode="router", listen=[f"tcp/127.0.0.1:{zport}"]))
     proc, api = start_service(tmp, "--zenoh-connect", f"tcp/127.0.0.1:{zport}")
     yield {"proc": proc, "api": api, "zenoh": zport, "tmp": tmp, "url": f"udpin:127.0.0.1:{api}",
            "router": router}

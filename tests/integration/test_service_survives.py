@@ -22,7 +22,7 @@ import zenoh
 
 from tiltrotor_sitl import cli
 from tiltrotor_sitl.service import loop as service
-from tiltrotor_sitl.telemetry import zenoh_sink as zp
+from tiltrotor_sitl.telemetry import zenoh_config as zc
 from tiltrotor_sitl.core.sim import Simulation
 
 from support.mavlink_client import Client
@@ -97,7 +97,7 @@ def in_process_service(tmp_path, monkeypatch):
 def test_a_step_that_raises_is_a_crash_and_the_service_carries_on(in_process_service):
     c, fault, out, zport, services, result = in_process_service
     c.wait_type("HEARTBEAT", 60)
-    session = zenoh.open(zp.build_config(mode="client", connect=[f"tcp/127.0.0.1:{zport}"]))
+    session = zenoh.open(zc.build_config(mode="client", connect=[f"tcp/127.0.0.1:{zport}"]))
     try:
         states: list[dict] = []
         sub = session.declare_subscriber("survive/1/state",

@@ -14,6 +14,8 @@ import zenoh
 
 from tiltrotor_sitl.core import kernel
 from tiltrotor_sitl.telemetry import zenoh_sink as zp
+from tiltrotor_sitl.cli import zenoh_args as za
+from tiltrotor_sitl.telemetry import zenoh_config as zc
 from tiltrotor_sitl.service.sinks import VehicleStatus
 from tiltrotor_sitl.errors import CliError
 from tiltrotor_sitl.core.sim import Simulation
@@ -61,9 +63,9 @@ def status(mode="AUTO.LOITER", armed=False, landed="ON_GROUND", failsafe="") -> 
 def pair():
     """A sink listening on a free loopback port and a client session connected to it."""
     port = free_port()
-    sink = zp.ZenohTelemetrySink(zp.build_config(mode="peer", listen=[f"tcp/127.0.0.1:{port}"]), 3,
+    sink = zp.ZenohTelemetrySink(zc.build_config(mode="peer", listen=[f"tcp/127.0.0.1:{port}"]), 3,
                                  prefix="tt", state_hz=50, gait_hz=10)
-    client = zenoh.open(zp.build_config(mode="client", connect=[f"tcp/127.0.0.1:{port}"]))
+    client = zenoh.open(zc.build_config(mode="client", connect=[f"tcp/127.0.0.1:{port}"]))
     yield sink, client
     sink.close()
     client.close()
@@ -149,9 +151,9 @@ def test_queryables_params_and_latest_state(pair):
 
 def test_liveliness_token_comes_and_goes():
     port = free_port()
-    watcher = zenoh.open(zp.build_config(mode="peer", listen=[f"tcp/127.0.0.1:{port}"]))
+    watcher = zenoh.open(zc.build_config(mode="peer", listen=[f"tcp/127.0.0.1:{port}"]))
     changes = watcher.liveliness().declare_subscriber("tt/*/alive", zenoh.handlers.FifoChannel(100), history=True)
-    sink = zp.ZenohTelemetrySink(zp.build_config(mode="client", connect=[f"tcp/127.0.0.1:{port}"]), 7, prefix="tt")
+    sink = zp.ZenohTelemetrySink(zc.build_config(mode="client", connect=[f"tcp/127.0.0.1:{port}"]), 7, prefix="tt")
     try:
         assert wait_until(lambda: [str(r.ok.key_expr) for r in watcher.liveliness().get("tt/*/alive", timeout=2)
                                    if r.ok] == ["tt/7/alive"])
@@ -167,11 +169,11 @@ def test_liveliness_token_comes_and_goes():
 def test_through_a_router():
     """Publisher and subscriber both join a router session (mode "router") on loopback."""
     port = free_port()
-    router = zenoh.open(zp.build_config(mode="router", listen=[f"tcp/127.0.0.1:{port}"]))
+    router = zenoh.open(zc.build_config(mode="router", listen=[f"tcp/127.0.0.1:{port}"]))
     ns = argparse.Namespace(no_zenoh=False, zenoh_config=None, zenoh_connect=[f"tcp/127.0.0.1:{port}"],
                             zenoh_listen=[], zenoh_prefix="fleet/a", zenoh_state_hz=100.0, zenoh_gait_hz=1.0)
-    sink = zp.sink_from_args(ns, 2, 1)
-    sub_session = zenoh.open(zp.build_config(mode="client", connect=[f"tcp/127.0.0.1:{port}"]))
+    sink = za.sink_from_args(ns, 2, 1)
+    sub_session = zenoh.open(zc.build_config(mode="client", connect=[f"tcp/127.0.0.1:{port}"]))
     try:
         sub = sub_session.declare_subscriber("fleet/a/*/state", zenoh.handlers.FifoChannel(1000))
         time.sleep(0.5)
@@ -190,15 +192,15 @@ def test_through_a_router():
 
 
 def test_no_zenoh_and_default_endpoint():
-    assert zp.sink_from_args(argparse.Namespace(no_zenoh=True), 1, 0) is None
+    assert za.sink_from_args(argparse.Namespace(no_zenoh=True), 1, 0) is None
     parser = argparse.ArgumentParser()
-    zp.add_zenoh_arguments(parser)
+    za.add_zenoh_arguments(parser)
     args = parser.parse_args([])
-    cfg = zp.service_config(args, instance=3)
+    cfg = zc.service_config(args, instance=3)
     assert json.loads(cfg.get_json("listen/endpoints")) == ["tcp/127.0.0.1:7450"]
     assert json.loads(cfg.get_json("scouting/multicast/enabled")) is False
     assert json.loads(cfg.get_json("mode")) == "peer"
-    joined = zp.service_config(parser.parse_args(["--zenoh-connect", "tcp/10.1.2.3:7447"]), instance=0)
+    joined = zc.service_config(parser.parse_args(["--zenoh-connect", "tcp/10.1.2.3:7447"]), instance=0)
     assert json.loads(joined.get_json("mode")) == "client"
     with pytest.raises(SystemExit):
         parser.parse_args(["--zenoh-state-hz", "0"])
@@ -210,7 +212,7 @@ def test_port_in_use_is_a_cli_error():
         s.listen()
         port = s.getsockname()[1]
         with pytest.raises(CliError, match=f"tcp/127.0.0.1:{port}.*in use"):
-            zp.ZenohTelemetrySink(zp.build_config(mode="peer", listen=[f"tcp/127.0.0.1:{port}"]), 1)
+            zp.ZenohTelemetrySink(zc.build_config(mode="peer", listen=[f"tcp/127.0.0.1:{port}"]), 1)
 
 
 @pytest.mark.parametrize("text, where, what", [
@@ -225,17 +227,17 @@ def test_bad_config_file_names_problem_and_position(tmp_path, text, where, what)
     path = tmp_path / "z.json5"
     path.write_text(text)
     with pytest.raises(CliError) as err:
-        zp.load_config_file(path)
+        zc.load_config_file(path)
     msg = str(err.value)
     assert f"{path}{where}" in msg and what in msg and "\n" not in msg and ".rs:" not in msg
 
 
 def test_missing_config_file_and_bad_prefix(tmp_path):
     with pytest.raises(CliError, match="cannot read"):
-        zp.load_config_file(tmp_path / "nope.json5")
+        zc.load_config_file(tmp_path / "nope.json5")
     for bad in ("", "a/*", "a//b", "/a", "a$b"):
         with pytest.raises(CliError, match="--zenoh-prefix"):
-            zp.check_prefix(bad)
+            zc.check_prefix(bad)
 
 
 def test_a_good_config_file_is_used_as_given(tmp_path):
@@ -244,10 +246,10 @@ def test_a_good_config_file_is_used_as_given(tmp_path):
     path.write_text('{ mode: "peer", listen: { endpoints: ["tcp/127.0.0.1:%d"] },'
                     ' scouting: { multicast: { enabled: false } } }' % port)
     parser = argparse.ArgumentParser()
-    zp.add_zenoh_arguments(parser)
-    sink = zp.sink_from_args(parser.parse_args(["--zenoh-config", str(path)]), 1, 0)
+    za.add_zenoh_arguments(parser)
+    sink = za.sink_from_args(parser.parse_args(["--zenoh-config", str(path)]), 1, 0)
     try:
-        client = zenoh.open(zp.build_config(mode="client", connect=[f"tcp/127.0.0.1:{port}"]))
+        client = zenoh.open(zc.build_config(mode="client", connect=[f"tcp/127.0.0.1:{port}"]))
         assert [str(r.ok.key_expr) for r in client.liveliness().get("tiltrotor/1/alive", timeout=2) if r.ok] \
             == ["tiltrotor/1/alive"]
         client.close()

@@ -20,6 +20,7 @@ import zenoh
 
 from support.net import free_port
 from tiltrotor_sitl.telemetry import zenoh_sink as zp
+from tiltrotor_sitl.telemetry import zenoh_config as zc
 from tiltrotor_sitl.service.sinks import VehicleStatus
 from tiltrotor_sitl.core.sim import Simulation
 
@@ -36,7 +37,7 @@ class Vehicle:
         """Default: a peer listening on a free port; else ``config`` (e.g. a client of a router at ``endpoint``)."""
         self.port = free_port()
         self.endpoint = endpoint or f"tcp/127.0.0.1:{self.port}"
-        config = config or zp.build_config(mode="peer", listen=[self.endpoint])
+        config = config or zc.build_config(mode="peer", listen=[self.endpoint])
         self.sink = zp.ZenohTelemetrySink(config, 1, state_hz=state_hz)
         self.sim = Simulation()
         self.published = 0

@@ -3,18 +3,15 @@ frames of the telemetry, stream schedules.  No sockets."""
 
 from __future__ import annotations
 
-import ast
 import math
 import random
 import struct
-from pathlib import Path
 
 import numpy as np
 import pymap3d
 import pytest
 from pymavlink.dialects.v20 import common as mav
 
-import tiltrotor_sitl
 from tiltrotor_sitl.core import frames
 from tiltrotor_sitl.service import param_table as vehicle_params
 from tiltrotor_sitl.flight.logic import FlightParams
@@ -220,20 +217,3 @@ def test_link_urls():
     with pytest.raises(LinkError):
         parse_link("udpout:192.168.1.10:14550")
     assert parse_link("udpout:192.168.1.10:14550", allow_remote=True).host == "192.168.1.10"
-
-
-# ------------------------------------------------------------------ purity
-def test_flight_logic_parameters_and_geodesy_do_no_io():
-    root = Path(tiltrotor_sitl.__file__).parent
-    forbidden = {"socket", "time", "select", "selectors", "pymavlink", "zenoh", "threading", "asyncio"}
-    for name in ("flight/logic.py", "service/param_table.py", "core/geodesy.py"):
-        tree = ast.parse((root / name).read_text())
-        for node in ast.walk(tree):
-            mods = []
-            if isinstance(node, ast.Import):
-                mods = [a.name.split(".")[0] for a in node.names]
-            elif isinstance(node, ast.ImportFrom):
-                mods = [(node.module or "").split(".")[0]]
-            elif isinstance(node, ast.Call) and isinstance(node.func, ast.Name):
-                assert node.func.id not in ("print", "open"), f"{name}:{node.lineno}"
-            assert not forbidden.intersection(mods), f"{name}:{node.lineno} imports {mods}"

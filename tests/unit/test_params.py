@@ -4,8 +4,9 @@ import math
 
 import pytest
 
+from tiltrotor_sitl.core.config import config_from_mapping, load_config
 from tiltrotor_sitl.core.params import (ConfigError, ControllerGains, LimitParams, PlantOptions, SimConfig,
-                                   SimulationParams, VehicleParams, config_from_mapping, load_config)
+                                        SimulationParams, VehicleParams)
 
 
 def test_defaults_are_the_papers_vehicle():

@@ -20,12 +20,10 @@ from datetime import datetime
 from pathlib import Path
 
 from ..service import console as con
-from ..errors import CliError
-from ..flight.logic import FlightParams
-from ..core.gait import GaitError, check_gait, get_gait
+from ..errors import CliError, ConfigError, GaitError
+from ..core.gait import check_gait, get_gait
 from ..core.geodesy import Home
-from ..core.params import ConfigError, config_from_mapping, key_line, read_toml
-from ..core.presets import preset_config
+from .config_file import load_cli_config
 from ..mavlink.signing import KEY_ENV, SigningPolicy, load_key, timestamp_from_unix
 from ..core.sim import Simulation
 from ..service.param_table import ParamStore, Settings
@@ -42,9 +40,9 @@ COALESCE_BYTES = 1000
 # ---------------------------------------------------------------- extra sinks (Zenoh, ...)
 def _zenoh_module():
     try:
-        mod = importlib.import_module("tiltrotor_sitl.telemetry.zenoh_sink")
+        mod = importlib.import_module("tiltrotor_sitl.cli.zenoh_args")
     except ModuleNotFoundError as exc:
-        if exc.name == "tiltrotor_sitl.telemetry.zenoh_sink":
+        if exc.name == "tiltrotor_sitl.cli.zenoh_args":
             return None
         raise
     if hasattr(mod, "add_zenoh_arguments") and hasattr(mod, "sink_from_args"):
@@ -141,35 +139,21 @@ def register(subparsers) -> None:
 
 # ---------------------------------------------------------------- building blocks
 def load_settings(config_path: str | None, gait: str | None, preset: str | None = None) -> Settings:
-    """SimConfig defaults + --preset + --config + --gait (presets.py's precedence), then what the
-    service requires: a ground plane, rotors at rest, the vehicle at home."""
-    data: dict = {}
-    text = ""
-    if config_path:
-        text, data = read_toml(config_path, "--config")  # one line, exit 2 on any problem (params.read_toml)
-    flight_tbl = data.pop("flight", {})
+    """SimConfig defaults + --preset + --config + --gait (presets.py's precedence; the one loader,
+    config_file.py), then what the service requires: a ground plane, rotors at rest, the vehicle
+    at home."""
+    loaded = load_cli_config(config_path, preset)
     try:
-        sim = config_from_mapping(data, preset_config(preset))
-        if not isinstance(flight_tbl, dict):
-            raise ConfigError("flight", f"must be a table, got {flight_tbl!r}")
-        known = {f.name for f in dataclasses.fields(FlightParams)}
-        for k in flight_tbl:
-            if k not in known:
-                raise ConfigError(f"flight.{k}", f"unknown key (known: {', '.join(sorted(known))})")
-        flight = FlightParams(**flight_tbl)
-        if gait:
-            sim = sim.replace(gait=gait)
+        sim = loaded.sim.replace(gait=gait) if gait else loaded.sim
         sim = sim.replace(plant=dataclasses.replace(sim.plant, ground=True),
                           simulation=dataclasses.replace(sim.simulation, initial_rotor_speed_rad_s=0.0,
                                                          initial_position_enu_m=(0.0, 0.0, 0.0)))
         check_gait(get_gait(sim.gait), sim)
     except ConfigError as exc:
-        line = key_line(text, exc.key) if text else None  # where the refused value is (issue 5)
-        where = f" (line {line} of {config_path})" if line else ""
-        raise CliError(f"config: {exc}{where}") from None
+        raise CliError(f"config: {exc}") from None
     except GaitError as exc:
         raise CliError(f"gait: {exc}") from None
-    return Settings(sim, flight)
+    return Settings(sim, loaded.sections["flight"])
 
 
 def apply_params(settings: Settings, assignments: list[str], system_id: int) -> Settings:
@@ -249,7 +233,7 @@ def run_command(args) -> int:
 
 def _run(args, console: con.Console, early: list[int]) -> int:
     from ..mavlink.endpoint import MavlinkEndpoint
-    from ..mavlink.links import open_link
+    from ..mavlink.transports import open_link
     from ..service.pacing import Pacer
     from ..telemetry.recorder import DEFAULT_MAX_LOG_MB, RunRecorder
     from ..service.loop import Service

@@ -21,10 +21,11 @@ from pathlib import Path
 import numpy as np
 
 from .argtypes import positive_float as _positive_float
-from ..errors import CliError
-from ..core.gait import GaitError, resolve_gait
-from ..core.params import ConfigError, SimConfig, load_config
-from ..core.presets import PAPER, describe, load_preset, preset_config, preset_names
+from ..errors import CliError, GaitError
+from ..core.gait import resolve_gait
+from ..core.params import SimConfig
+from .config_file import load_cli_config
+from ..core.presets import PAPER, describe, load_preset, preset_names
 
 PAPER_OMEGA_RAD_S = 0.1
 PAPER_RADIUS_M = 5.0
@@ -78,11 +79,7 @@ def _add_config_arguments(p: argparse.ArgumentParser, default_preset: str | None
 
 
 def _load_config(path: Path | None, preset: str | None = None) -> SimConfig:
-    try:
-        base = preset_config(preset)
-        return load_config(path, base) if path is not None else base
-    except ConfigError as exc:
-        raise CliError(f"bad config: {exc}") from None
+    return load_cli_config(path, preset).sim
 
 
 def list_presets() -> int:

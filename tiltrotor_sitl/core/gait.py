@@ -32,19 +32,9 @@ import numpy as np
 from . import kernel
 from .model import d_components, hover_det, thrust_matrix, torque_matrix
 from .params import SimConfig, VehicleParams
+from ..errors import ConfigError, GaitError
 
 Colour = Literal["blue", "red"]
-
-
-class GaitError(ValueError):
-    """A gait was refused.  ``t_s`` names the offending instant (None if not time-bound)."""
-
-    def __init__(self, gait: str, reason: str, t_s: float | None = None):
-        self.gait = gait
-        self.reason = reason
-        self.t_s = t_s
-        at = f" at t = {t_s:.3f} s" if t_s is not None else ""
-        super().__init__(f"gait {gait!r} refused{at}: {reason}")
 
 
 # --------------------------------------------------------------------- paths (data)
@@ -173,8 +163,6 @@ def gait_from_mapping(table) -> GaitSpec:
         bias = 1.0
 
     Unknown keys and bad values raise ConfigError naming the key."""
-    from .params import ConfigError
-
     data = dict(table)
     kind = data.pop("path", "rectangle")
     if kind not in _PATHS:

@@ -24,7 +24,7 @@ from dataclasses import dataclass
 import pymap3d
 
 from . import frames
-from .params import ConfigError
+from ..errors import ConfigError
 
 #: the fast path re-anchors (one exact pymap3d call) when the point is farther than this
 ANCHOR_RADIUS_M = 20.0

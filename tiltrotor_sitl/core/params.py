@@ -5,40 +5,19 @@ Simulink model) and leave every effect the paper does not model switched off
 (model-notes §2), so that a default run *is* the paper's simulation.
 
 Every dataclass validates itself in ``__post_init__`` and raises
-:class:`ConfigError`, naming the key and the reason.  ``load_config`` reads a
-TOML file whose tables mirror the dataclasses (``[vehicle]``, ``[plant]``,
-``[limits]``, ``[controller]``, ``[simulation]``) and refuses unknown keys.
+:class:`~tiltrotor_sitl.errors.ConfigError`, naming the key and the reason.  TOML files
+whose tables mirror the dataclasses (``[vehicle]``, ``[plant]``, ``[limits]``,
+``[controller]``, ``[simulation]``) are read by :mod:`.config`, the one config loader.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
-import re
-import tomllib
-from dataclasses import dataclass, field, fields
-from pathlib import Path
-from typing import Any, Mapping
+from dataclasses import dataclass, field
+from typing import Any
 
-from .safe_files import UnsafeFileError, max_nesting, read_small_regular_file
-
-#: a config file is at most this big (a full config is ~2 kB): a resource bound, README
-CONFIG_MAX_BYTES = 1 << 20
-#: tables and arrays may nest this deep (a config needs 3: a table, a key, a list)
-CONFIG_MAX_DEPTH = 8
-#: a refusal's reason is cut to this many characters (it may quote a value from the file)
-REASON_MAX_CHARS = 300
-
-
-class ConfigError(ValueError):
-    """A configuration value was refused.  ``key`` names it, dotted (``vehicle.mass_kg``)."""
-
-    def __init__(self, key: str, reason: str):
-        if len(reason) > REASON_MAX_CHARS:  # a quoted value can be as long as the file: keep one short line
-            reason = reason[:REASON_MAX_CHARS - 1] + "…"
-        self.key = key
-        self.reason = reason
-        super().__init__(f"{key}: {reason}")
+from ..errors import ConfigError
 
 
 def _finite(key: str, value: float) -> float:
@@ -290,135 +269,3 @@ class SimConfig:
 
     def replace(self, **changes: Any) -> "SimConfig":
         return dataclasses.replace(self, **changes)
-
-
-_SECTIONS: dict[str, type] = {
-    "vehicle": VehicleParams,
-    "plant": PlantOptions,
-    "limits": LimitParams,
-    "controller": ControllerGains,
-    "simulation": SimulationParams,
-}
-
-
-def _build(section: str, cls: type, table: Any, base: Any) -> Any:
-    if not isinstance(table, Mapping):
-        raise ConfigError(section, f"must be a table, got {table!r}")
-    known = {f.name for f in fields(cls)}
-    for key in table:
-        if key not in known:
-            raise ConfigError(f"{section}.{key}", f"unknown key (known: {', '.join(sorted(known))})")
-    values = {k: (tuple(v) if isinstance(v, list) else v) for k, v in table.items()}
-    try:
-        return dataclasses.replace(base, **values)
-    except TypeError as exc:  # pragma: no cover - guarded by the known-key check
-        raise ConfigError(section, str(exc)) from None
-
-
-def config_from_mapping(data: Mapping[str, Any], base: SimConfig | None = None) -> SimConfig:
-    """Build a SimConfig from nested tables, refusing unknown sections and keys."""
-    base = base or SimConfig()
-    changes: dict[str, Any] = {}
-    for section, table in data.items():
-        if section == "gait":
-            if isinstance(table, Mapping):
-                from .gait import gait_from_mapping  # gait.py imports this module
-                changes["gait"] = gait_from_mapping(table)
-            elif isinstance(table, str):
-                changes["gait"] = table
-            else:
-                raise ConfigError("gait", f"must be a gait name or a [gait] table, got {table!r}")
-            continue
-        cls = _SECTIONS.get(section)
-        if cls is None:
-            raise ConfigError(section, f"unknown section (known: gait, {', '.join(_SECTIONS)})")
-        changes[section] = _build(section, cls, table, getattr(base, section))
-    return dataclasses.replace(base, **changes)
-
-
-def read_toml(path: str | Path, what: str = "--config") -> tuple[str, dict]:
-    """The text and tables of a TOML config file, read safely (safe_files: a regular file of
-    at most CONFIG_MAX_BYTES), UTF-8, nested at most CONFIG_MAX_DEPTH deep.  Every problem is
-    an :class:`UnsafeFileError` (one line: ``what path: reason``).  Both config loaders
-    (``load_config`` and ``service_cli.load_settings``) read through here."""
-    raw = read_small_regular_file(path, CONFIG_MAX_BYTES, what)
-    try:
-        text = raw.decode("utf-8")
-    except UnicodeDecodeError as exc:
-        line = raw[:exc.start].count(b"\n") + 1
-        raise UnsafeFileError(what, str(path), f"not UTF-8 text (line {line}: byte {exc.start} is "
-                                               f"0x{raw[exc.start]:02x})") from None
-    if _dotted_depth(text) > CONFIG_MAX_DEPTH:  # tomllib takes quadratic time on long dotted keys (1 MiB: minutes)
-        raise UnsafeFileError(what, str(path), f"tables or arrays nested more than {CONFIG_MAX_DEPTH} levels deep")
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise UnsafeFileError(what, str(path), f"not valid TOML: {exc}") from None
-    except RecursionError:  # tomllib recurses into nested arrays and inline tables
-        raise UnsafeFileError(what, str(path), f"arrays or inline tables nested too deep to read (at most "
-                                               f"{CONFIG_MAX_DEPTH} levels are allowed)") from None
-    depth = max_nesting(data, CONFIG_MAX_DEPTH)
-    if depth > CONFIG_MAX_DEPTH:
-        raise UnsafeFileError(what, str(path), f"tables or arrays nested more than {CONFIG_MAX_DEPTH} levels deep")
-    return text, data
-
-
-def _dotted_depth(text: str) -> int:
-    """The most segments in a dotted key, in a table header (``[a.b.c]``), before ``=``
-    (``a.b.c = 1``) or in an inline table (``x = {a.b = 1}``), strings blanked out: linear
-    time, run before tomllib (which is quadratic in a dotted key's length)."""
-    deepest = 0
-    for line in text.splitlines():
-        s = line.strip()
-        if not s or s.startswith("#"):
-            continue
-        if '"' in s or "'" in s:
-            s = re.sub(r""""(?:[^"\\]|\\.)*"|'[^']*'""", '""', s)
-        if s.startswith("["):
-            deepest = max(deepest, s.lstrip("[").split("]", 1)[0].count(".") + 1)
-            continue
-        for part in s.split("=")[:-1]:  # what comes before each '=' ends in a key
-            deepest = max(deepest, re.split(r"[{,]", part)[-1].count(".") + 1)
-    return deepest
-
-
-def load_config(path: str | Path, base: SimConfig | None = None) -> SimConfig:
-    """Read a TOML config.  Syntax errors name the line and column (tomllib's message)."""
-    p = Path(path)
-    try:
-        text, data = read_toml(p)
-    except UnsafeFileError as exc:
-        raise ConfigError(str(p), exc.reason) from None
-    try:
-        return config_from_mapping(data, base)
-    except ConfigError as exc:
-        line = key_line(text, exc.key)
-        where = f" (line {line})" if line else ""
-        raise ConfigError(exc.key, f"{exc.reason}{where} in {p}") from None
-
-
-def key_line(text: str, dotted_key: str) -> int | None:
-    """1-based line of ``section.key`` (or of ``[section]``) in a TOML text, for error messages.
-
-    tomllib reports positions only for syntax errors; a refused *value* is located here by
-    scanning the tables in order.  Array indices (``key[2]``) point at the key's line."""
-    parts = dotted_key.split("[")[0].split(".")
-    section, key = (parts[0], parts[1]) if len(parts) > 1 else (None, parts[0])
-    current = None
-    for n, raw in enumerate(text.splitlines(), start=1):
-        line = raw.strip()
-        if line.startswith("[") and not line.startswith("[["):
-            current = line.strip("[] \t").split("#")[0].strip()
-            if section is None and current == key:
-                return n
-            continue
-        name = line.split("=", 1)[0].strip().strip('"') if "=" in line else None
-        if name is None:
-            continue
-        if section is None and current is None and name == key:
-            return n
-        if current == section and name == key:
-            return n
-        if current is None and section is not None and name == f"{section}.{key}":
-            return n
-    return None

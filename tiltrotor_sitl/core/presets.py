@@ -22,12 +22,13 @@ Shipped presets:
 
 from __future__ import annotations
 
-import tomllib
 from dataclasses import dataclass
 from importlib import resources
 from typing import Any
 
-from .params import ConfigError, SimConfig, config_from_mapping, key_line
+from ..errors import ConfigError
+from .config import from_text, parse_toml
+from .params import SimConfig
 
 #: the package folder the presets ship in (pyproject.toml lists it as package data)
 PRESET_PACKAGE = "tiltrotor_sitl.core"
@@ -61,17 +62,10 @@ def load_preset(name: str) -> Preset:
         raise ConfigError("preset", f"unknown preset {name!r} (known: {', '.join(names)})")
     text = (_folder() / f"{name}.toml").read_text(encoding="utf-8")
     where = f"preset {name}"
-    try:
-        data: dict[str, Any] = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(where, f"not valid TOML: {exc}") from None
+    data: dict[str, Any] = parse_toml(text, "preset", name)  # the one loader's rules (config.py)
     meta = data.pop("preset", {})
     description = meta.get("description", "") if isinstance(meta, dict) else ""
-    try:
-        config = config_from_mapping(data, SimConfig())
-    except ConfigError as exc:
-        line = key_line(text, exc.key)
-        raise ConfigError(exc.key, f"{exc.reason} ({where}{f', line {line}' if line else ''})") from None
+    config = from_text(text, data, where, SimConfig()).sim
     return Preset(name, str(description), config)
 
 

@@ -12,8 +12,8 @@ ran out, and a deeply nested TOML ended in a traceback.  Every file-taking flag 
 
 Failures raise :class:`UnsafeFileError` (a :class:`CliError`: one line, exit 2) whose message
 names the flag, the path and the reason.  The caps (README, Resource bounds) are constants of
-the callers: ``params.CONFIG_MAX_BYTES``, ``signing.KEY_FILE_MAX_BYTES``,
-``zenoh_pub.ZENOH_CONFIG_MAX_BYTES``.
+the callers: ``config.CONFIG_MAX_BYTES``, ``signing.KEY_FILE_MAX_BYTES``,
+``telemetry.zenoh_config.ZENOH_CONFIG_MAX_BYTES``.
 """
 
 from __future__ import annotations

@@ -45,7 +45,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..core import frames
-from ..core.params import ConfigError, _non_negative, _positive
+from ..core.params import _non_negative, _positive
+from ..errors import ConfigError
 from ..core.sim import Arm, Disarm, Event, SegmentReference, SetReference, Snapshot
 
 #: armed on the ground, the reference sits this far below the ground (see module doc)

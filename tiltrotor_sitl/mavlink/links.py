@@ -265,11 +265,3 @@ def _bind_error(spec: LinkSpec, host: str, port: int, exc: OSError) -> LinkError
         return LinkError(f"--mavlink {spec.text or spec.scheme}: {host}:{port} is already in use "
                          f"(another vehicle with the same --instance?)")
     return LinkError(f"--mavlink {spec.text or spec.scheme}: cannot bind {host}:{port}: {exc.strerror or exc}")
-
-
-def open_link(spec: LinkSpec) -> Link:
-    from .tcp_link import TcpServerLink  # the transports import this module's base and limits
-    from .udp_link import UdpLink
-    if spec.scheme == "tcpin":
-        return TcpServerLink(spec)
-    return UdpLink(spec)

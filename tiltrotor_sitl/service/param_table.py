@@ -28,8 +28,9 @@ from typing import Any, Callable
 
 from ..core import frames
 from ..flight.logic import FlightParams
-from ..core.gait import BUILTIN_GAITS, GaitError, check_gait, get_gait
-from ..core.params import ConfigError, SimConfig
+from ..core.gait import BUILTIN_GAITS, check_gait, get_gait
+from ..core.params import SimConfig
+from ..errors import ConfigError, GaitError
 
 MAV_PARAM_TYPE_INT32 = 6
 MAV_PARAM_TYPE_REAL32 = 9

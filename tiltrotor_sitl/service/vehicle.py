@@ -16,7 +16,7 @@ from .sinks import TelemetrySink, VehicleStatus
 from .textlimit import TextLimiter
 from ..core.gait import check_gait, get_gait
 from ..core.geodesy import Home, LocalGeodetic
-from ..core.params import ConfigError
+from ..errors import ConfigError
 from ..core.sim import ResetState, SegmentReference, SetConfig, SetReference, Simulation
 from ..flight.logic import CRITICAL, ERROR, GROUND_PUSH_M, FlightLogic
 

@@ -1,7 +1,7 @@
 """The logger's table schema and the check every received state sample must pass.
 
 The columns come from the publisher's own definition of the state payload
-(``zenoh_pub.STATE_FIELDS``, ``STATE_INT_FIELDS``, ``STATE_META_TYPES``): t_us, seq, sysid,
+(``zenoh_sink.STATE_FIELDS``, ``STATE_INT_FIELDS``, ``STATE_META_TYPES``): t_us, seq, sysid,
 the numeric state fields, then mode, armed, landed_state and failsafe.  Nothing here
 keeps a second list of field names.
 
@@ -9,7 +9,7 @@ A sample is accepted only if it is a JSON object of at most :data:`MAX_PAYLOAD_B
 carries the schema ``tiltrotor.state/1``, has every field of that schema with its JSON type
 (numbers that are not booleans; integers where the schema says so, within int64 and their
 range; ``null`` for a float the publisher could not write as a finite number, as
-``zenoh_pub.encode_json`` does; strings of at most :data:`MAX_TEXT_CHARS`; booleans), and a
+``zenoh_sink.encode_json`` does; strings of at most :data:`MAX_TEXT_CHARS`; booleans), and a
 ``sysid`` equal to the one in its key.  Fields the schema does not know are ignored: within a
 version, fields are only ever added (README, zenoh-missions-logs), so a newer publisher's
 sample is still a v1 sample.  Anything else is a *bad sample*: counted by reason, never

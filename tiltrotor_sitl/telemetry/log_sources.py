@@ -40,7 +40,7 @@ def zenoh_samples(args: argparse.Namespace, recorder: Recorder, stop: Callable[[
     import orjson
     import zenoh
 
-    from .zenoh_sink import build_config, check_prefix, open_session
+    from .zenoh_config import build_config, check_prefix, open_session
     prefix = check_prefix(args.prefix)
     sysid = str(args.sysid)
     if args.zenoh_config:
