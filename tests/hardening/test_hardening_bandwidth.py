@@ -24,11 +24,15 @@ from hypothesis import given, settings, strategies as st
 from pymavlink.dialects.v20 import common as mavlink2
 
 from support.mavlink_client import Client, ServiceProc
+from tiltrotor_sitl.mavlink.codec import Telemetry
 from tiltrotor_sitl.mavlink.streams import DEFAULT_BUDGET_B_S, MAX_INTERVAL_US, MIN_INTERVAL_US, StreamSchedule
 from support.hostile import M
 
 REPORT: list[str] = []
-STREAMABLE = (0, 1, 24, 30, 31, 32, 33, 36, 42, 74, 85, 105, 111, 147, 242, 245, 251, 252, 331, 2, 375)
+#: every message the vehicle can stream (its builders), so the property covers each profile's ids
+STREAMABLE = tuple(sorted(Telemetry(None, None, 0).streamable))
+#: the streamable ids when the 31 requests were found (issue 11): the regression replays those
+FOUND_IDS = (0, 1, 24, 30, 31, 32, 33, 36, 42, 74, 85, 105, 111, 147, 242, 245, 251, 252, 331, 2, 375)
 
 
 class Capture:
@@ -109,7 +113,7 @@ def test_found_31_rate_requests_stay_within_the_budget(tmp_path):
     try:
         c.wait_type("HEARTBEAT", 30)
         cap = Capture(c)
-        _send_requests(c, [(mid, 1000) for mid in STREAMABLE] + [(mid, 1000) for mid in STREAMABLE[:10]])
+        _send_requests(c, [(mid, 1000) for mid in FOUND_IDS] + [(mid, 1000) for mid in FOUND_IDS[:10]])
         c.mav.command_long_send(1, 1, M.MAV_CMD_GET_MESSAGE_INTERVAL, 0, M.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW,
                                 0, 0, 0, 0, 0, 0)
         assert svc.proc.wait(120) == 0

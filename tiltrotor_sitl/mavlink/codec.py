@@ -14,6 +14,8 @@ Mapping choices (documented in the README's mavlink section):
   ([0, 1)); NAMED_VALUE_INT ``SAT_COUNT`` (control steps with a clipped rotor).
 * BATTERY_STATUS: a 3S 5000 mAh LiPo drained by the rotors' shaft power
   sum K_m |w|^3 / 0.7 (an efficiency assumption of ours); it never triggers a failsafe.
+* ALTITUDE, ESTIMATOR_STATUS, GPS_GLOBAL_ORIGIN, POSITION_TARGET_GLOBAL_INT, SCALED_PRESSURE,
+  WIND_COV, PING and AUTOPILOT_VERSION: px4_messages.py (its rules for a vehicle without an EKF).
 * HIGHRES_IMU and GPS_RAW_INT: the sensor stage's latest samples (sensors.py: IMU 250 Hz,
   barometer and magnetometer 50 Hz, GNSS 10 Hz, each with its seeded noise), stamped with
   the sample's own time; body FLU -> FRD.
@@ -31,6 +33,7 @@ from ..flight.logic import Setpoint
 from ..core.geodesy import LocalGeodetic
 from ..core.sim import Snapshot
 from . import px4
+from .px4_messages import PACKERS as _PX4_PACKERS, Px4Messages
 from .wire import packer
 
 P = {cls.id: packer(cls) for cls in (
@@ -42,10 +45,10 @@ P = {cls.id: packer(cls) for cls in (
     mav.MAVLink_battery_status_message, mav.MAVLink_timesync_message, mav.MAVLink_system_time_message,
     mav.MAVLink_odometry_message, mav.MAVLink_named_value_float_message, mav.MAVLink_named_value_int_message,
     mav.MAVLink_mission_current_message, mav.MAVLink_mission_item_reached_message, mav.MAVLink_statustext_message,
-    mav.MAVLink_command_ack_message, mav.MAVLink_autopilot_version_message, mav.MAVLink_param_value_message,
+    mav.MAVLink_command_ack_message, mav.MAVLink_param_value_message,
     mav.MAVLink_mission_count_message, mav.MAVLink_mission_request_int_message, mav.MAVLink_mission_item_int_message,
     mav.MAVLink_mission_item_message, mav.MAVLink_mission_ack_message, mav.MAVLink_message_interval_message,
-)}
+)} | _PX4_PACKERS
 
 LANDED = {"UNDEFINED": 0, "ON_GROUND": 1, "IN_AIR": 2, "TAKEOFF": 3, "LANDING": 4}
 
@@ -108,7 +111,7 @@ class Battery:
         return (1.0 - self.remaining) * BATTERY_CAPACITY_MAH
 
 
-class Telemetry:
+class Telemetry(Px4Messages):
     """Payload builders over the current snapshot; ``vehicle`` supplies what the snapshot lacks
     (mode, home, limits, mission progress, pre-arm state)."""
 
@@ -148,7 +151,7 @@ class Telemetry:
             mav.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT: self._named_value_float,
             mav.MAVLINK_MSG_ID_NAMED_VALUE_INT: self._named_value_int,
             mav.MAVLINK_MSG_ID_MISSION_CURRENT: self._mission_current,
-            mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION: self._autopilot_version,
+            **self.px4_builders(),
         }
         self.streamable = frozenset(self.builders) - {mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION}
 
@@ -361,15 +364,6 @@ class Telemetry:
         v = self.vehicle
         return P[42].payload(v.mission_seq, v.mission_total, v.mission_state, 1 if self.status.mode == "AUTO.MISSION"
                              else 0)
-
-    def _autopilot_version(self) -> bytes:
-        caps = (mav.MAV_PROTOCOL_CAPABILITY_MAVLINK2 | mav.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
-                | mav.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT | mav.MAV_PROTOCOL_CAPABILITY_MISSION_INT
-                | mav.MAV_PROTOCOL_CAPABILITY_COMMAND_INT | mav.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE)
-        # flight_sw_version: PX4 packs major.minor.patch.type; we report our package version 0.1.0, type 0xFF (release)
-        sw = (0 << 24) | (1 << 16) | (0 << 8) | 0xFF
-        uid = self.vehicle.system_id
-        return P[148].payload(caps, sw, 0, 0, 0, b"\0" * 8, b"\0" * 8, b"\0" * 8, 0, 0, uid, b"\0" * 18)
 
 
 # ====================================================================== setpoints

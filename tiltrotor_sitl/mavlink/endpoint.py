@@ -56,6 +56,9 @@ class LinkState:
         self.budget_B_s = budget_B_s
         self.framer = Framer(system_id)
         self.schedule = StreamSchedule(link.profile, t0_us, streamable)
+        #: wall time (monotonic s) of the last valid frame from any client (rates.py resets the
+        #: link's client-set rates when it is older than links.PEER_EXPIRY_S)
+        self.heard_wall_s = 0.0
         self.decoder = mav.MAVLink(None, srcSystem=system_id, srcComponent=1)
         self.decoder.robust_parsing = True
         self.splitters: dict[object, FrameSplitter] = {}
@@ -204,6 +207,7 @@ class MavlinkEndpoint(StreamRequests):
         tel.begin(snapshot, status)
         if not self._budget_checked:
             self._check_budgets()
+        self._expire_client_rates()
         for ls in self.links:
             due = ls.schedule.due(t)
             if not due:
@@ -289,6 +293,7 @@ class MavlinkEndpoint(StreamRequests):
                 # a frame that passed its CRC (links.py); pymavlink cannot check the CRC of an
                 # unknown message id (no CRC_EXTRA) and returns it anyway: random bytes do that
                 ls.link.admit(peer, self.wall_s)
+            ls.heard_wall_s = self.wall_s
             self.record(self.t_us, [redact_setup_signing(fr) if msg.get_msgId() == MSG_ID_SETUP_SIGNING else fr])
             self.handle(ls, msg)
 

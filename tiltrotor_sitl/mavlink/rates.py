@@ -7,17 +7,29 @@ to its ``-r`` rate): a request beyond the budget is ACCEPTED at the fastest rate
 with a STATUSTEXT WARNING naming the granted rate and the budget (GET_MESSAGE_INTERVAL
 reports it too); when not even one message per 10 s fits it is DENIED with the reason.
 REQUEST_DATA_STREAM has no ACK: its clamps go out in one STATUSTEXT per request.
+
+How long a client's rate change lasts (issue 9 item 4, decided here): PX4 keeps it for the
+life of the mavlink instance, which on a flight controller is until reboot.  Here a link
+outlives its clients (a SITL vehicle is left running between scripts), and a REQUEST_DATA_STREAM
+from dronekit or MAVProxy (4 Hz for every group) otherwise leaves the next client -- QGC, which
+never asks for rates from a PX4, or MAVSDK -- with 4 Hz streams.  So a rate change lasts while
+the link's clients are alive: when no valid frame has arrived on the link for
+``links.PEER_EXPIRY_S`` (10 s, PX4's COM_DL_LOSS_T, the same clock that expires a UDP peer),
+the link's streams return to its profile's defaults (within its budget), with a console line.
+A connected client sends HEARTBEAT at 1 Hz, so its own changes are kept as long as it runs.
 """
 
 from __future__ import annotations
 
 import math
+import time
 from typing import TYPE_CHECKING
 
 from pymavlink.dialects.v20 import common as mav
 
 from ..flight.logic import ACCEPTED, DENIED, CommandResult
 from .codec import P
+from .links import PEER_EXPIRY_S
 from .streams import DATA_STREAM_GROUPS, interval_us
 
 if TYPE_CHECKING:
@@ -43,6 +55,21 @@ class StreamRequests:
                                     f"streams need {factor:.2f}x the link budget of {ls.budget_B_s:g} B/s: every "
                                     f"stream slowed by that factor (--mavlink-rate)")
 
+    def _expire_client_rates(self) -> None:
+        """A link whose clients changed its rates and have all been silent for PEER_EXPIRY_S gets
+        its profile's defaults back (see the module doc)."""
+        now = None
+        for ls in self.links:
+            if not ls.schedule.client_changed:
+                continue
+            now = time.monotonic() if now is None else now
+            if now - ls.heard_wall_s <= PEER_EXPIRY_S:
+                continue
+            ls.schedule.reset(self.t_us)
+            ls.schedule.scale_to(ls.budget_B_s, self._frame_bytes)
+            self.vehicle.console(f"MAVLink {ls.link.spec.text or ls.link.spec.scheme}: no client for "
+                                 f"{PEER_EXPIRY_S:g} s: the {ls.link.profile} stream rates are back to their defaults")
+
     def _grant(self, ls: LinkState, mid: int, interval: int) -> tuple[int | None, str]:
         """Fit a requested interval (µs > 0) into the budget: (granted interval or None, why)."""
         granted = ls.schedule.fit_interval(mid, interval, ls.budget_B_s, self._frame_bytes)
@@ -65,6 +92,7 @@ class StreamRequests:
         iv = int(interval)
         if iv == 0:
             iv = ls.schedule.defaults.get(mid, -1)
+        ls.schedule.client_changed = True
         if iv < 0:
             ls.schedule.set_interval(mid, -1, self.t_us)
             return CommandResult(ACCEPTED)
@@ -80,6 +108,7 @@ class StreamRequests:
         if group is None:
             return
         rate = msg.req_message_rate if msg.start_stop else 0
+        ls.schedule.client_changed = True
         clamped = []
         for mid in group:
             if mid not in self.telemetry.streamable:

@@ -1,5 +1,9 @@
 """Telemetry streams: PX4 SITL's default rates per link profile, scheduled in simulation time.
 
+The profiles come from PX4's own stream tables (:mod:`.px4_streams`): ``gcs`` is PX4's
+*normal* mode with SITL's overrides, ``api`` its *onboard* mode, minus the messages this
+vehicle declines (each with its reason), plus the product's extras.
+
 A :class:`StreamSchedule` belongs to one link.  Each stream has an interval (µs of
 simulation time) and the time it is next due; a due stream is sent once and its next
 time advances by whole intervals from where it was (never from "now"), so the average
@@ -24,39 +28,23 @@ from typing import Callable
 
 from pymavlink.dialects.v20 import common as mav
 
+from .px4_streams import PX4_PROFILE_LISTS, profile_rates_by_name
+
 M = mav  # short alias for the ids below
 
-#: PX4 SITL's defaults (mavlink-surface.md), plus this vehicle's own named values and MISSION_CURRENT
+#: msgid -> Hz per link profile, derived from PX4's own lists (px4_streams.py, the one definition)
 PROFILE_RATES_HZ: dict[str, dict[int, float]] = {
-    "gcs": {
-        M.MAVLINK_MSG_ID_HEARTBEAT: 1, M.MAVLINK_MSG_ID_SYS_STATUS: 1, M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 1,
-        M.MAVLINK_MSG_ID_ATTITUDE: 50, M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: 50,
-        M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 50, M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 50,
-        M.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED: 50, M.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW: 50,
-        M.MAVLINK_MSG_ID_GPS_RAW_INT: 1, M.MAVLINK_MSG_ID_HOME_POSITION: 0.5, M.MAVLINK_MSG_ID_BATTERY_STATUS: 0.5,
-        M.MAVLINK_MSG_ID_VFR_HUD: 4,
-        M.MAVLINK_MSG_ID_ACTUATOR_OUTPUT_STATUS: 10, M.MAVLINK_MSG_ID_MISSION_CURRENT: 1,
-        M.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT: 10, M.MAVLINK_MSG_ID_NAMED_VALUE_INT: 10,
-    },
-    "api": {
-        M.MAVLINK_MSG_ID_HEARTBEAT: 1, M.MAVLINK_MSG_ID_TIMESYNC: 10, M.MAVLINK_MSG_ID_HIGHRES_IMU: 50,
-        M.MAVLINK_MSG_ID_ATTITUDE: 100, M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION: 50,
-        M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 30, M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: 50,
-        M.MAVLINK_MSG_ID_ODOMETRY: 30, M.MAVLINK_MSG_ID_SYS_STATUS: 5, M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 5,
-        M.MAVLINK_MSG_ID_HOME_POSITION: 0.5, M.MAVLINK_MSG_ID_SYSTEM_TIME: 1,
-        M.MAVLINK_MSG_ID_MISSION_CURRENT: 1,
-        M.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT: 10, M.MAVLINK_MSG_ID_NAMED_VALUE_INT: 10,
-    },
-    # PX4's "minimal" mode: a heartbeat; everything else on request (SET_MESSAGE_INTERVAL)
-    "minimal": {M.MAVLINK_MSG_ID_HEARTBEAT: 1},
+    profile: {getattr(mav, "MAVLINK_MSG_ID_" + name): hz for name, hz in profile_rates_by_name(profile).items()}
+    for profile in PX4_PROFILE_LISTS
 }
 
 #: REQUEST_DATA_STREAM groups (ArduPilot's grouping, which MAVProxy expects)
 DATA_STREAM_GROUPS: dict[int, tuple[int, ...]] = {
-    M.MAV_DATA_STREAM_RAW_SENSORS: (M.MAVLINK_MSG_ID_HIGHRES_IMU, M.MAVLINK_MSG_ID_GPS_RAW_INT),
+    M.MAV_DATA_STREAM_RAW_SENSORS: (M.MAVLINK_MSG_ID_HIGHRES_IMU, M.MAVLINK_MSG_ID_GPS_RAW_INT,
+                                    M.MAVLINK_MSG_ID_SCALED_PRESSURE),
     M.MAV_DATA_STREAM_EXTENDED_STATUS: (M.MAVLINK_MSG_ID_SYS_STATUS, M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE,
                                         M.MAVLINK_MSG_ID_BATTERY_STATUS, M.MAVLINK_MSG_ID_MISSION_CURRENT,
-                                        M.MAVLINK_MSG_ID_GPS_RAW_INT),
+                                        M.MAVLINK_MSG_ID_GPS_RAW_INT, M.MAVLINK_MSG_ID_POSITION_TARGET_GLOBAL_INT),
     M.MAV_DATA_STREAM_RC_CHANNELS: (M.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW, M.MAVLINK_MSG_ID_ACTUATOR_OUTPUT_STATUS),
     M.MAV_DATA_STREAM_RAW_CONTROLLER: (M.MAVLINK_MSG_ID_ATTITUDE_QUATERNION,),
     M.MAV_DATA_STREAM_POSITION: (M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT),
@@ -64,7 +52,9 @@ DATA_STREAM_GROUPS: dict[int, tuple[int, ...]] = {
     M.MAV_DATA_STREAM_EXTRA2: (M.MAVLINK_MSG_ID_VFR_HUD,),
     M.MAV_DATA_STREAM_EXTRA3: (M.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT, M.MAVLINK_MSG_ID_NAMED_VALUE_INT,
                                M.MAVLINK_MSG_ID_HOME_POSITION, M.MAVLINK_MSG_ID_SYSTEM_TIME,
-                               M.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED, M.MAVLINK_MSG_ID_ODOMETRY),
+                               M.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED, M.MAVLINK_MSG_ID_ODOMETRY,
+                               M.MAVLINK_MSG_ID_ALTITUDE, M.MAVLINK_MSG_ID_ESTIMATOR_STATUS, M.MAVLINK_MSG_ID_WIND_COV,
+                               M.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN, M.MAVLINK_MSG_ID_PING, M.MAVLINK_MSG_ID_TIMESYNC),
 }
 DATA_STREAM_GROUPS[M.MAV_DATA_STREAM_ALL] = tuple(sorted({m for g in DATA_STREAM_GROUPS.values() for m in g}))
 
@@ -94,6 +84,9 @@ class StreamSchedule:
         self.streams: dict[int, list[int]] = {m: [iv, t0_us] for m, iv in self.defaults.items()}
         self._next = t0_us
         self._min_iv: int | None = None
+        #: a client changed a rate (SET_MESSAGE_INTERVAL / REQUEST_DATA_STREAM): rates.py resets
+        #: the profile when the link's clients have all gone silent
+        self.client_changed = False
 
     def next_due_us(self) -> int | None:
         return self._next if self.streams else None
@@ -121,6 +114,12 @@ class StreamSchedule:
                 nxt = due
         self._next = nxt if nxt is not None else t_us
         return out
+
+    def reset(self, t_us: int) -> None:
+        """Back to the profile's defaults, every stream due at ``t_us`` (the link's last client left)."""
+        self.streams = {m: [iv, t_us] for m, iv in self.defaults.items()}
+        self.client_changed = False
+        self._recompute()
 
     def interval(self, msgid: int) -> int:
         """MESSAGE_INTERVAL semantics: µs, -1 when off."""
