@@ -19,6 +19,9 @@ from pathlib import Path
 
 import pytest
 
+from support.paper import TWO_LAPS_US
+from support.service import ServiceProc
+
 TESTS = Path(__file__).resolve().parent
 KIND_OF_FOLDER = {"unit": "unit", "integration": "integration", "hardening": "hardening",
                   "support_tests": "support", "benchmarks": "benchmark"}
@@ -33,3 +36,37 @@ def pytest_collection_modifyitems(config, items):
         kind = KIND_OF_FOLDER.get(folder)
         if kind is not None:
             item.add_marker(getattr(pytest.mark, kind))
+
+
+@pytest.fixture(scope="session")
+def paper_run():
+    """The paper's scenario run headless once per session: two laps of the circle, 100 Hz rows."""
+    from tiltrotor_sitl.core.sim import Simulation
+
+    return Simulation().run(TWO_LAPS_US, 10_000)
+
+
+@pytest.fixture(scope="module")
+def svc(request, tmp_path_factory):
+    """One real service for the whole test module (tests that do not interfere share it).
+
+    The module says how to start it in a dict ``SERVICE`` of ``ServiceProc`` keywords plus
+    ``args`` (extra command-line arguments), e.g. ``SERVICE = dict(speedup=20, profile="minimal")``.
+    Started and up (first HEARTBEAT) before the first test; stopped after the last one, and also
+    when it never comes up."""
+    opts = dict(getattr(request.module, "SERVICE", {}))
+    args = opts.pop("args", ())
+    name = request.module.__name__.rsplit(".", 1)[-1]
+    s = ServiceProc(tmp_path_factory.mktemp(name), *args, **opts).up()
+    yield s
+    s.close()
+
+
+@pytest.fixture()
+def vehicle():
+    """A Zenoh vehicle (sink on a free loopback port, publishing a real Simulation) for logger tests."""
+    from support.logger_harness import Vehicle
+
+    v = Vehicle()
+    yield v
+    v.close()

@@ -21,7 +21,7 @@ from pathlib import Path
 
 from pymavlink import mavutil
 
-from support.mavlink_client import ROOT  # noqa: E402
+from support.service import ROOT  # noqa: E402
 from tiltrotor_sitl.mavlink.streams import PROFILE_RATES_HZ  # noqa: E402
 
 from pymavlink.dialects.v20 import common as M  # noqa: E402  (the dialect the service speaks)

@@ -19,7 +19,6 @@ import os
 import socket
 import statistics
 import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -29,16 +28,11 @@ from tiltrotor_sitl.telemetry import zenoh_sink as zp
 from tiltrotor_sitl.telemetry import zenoh_config as zc
 from tiltrotor_sitl.service.sinks import VehicleStatus
 from tiltrotor_sitl.core.sim import Simulation
+from support.net import free_port
+from support.service import SITL
 
-SITL = str(Path(sys.executable).parent / "tiltrotor-sitl")
 WARM_S, WINDOW_S = 3.0, 12.0
 TICK = os.sysconf("SC_CLK_TCK")
-
-
-def free_port(kind=socket.SOCK_STREAM) -> int:
-    with socket.socket(socket.AF_INET, kind) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def process_cpu_s(pid: int) -> float:

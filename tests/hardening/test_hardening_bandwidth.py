@@ -23,7 +23,8 @@ import pytest
 from hypothesis import given, settings, strategies as st
 from pymavlink.dialects.v20 import common as mavlink2
 
-from support.mavlink_client import Client, ServiceProc
+from support.mavlink_client import Client
+from support.service import ServiceProc
 from tiltrotor_sitl.mavlink.codec import Telemetry
 from tiltrotor_sitl.mavlink.streams import DEFAULT_BUDGET_B_S, MAX_INTERVAL_US, MIN_INTERVAL_US, StreamSchedule
 from support.hostile import M

@@ -23,7 +23,7 @@ import sys
 
 import pytest
 
-from support.mavlink_client import ROOT
+from support.service import ROOT
 from tiltrotor_sitl.core.config import CONFIG_MAX_BYTES, CONFIG_MAX_DEPTH
 from tiltrotor_sitl.mavlink.signing import KEY_FILE_MAX_BYTES
 from tiltrotor_sitl.telemetry.zenoh_config import ZENOH_CONFIG_MAX_BYTES, ZENOH_CONFIG_MAX_DEPTH

@@ -26,7 +26,8 @@ from hypothesis import given, settings, strategies as st
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as v20
 
-from support.mavlink_client import ROOT, Client
+from support.mavlink_client import Client
+from support.service import ROOT
 from tiltrotor_sitl.service import console as con
 from tiltrotor_sitl.service import textlimit as tl
 

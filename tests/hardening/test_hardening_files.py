@@ -9,7 +9,7 @@ import sys
 
 import pytest
 
-from support.mavlink_client import ROOT, run_cli
+from support.service import ROOT, run_cli
 
 REPORT: list[str] = []
 

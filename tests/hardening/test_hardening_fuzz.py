@@ -25,7 +25,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from pymavlink import mavutil
 
-from support.mavlink_client import ServiceProc
+from support.service import ServiceProc
 from support import mavfuzz
 from support.pilot import Pilot, arm_and_takeoff, enter_offboard, still_answers
 

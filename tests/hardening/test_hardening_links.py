@@ -31,7 +31,7 @@ from pathlib import Path
 import pytest
 from pymavlink import mavutil
 
-from support.mavlink_client import Client, ServiceProc
+from support.service import ServiceProc
 from support.hostile import M, raise_nofile, served, stop_stats
 from support.net import free_port
 

@@ -13,14 +13,13 @@ import json
 import time
 
 import orjson
-import pyarrow.csv as pacsv
 import pyarrow.parquet as pq
 import pytest
 import zenoh
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from support.logger_harness import BLOCK, ROOT, Vehicle, meta_of, start_logger, stop_line, stop_logger, wait_meta
+from support.logger_harness import BLOCK, meta_of, read_table, ROOT, start_logger, stop_line, stop_logger, Vehicle, wait_meta
 from support.net import free_port
 from tiltrotor_sitl.telemetry import zenoh_sink as zp
 from tiltrotor_sitl.telemetry import zenoh_config as zc
@@ -35,17 +34,6 @@ def _report():
     print("\n".join(["", "logger vs hostile publishers:", *REPORT]))
 
 
-@pytest.fixture()
-def vehicle():
-    v = Vehicle()
-    yield v
-    v.close()
-
-
-def _table(out):
-    return pq.read_table(out).to_pydict() if out.suffix == ".parquet" else pacsv.read_csv(out).to_pydict()
-
-
 # ------------------------------------------------------------------ the found instances
 def test_one_mistyped_field_is_counted_and_the_recording_goes_on(vehicle, tmp_path):
     out = tmp_path / "t.parquet"
@@ -58,7 +46,7 @@ def test_one_mistyped_field_is_counted_and_the_recording_goes_on(vehicle, tmp_pa
     assert rc == 0 and "Traceback" not in stderr, stderr
     m = meta_of(out)
     assert m["bad_samples"] == 1 and m["bad_sample_reasons"] == {"x_m: not a number (str)": 1}
-    t = _table(out)
+    t = read_table(out)
     assert m["samples_written"] == len(t["seq"]) and len(t["seq"]) + m["missing_by_sequence"] == 400
     assert "oops" not in json.dumps(t["x_m"]) and "1 bad samples not written" in stop_line(stdout)
     REPORT.append(f"  one mistyped field between 400 real samples: rc 0, bad_samples 1, {len(t['seq'])} rows")
@@ -89,7 +77,7 @@ def test_forged_reused_seqs_are_conflicts_not_duplicates(vehicle, tmp_path):
     rc, stdout, _ = stop_logger(proc)
     m = meta_of(out)
     s = m["state"]["1"]
-    t = _table(out)
+    t = read_table(out)
     lost = s["missing"]  # real samples the publisher's DROP policy may shed on a busy machine
     assert rc == 0 and m["duplicates"] == 0
     forged_behind = sum(1 for seq, x in zip(t["seq"], t["x_m"]) if 100 <= seq < 250 and x == 1e6)
@@ -208,7 +196,7 @@ def test_malformed_samples_interleaved_with_real_ones_are_all_refused(vehicle, t
                   and m["samples_written"] + m["missing_by_sequence"] >= vehicle.published, proc=proc)
     rc, stdout, stderr = stop_logger(proc)
     m = meta_of(out)
-    t = _table(out)
+    t = read_table(out)
     assert rc == 0 and "Traceback" not in stderr
     assert m["bad_samples"] == sent["bad"]  # every malformed one refused, none twice
     assert m["bad_status_samples"] == sent["examples"]
@@ -231,7 +219,7 @@ def test_fields_added_within_the_version_are_accepted(vehicle, tmp_path):
     vehicle.put(orjson.dumps(vehicle.sample(1, det_ratio=None)))  # null: a non-finite number at the publisher
     wait_meta(out, lambda m: m["samples_written"] == 2, proc=proc)
     rc, _, _ = stop_logger(proc)
-    t = _table(out)
+    t = read_table(out)
     assert rc == 0 and t["seq"] == [0, 1] and meta_of(out)["bad_samples"] == 0 and t["det_ratio"][1] is None
 
 
@@ -292,7 +280,7 @@ def test_forged_seq_orderings_are_counted_exactly(vehicle, tmp_path):
     rc, _, _ = stop_logger(proc)
     m = meta_of(out)
     assert rc == 0
-    t = _table(out)
+    t = read_table(out)
     rows = {(s, q): x for s, q, x in zip(t["sysid"], t["seq"], t["x_m"])}
     assert len(rows) == len(t["seq"]) == total_rows
     for sysid, e in expected.items():
@@ -347,7 +335,7 @@ def test_the_documented_router_acl_keeps_forged_samples_out(tmp_path, acl):
     m = meta_of(out)
     assert rc == 0
     if acl:
-        assert m["bad_samples"] == 0 and m["seq_conflicts"] == 0 and 1e6 not in pq.read_table(out).column("x_m").to_pylist()
+        assert m["bad_samples"] == 0 and m["seq_conflicts"] == 0 and 1e6 not in pq.readread_table(out).column("x_m").to_pylist()
     else:
         assert m["bad_samples"] == 75 and m["seq_conflicts"] == 75  # what the ACL stopped
     REPORT.append(f"  docs/zenoh-acl-router.json5, {'ACL on' if acl else 'ACL off'}: 150 forged puts by a reader's "
@@ -382,6 +370,6 @@ def test_a_service_restart_is_a_new_epoch_not_duplicates(tmp_path):
     m = meta_of(out)
     s = m["state"]["1"]
     assert rc == 0 and s["duplicates"] == 0 and s["seq_conflicts"] == 0 and s["restarts"] == 1
-    assert len(_table(out)["seq"]) == m["samples_written"] == 400 - s["missing"]
+    assert len(read_table(out)["seq"]) == m["samples_written"] == 400 - s["missing"]
     REPORT.append(f"  the vehicle restarted under the logger: restarts 1, duplicates 0, conflicts 0, "
                   f"{m['samples_written']} rows")

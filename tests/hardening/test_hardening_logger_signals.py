@@ -9,11 +9,10 @@ import json
 import signal
 import threading
 
-import pyarrow.csv as pacsv
 import pyarrow.parquet as pq
 import pytest
 
-from support.logger_harness import Vehicle, meta_of, start_logger, stop_line, stop_logger, wait_meta
+from support.logger_harness import meta_of, read_table, start_logger, stop_line, stop_logger, wait_meta
 
 REPORT: list[str] = []
 
@@ -22,17 +21,6 @@ REPORT: list[str] = []
 def _report():
     yield
     print("\n".join(["", "logger vs signals:", *REPORT]))
-
-
-@pytest.fixture()
-def vehicle():
-    v = Vehicle()
-    yield v
-    v.close()
-
-
-def _table(out):
-    return pq.read_table(out).to_pydict() if out.suffix == ".parquet" else pacsv.read_csv(out).to_pydict()
 
 
 # ------------------------------------------------------------------ signals (class 12)
@@ -70,7 +58,7 @@ def test_every_terminal_signal_stops_the_logger_cleanly(vehicle, tmp_path, sig, 
         assert out.is_file()  # compacted: one file, with the run's summary in its metadata
         pf = pq.ParquetFile(out)
         assert json.loads(pf.metadata.metadata[b"tiltrotor.log_summary"])["status"] == f"stopped by {sig.name}"
-    rows = len(_table(out)["seq"])
+    rows = len(read_table(out)["seq"])
     assert rows == m["samples_written"] == m["samples_received"]
     assert rc == (1 if rows == 0 else 0)  # nothing received is exit 1, as before
     REPORT.append(f"  {sig.name} {moment}: stop line, sidecar '{m['status']}', {fmt} {'compacted' if fmt == 'parquet' else 'whole'}, "
@@ -89,5 +77,5 @@ def test_sighup_with_the_terminal_gone_still_closes_the_log(vehicle, tmp_path):
     stderr = proc.stderr.read()
     m = meta_of(out)
     assert proc.returncode == 0 and "Traceback" not in stderr, stderr
-    assert m["status"] == "stopped by SIGHUP" and out.is_file() and pq.read_table(out).num_rows == m["samples_written"]
+    assert m["status"] == "stopped by SIGHUP" and out.is_file() and pq.readread_table(out).num_rows == m["samples_written"]
     REPORT.append(f"  SIGHUP with stdout closed: rc 0, {m['samples_written']} rows compacted, sidecar says SIGHUP")

@@ -25,8 +25,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from pymavlink.dialects.v20 import common as M
 
-from support.mavlink_client import ServiceProc
 from support.flight_driver import Driver
+from support.missions import item, upload
 from tiltrotor_sitl.flight.logic import (ACCEPTED, DO_CHANGE_SPEED, FAILED, MissionItem, NAV_LAND, NAV_LOITER_TIME,
                                    NAV_RETURN_TO_LAUNCH, NAV_TAKEOFF, NAV_WAYPOINT)
 from tiltrotor_sitl.mavlink.missions import MAX_MISSION_ITEMS
@@ -152,32 +152,9 @@ def test_a_failed_start_in_the_air_holds_in_loiter_armed():
 
 
 # ================================================================== the real service
-def _item(seq, cmd, rel_alt=0.0, p2=0.0):
-    frame = M.MAV_FRAME_MISSION if cmd == M.MAV_CMD_DO_CHANGE_SPEED else M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
-    return (seq, frame, cmd, 0, 1, 1.0, p2, 0.0, math.nan, 0, 0, rel_alt)
 
 
-def _upload(c, items, expect=M.MAV_MISSION_ACCEPTED, count=None):
-    c.mav.mission_count_send(1, 1, len(items) if count is None else count, M.MAV_MISSION_TYPE_MISSION)
-    while True:
-        m = c.wait(lambda m: m.get_type() in ("MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK"), 15,
-                   "mission request/ack")
-        if m.get_type() == "MISSION_ACK":
-            assert m.type == expect, (m.type, c.texts[-3:])
-            return
-        c.mav.mission_item_int_send(1, 1, *items[m.seq], M.MAV_MISSION_TYPE_MISSION)
-
-
-@pytest.fixture(scope="module")
-def svc(tmp_path_factory):
-    s = ServiceProc(tmp_path_factory.mktemp("chains"), speedup=40, profile="minimal")
-    try:
-        s.client.wait_type("HEARTBEAT", 30)
-    except AssertionError:
-        s.close()  # never leave the service running
-        raise
-    yield s
-    s.close()
+SERVICE = dict(speedup=40, profile="minimal")  # the module's service (conftest ``svc``)
 
 
 def _mission_current(c):
@@ -190,7 +167,7 @@ def _mission_current(c):
 def _fly(svc, items, what: str, *, airborne: bool) -> None:
     """Upload, AUTO.MISSION, arm: accepted, every item reached in order, landed and disarmed."""
     c = svc.client
-    _upload(c, items)
+    upload(c, items)
     reached: list[int] = []
     c.listeners.append(lambda m: m.get_type() == "MISSION_ITEM_REACHED" and reached.append(m.seq))
     try:
@@ -212,8 +189,8 @@ def _fly(svc, items, what: str, *, airborne: bool) -> None:
 
 
 def test_the_found_attack_600_do_change_speed(svc):
-    items = [_item(i, M.MAV_CMD_DO_CHANGE_SPEED, p2=2.0 + i % 3) for i in range(600)]
-    items += [_item(600, M.MAV_CMD_NAV_TAKEOFF, 3.0), _item(601, M.MAV_CMD_NAV_LAND)]
+    items = [item(i, M.MAV_CMD_DO_CHANGE_SPEED, p2=2.0 + i % 3, p1=1.0) for i in range(600)]
+    items += [item(600, M.MAV_CMD_NAV_TAKEOFF, rel_alt_m=3.0, p1=1.0), item(601, M.MAV_CMD_NAV_LAND, p1=1.0)]
     _fly(svc, items, "600 DO_CHANGE_SPEED + TAKEOFF + LAND", airborne=True)
 
 
@@ -222,18 +199,18 @@ def test_the_found_attack_600_do_change_speed(svc):
 def test_chains_up_to_the_cap(svc, kind, n):
     rng = random.Random(n)
     if kind == "DO_CHANGE_SPEED":
-        items = [_item(i, M.MAV_CMD_DO_CHANGE_SPEED, p2=3.0) for i in range(n)] + [_item(n, M.MAV_CMD_NAV_LAND)]
+        items = [item(i, M.MAV_CMD_DO_CHANGE_SPEED, p2=3.0, p1=1.0) for i in range(n)] + [item(n, M.MAV_CMD_NAV_LAND, p1=1.0)]
     elif kind == "mix":  # speed changes, then a takeoff, speed changes in the air, a land
         cmds = [M.MAV_CMD_DO_CHANGE_SPEED] * (n // 2 - 1) + [M.MAV_CMD_NAV_TAKEOFF] + \
                [M.MAV_CMD_DO_CHANGE_SPEED] * (n - n // 2 - 1) + [M.MAV_CMD_NAV_LAND]
-        items = [_item(i, c_, rel_alt=3.0 if c_ == M.MAV_CMD_NAV_TAKEOFF else 0.0, p2=rng.uniform(1, 8))
+        items = [item(i, c_, rel_alt_m=3.0 if c_ == M.MAV_CMD_NAV_TAKEOFF else 0.0, p2=rng.uniform(1, 8), p1=1.0)
                  for i, c_ in enumerate(cmds)]
     else:
         cmd = getattr(M, f"MAV_CMD_NAV_{kind}")
-        items = [_item(i, cmd) for i in range(n)]
+        items = [item(i, cmd, p1=1.0) for i in range(n)]
     if kind in ("LAND", "RETURN_TO_LAUNCH"):  # on the ground the first one ends the mission
         c = svc.client
-        _upload(c, items)
+        upload(c, items)
         assert c.set_mode("MISSION").result == M.MAV_RESULT_ACCEPTED
         assert c.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == M.MAV_RESULT_ACCEPTED
         c.wait(lambda m: m.get_type() == "HEARTBEAT" and not c.armed(), 60, "auto disarm")
@@ -247,11 +224,11 @@ def test_chains_up_to_the_cap(svc, kind, n):
 def test_the_cap_and_empty_missions(svc):
     c = svc.client
     c.texts.clear()
-    _upload(c, [], expect=M.MAV_MISSION_NO_SPACE, count=MAX_MISSION_ITEMS + 1)
+    upload(c, [], expect=M.MAV_MISSION_NO_SPACE, count=MAX_MISSION_ITEMS + 1)
     c.wait(lambda m: any("at most" in t for _, _, t in c.texts), 5, "the NO_SPACE reason")
     assert any(f"{MAX_MISSION_ITEMS + 1} items, at most {MAX_MISSION_ITEMS}" in t for _, _, t in c.texts)
-    _upload(c, [_item(0, M.MAV_CMD_DO_JUMP)], expect=M.MAV_MISSION_UNSUPPORTED)  # no loops
-    _upload(c, [])  # an empty mission: accepted, nothing to fly
+    upload(c, [item(0, M.MAV_CMD_DO_JUMP, p1=1.0)], expect=M.MAV_MISSION_UNSUPPORTED)  # no loops
+    upload(c, [])  # an empty mission: accepted, nothing to fly
     assert c.set_mode("LOITER").result == M.MAV_RESULT_ACCEPTED
     assert c.set_mode("MISSION").result == M.MAV_RESULT_DENIED
     assert c.command(M.MAV_CMD_MISSION_START, 0, 0).result == M.MAV_RESULT_DENIED

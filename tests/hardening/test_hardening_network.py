@@ -19,9 +19,10 @@ import time
 import pytest
 from pymavlink import mavutil
 
-from support.mavlink_client import Client, ServiceProc
+from support.mavlink_client import Client
+from support.service import ServiceProc
 from support.pilot import Pilot, arm_and_takeoff, enter_offboard, still_answers
-from support.udp_proxy import TO_CLIENT, TO_SERVICE, Impairment, UdpProxy
+from support.udp_proxy import TO_CLIENT, TO_SERVICE, UdpProxy
 
 M = mavutil.mavlink
 SPEEDUP = 5

@@ -26,7 +26,7 @@ import time
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from support.mavlink_client import ServiceProc
+from support.service import ServiceProc
 from support.hostile import M, RawMav, UdpGcs, stop_stats
 from support.net import free_port
 

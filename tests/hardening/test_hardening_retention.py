@@ -13,16 +13,14 @@
 from __future__ import annotations
 
 import collections
-import os
 import re
-import signal
 import subprocess
 import sys
 
 import pytest
 from pymavlink.dialects.v20 import common as v20
 
-from support.mavlink_client import ROOT, ServiceProc
+from support.service import ROOT, ServiceProc
 from support.pilot import arm_and_takeoff
 from test_hardening_shutdown import _state_whole, _tlog_frames
 from tiltrotor_sitl.telemetry.recorder import DEFAULT_MAX_LOG_MB, TLOG_BURST, TLOG_MAX_HZ

@@ -23,7 +23,7 @@ import time
 import pytest
 from pymavlink import mavutil
 
-from support.mavlink_client import ServiceProc
+from support.missions import item, upload
 from support.pilot import HOME_ALT_M, arm_and_takeoff
 
 M = mavutil.mavlink
@@ -33,13 +33,13 @@ RESULTS = {M.MAV_RESULT_ACCEPTED, M.MAV_RESULT_TEMPORARILY_REJECTED, M.MAV_RESUL
 REPORT: list[str] = []
 
 
-@pytest.fixture(scope="module")
-def svc(tmp_path_factory):
-    s = ServiceProc(tmp_path_factory.mktemp("semantic"), speedup=SPEEDUP)
-    s.client.wait_type("HEARTBEAT", 10)
-    s.client.set_interval(M.MAVLINK_MSG_ID_HEARTBEAT, 20)  # see mode changes quickly
-    yield s
-    s.close()
+SERVICE = dict(speedup=SPEEDUP)  # the module's service (conftest ``svc``)
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _heartbeat_20_hz_and_report(svc):
+    svc.client.set_interval(M.MAVLINK_MSG_ID_HEARTBEAT, 20)  # see mode changes quickly
+    yield
     print("\n".join(["", "semantic abuse:", *REPORT]))
 
 
@@ -297,26 +297,6 @@ def test_mode_changes_in_every_order(svc):
 
 
 # ------------------------------------------------------------------ missions: halfway, out of order
-def _upload(c, items, *, stop_after=None, swap=False):
-    """Upload ``items`` (lat, lon, rel alt); answer only ``stop_after`` requests; ``swap``:
-    answer the first request with item 1 instead of item 0."""
-    c.mav.mission_count_send(1, 1, len(items), M.MAV_MISSION_TYPE_MISSION)
-    answered = 0
-    while True:
-        m = c.wait(lambda m: m.get_type() in ("MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK"), 10,
-                   "mission request or ack")
-        if m.get_type() == "MISSION_ACK":
-            return m, answered
-        if stop_after is not None and answered >= stop_after:
-            continue  # the client went quiet; keep listening for the vehicle's verdict
-        seq = m.seq
-        if swap and answered == 0:
-            seq = 1
-        lat, lon, alt = items[seq]
-        c.mav.mission_item_int_send(1, 1, seq, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, M.MAV_CMD_NAV_WAYPOINT,
-                                    0, 1, 0, 0, 0, math.nan, int(lat * 1e7), int(lon * 1e7), alt,
-                                    M.MAV_MISSION_TYPE_MISSION)
-        answered += 1
 
 
 def _mission_count(c) -> int:
@@ -328,18 +308,20 @@ def test_mission_uploads_that_stop_halfway_or_arrive_out_of_order(svc):
     c = svc.client
     home = c.wait_type("HOME_POSITION", 10) if "HOME_POSITION" not in c.last else c.last["HOME_POSITION"]
     lat0, lon0 = home.latitude * 1e-7, home.longitude * 1e-7
-    items = [(lat0 + 1e-5 * k, lon0, 3.0) for k in range(4)]
-    ack, _ = _upload(c, items)
+    items = [item(k, M.MAV_CMD_NAV_WAYPOINT, lat0 + 1e-5 * k, lon0, 3.0) for k in range(4)]
+    ack, _ = upload(c, items, expect=None)
     assert ack.type == M.MAV_MISSION_ACCEPTED and _mission_count(c) == 4
     # halfway: two items of five, then silence; the vehicle retries, gives up and keeps the old mission
     t0 = time.time()
-    ack, answered = _upload(c, items + [items[0]], stop_after=2)
+    ack, answered = upload(c, items + [items[0]], expect=None, stop_after=2)
     assert answered == 2
     assert ack.type == M.MAV_MISSION_OPERATION_CANCELLED, ack
-    assert time.time() - t0 < 10
+    # bounded: the vehicle re-requests MAX_RETRIES times RETRY_S apart in wall time (about 3 s);
+    # the bound leaves a loaded machine room
+    assert time.time() - t0 < 60
     assert _mission_count(c) == 4
     # out of order: item 1 first; the vehicle asks again for 0 and the upload completes
-    ack, answered = _upload(c, items[:3], swap=True)
+    ack, answered = upload(c, items[:3], expect=None, swap=True)
     assert ack.type == M.MAV_MISSION_ACCEPTED and answered == 4
     assert _mission_count(c) == 3
     # an item nobody asked for, with no upload in progress

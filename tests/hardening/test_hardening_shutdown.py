@@ -27,7 +27,7 @@ import pyarrow.csv as pacsv
 import pytest
 from pymavlink import mavutil
 
-from support.mavlink_client import ROOT, ServiceProc, run_cli
+from support.service import ROOT, ServiceProc, run_cli
 from support.net import free_port
 from support.pilot import arm_and_takeoff
 

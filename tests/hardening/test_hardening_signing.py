@@ -24,7 +24,9 @@ import pytest
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink2
 
-from support.mavlink_client import Client, ServiceProc, run_cli
+from support.mavlink_client import Client
+from support.service import ServiceProc, keyed_service, run_cli
+from support.hostile import encoder
 from support.net import free_port
 
 M = mavutil.mavlink
@@ -48,12 +50,7 @@ class Raw:
     def __init__(self, addr, key: bytes | None = None, link_id: int = 7, sysid: int = 254):
         self.addr = addr
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.mav = mavlink2.MAVLink(None, srcSystem=sysid, srcComponent=190)
-        if key is not None:
-            self.mav.signing.secret_key = key
-            self.mav.signing.sign_outgoing = True
-            self.mav.signing.link_id = link_id
-            self.mav.signing.timestamp = int((time.time() - 1420070400) * 100_000)
+        self.mav = encoder(sysid, key, link_id)
         self.sent = 0
 
     def frame(self, msg) -> bytes:
@@ -116,14 +113,8 @@ def _answers_to(raw: Raw, window_s: float = 0.6) -> list[str]:
 
 @pytest.fixture(scope="module")
 def keyed(tmp_path_factory):
-    tmp = tmp_path_factory.mktemp("signing")
-    keyfile = tmp / "vehicle.key"
-    keyfile.write_text(KEY.hex() + "\n")
-    client = Client()
-    svc = ServiceProc(tmp, "--signing-key-file", str(keyfile), speedup=SPEEDUP, client=client)
-    client.wait_type("HEARTBEAT", 10)  # unsigned HEARTBEATs pass before the client has the key
-    _sign(client, KEY)
-    svc.addr = next(iter(client.conn.clients))
+    svc = keyed_service(tmp_path_factory.mktemp("signing"), KEY, speedup=SPEEDUP)
+    _sign(svc.client, KEY)
     svc.expected = {"unsigned": 0, "bad": 0, "replay": 0}
     yield svc
     svc.close()

@@ -29,7 +29,7 @@ from hypothesis import strategies as st
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink2
 
-from support.mavlink_client import Client, ServiceProc
+from support.service import ServiceProc, keyed_service
 from tiltrotor_sitl.mavlink import signing
 from tiltrotor_sitl.mavlink.signing import MAX_AHEAD_TICKS, MAX_TIMESTAMP, TICKS_PER_S, SigningPolicy, Verdict
 
@@ -181,17 +181,7 @@ class Gcs:
 
 @pytest.fixture(scope="module")
 def keyed(tmp_path_factory):
-    tmp = tmp_path_factory.mktemp("clock")
-    keyfile = tmp / "vehicle.key"
-    keyfile.write_text(KEY.hex() + "\n")
-    client = Client()
-    svc = ServiceProc(tmp, "--signing-key-file", str(keyfile), speedup=10, client=client)
-    try:
-        client.wait_type("HEARTBEAT", 30)
-    except AssertionError:
-        svc.close()  # never leave the service running
-        raise
-    svc.addr = next(iter(client.conn.clients))
+    svc = keyed_service(tmp_path_factory.mktemp("clock"), KEY, speedup=10)
     svc.gcs = Gcs(svc.addr)
     svc.model = SigningPolicy(KEY, timestamp=signing.timestamp_from_unix(time.time()))
     svc.n_future = 0

@@ -15,7 +15,8 @@ import time
 import zenoh
 from pymavlink import mavutil
 
-from support.mavlink_client import ROOT, Client
+from support.mavlink_client import Client
+from support.service import ROOT
 from support.net import free_port
 from support.pilot import arm_and_takeoff
 

@@ -32,7 +32,8 @@ import pyarrow.csv as pacsv
 import pytest
 from pymavlink import mavutil
 
-from support.mavlink_client import ROOT, Client
+from support.mavlink_client import Client
+from support.service import ROOT
 from support.net import free_port
 
 M = mavutil.mavlink

@@ -1,21 +1,14 @@
 """`tiltrotor-sitl simulate` as a user runs it (issue 2, what must hold #6 and the table)."""
 
 import json
-import subprocess
-import sys
-from pathlib import Path
 
 import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
 from tiltrotor_sitl.core import kernel
+from support.service import run_cli
 
-EXE = [sys.executable, "-m", "tiltrotor_sitl.cli"]
-
-
-def run_cli(*args, cwd=None):
-    return subprocess.run([*EXE, *args], capture_output=True, text=True, timeout=300, cwd=cwd)
 
 
 def test_simulate_writes_the_table_and_a_one_screen_summary(tmp_path):

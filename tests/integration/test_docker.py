@@ -11,7 +11,6 @@ import re
 import shlex
 import shutil
 import signal
-import socket
 import subprocess
 import sys
 import sysconfig
@@ -19,8 +18,9 @@ from pathlib import Path
 
 import pytest
 import yaml
+from support.net import free_udp_port
+from support.service import ROOT
 
-ROOT = Path(__file__).resolve().parents[2]
 DOCKERFILE = ROOT / "docker" / "Dockerfile"
 COMPOSE = ROOT / "docker" / "compose.yaml"
 
@@ -66,12 +66,6 @@ def test_dockerfile_shape():
     assert exec_form(dict(instr)["ENTRYPOINT"]) == ["tiltrotor-sitl", "run"]
     exposed = " ".join(r for w, r in instr if w == "EXPOSE").split()
     assert {"14550/udp", "14540/udp"} <= set(exposed)
-
-
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 @pytest.fixture(scope="module")

@@ -7,7 +7,6 @@ from __future__ import annotations
 import json
 import math
 import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -21,8 +20,8 @@ from tiltrotor_sitl.core.sim import CircleReference, ExitReason, Simulation
 
 from support.finite import assert_snapshot_finite
 from support.flight_driver import Driver
+from support.service import CLI
 
-EXE = [sys.executable, "-m", "tiltrotor_sitl.cli"]
 
 BLUE_CIRCLE_TOML = """\
 [gait]
@@ -41,7 +40,7 @@ def test_blue_circle_gait_from_a_config_runs_without_a_traceback(tmp_path):
     cfg = tmp_path / "circle.toml"
     cfg.write_text(BLUE_CIRCLE_TOML)
     out = tmp_path / "out"
-    res = subprocess.run([*EXE, "simulate", "--config", str(cfg), "--duration", "5", "--out", str(out),
+    res = subprocess.run([*CLI, "simulate", "--config", str(cfg), "--duration", "5", "--out", str(out),
                           "--no-parquet"], capture_output=True, text=True, timeout=300)
     assert "Traceback" not in res.stderr + res.stdout
     assert res.returncode in (0, 1), res.stderr
@@ -162,7 +161,7 @@ def test_simulate_never_prints_a_traceback_for_a_config_that_loads(tmp_path, nam
     cfg = tmp_path / "c.toml"
     cfg.write_text(HOSTILE_CONFIGS[name])
     out = tmp_path / "out"
-    res = subprocess.run([*EXE, "simulate", "--config", str(cfg), "--duration", "3", "--out", str(out),
+    res = subprocess.run([*CLI, "simulate", "--config", str(cfg), "--duration", "3", "--out", str(out),
                           "--no-parquet"], capture_output=True, text=True, timeout=300)
     assert "Traceback" not in res.stderr + res.stdout
     summary = json.loads((out / "summary.json").read_text())
@@ -183,7 +182,7 @@ def test_simulate_never_prints_a_traceback_for_a_config_that_loads(tmp_path, nam
 def test_simulate_answers_bad_input_in_one_line_with_exit_2(tmp_path, toml, key):
     cfg = tmp_path / "c.toml"
     cfg.write_text(toml)
-    res = subprocess.run([*EXE, "simulate", "--config", str(cfg), "--duration", "1", "--out", str(tmp_path / "o")],
+    res = subprocess.run([*CLI, "simulate", "--config", str(cfg), "--duration", "1", "--out", str(tmp_path / "o")],
                          capture_output=True, text=True, timeout=300)
     assert res.returncode == 2 and "Traceback" not in res.stderr
     assert len(res.stderr.strip().splitlines()) == 1 and key in res.stderr

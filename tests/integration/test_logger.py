@@ -7,31 +7,23 @@ from __future__ import annotations
 import csv
 import json
 import signal
-import socket
 import subprocess
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 import pyarrow.parquet as pq
 import pytest
-import zenoh
 
 from tiltrotor_sitl.telemetry import zenoh_sink as zp
 from tiltrotor_sitl.telemetry import zenoh_config as zc
 from tiltrotor_sitl.service.sinks import VehicleStatus
 from tiltrotor_sitl.core.sim import Simulation
 from tiltrotor_sitl.cli.log import SequenceTracker, Verdict
+from support.net import free_port
+from support.service import SITL
 
-SITL = str(Path(sys.executable).parent / "tiltrotor-sitl")
 STATUS = VehicleStatus(system_id=1, mode="OFFBOARD", armed=True, landed_state="IN_AIR", gait="gait1")
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 @pytest.fixture()

@@ -3,10 +3,7 @@ CSV) gives the same lap RMS as the core's own summary; windows, lap inference, b
 
 from __future__ import annotations
 
-import math
 import subprocess
-import sys
-from pathlib import Path
 
 import numpy as np
 import pyarrow as pa
@@ -17,16 +14,16 @@ from tiltrotor_sitl.analysis import metrics as analysis
 from tiltrotor_sitl.core import kernel
 from tiltrotor_sitl.errors import CliError
 from tiltrotor_sitl.analysis.logs import analyze, infer_lap_s, select_window
-from tiltrotor_sitl.core.sim import Simulation
+from support.paper import LAP_S
+from support.service import SITL
 
-SITL = str(Path(sys.executable).parent / "tiltrotor-sitl")
-LAP_S = 2 * math.pi / 0.1
 
 
 @pytest.fixture(scope="module")
-def paper_run(tmp_path_factory):
+def paper_tables(paper_run, tmp_path_factory):
+    """The paper's two laps (conftest) written as Parquet and CSV, as ``simulate`` would."""
     tmp = tmp_path_factory.mktemp("paper")
-    result = Simulation().run(int(2 * LAP_S * 1e6), 10_000)  # the paper's circle, two laps, 100 Hz rows
+    result = paper_run
     cols = analysis.columns_of(result.table, kernel.LOG_COLUMNS)
     pq.write_table(pa.table(cols), tmp / "state.parquet")
     np.savetxt(tmp / "state.csv", result.table, delimiter=",", header=",".join(kernel.LOG_COLUMNS), comments="")
@@ -34,8 +31,8 @@ def paper_run(tmp_path_factory):
 
 
 @pytest.mark.parametrize("name", ["state.parquet", "state.csv"])
-def test_analyze_reproduces_the_core_summary(paper_run, tmp_path, name):
-    tmp, cols = paper_run
+def test_analyze_reproduces_the_core_summary(paper_tables, tmp_path, name):
+    tmp, cols = paper_tables
     expected = analysis.tracking_summary(cols, LAP_S)
     s = analyze(tmp / name, tmp_path / "out")
     assert s["lap_source"].startswith("inferred") and s["lap_s"] == pytest.approx(LAP_S, rel=1e-4)
@@ -46,8 +43,8 @@ def test_analyze_reproduces_the_core_summary(paper_run, tmp_path, name):
     assert (tmp_path / "out" / "summary.json").is_file()
 
 
-def test_windows_and_offboard_stretch(paper_run):
-    _, cols = paper_run
+def test_windows_and_offboard_stretch(paper_tables):
+    _, cols = paper_tables
     n = len(cols["t_s"])
     mode = np.array(["AUTO.TAKEOFF"] * 100 + ["OFFBOARD"] * (n - 200) + ["AUTO.LOITER"] * 100, dtype=object)
     sel, info = select_window({**cols, "mode": mode}, "auto")

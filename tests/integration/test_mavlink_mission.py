@@ -6,42 +6,15 @@ import math
 
 import pymap3d
 import pytest
-from pymavlink import mavutil
 
-from support.mavlink_client import ServiceProc
+from support.missions import item, upload
+from support.service import ServiceProc
 
 from pymavlink.dialects.v20 import common as M  # noqa: E402  (the dialect the service speaks)
 HOME = (47.397742, 8.545594, 488.0)
 
 
-def _item(seq, cmd, lat=0.0, lon=0.0, rel_alt=0.0, p1=0.0, p2=0.0):
-    return dict(seq=seq, frame=M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, command=cmd, current=0, autocontinue=1,
-                param1=p1, param2=p2, param3=0.0, param4=math.nan, x=int(round(lat * 1e7)), y=int(round(lon * 1e7)),
-                z=rel_alt)
-
-
-def _upload(c, items, expect=M.MAV_MISSION_ACCEPTED):
-    c.mav.mission_count_send(1, 1, len(items), M.MAV_MISSION_TYPE_MISSION)
-    sent = 0
-    while True:
-        m = c.wait(lambda m: m.get_type() in ("MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK"), 10,
-                   "mission request/ack")
-        if m.get_type() == "MISSION_ACK":
-            assert m.type == expect, (m.type, c.texts[-3:])
-            return sent
-        it = items[m.seq]
-        c.mav.mission_item_int_send(1, 1, it["seq"], it["frame"], it["command"], it["current"], it["autocontinue"],
-                                    it["param1"], it["param2"], it["param3"], it["param4"], it["x"], it["y"], it["z"],
-                                    M.MAV_MISSION_TYPE_MISSION)
-        sent += 1
-
-
-@pytest.fixture(scope="module")
-def svc(tmp_path_factory):
-    s = ServiceProc(tmp_path_factory.mktemp("mission"), speedup=40)
-    s.client.wait_type("HEARTBEAT", 10)
-    yield s
-    s.close()
+SERVICE = dict(speedup=40)  # the module's service (conftest ``svc``)
 
 
 def test_mission_upload_download_fly_and_every_item_reached(svc):
@@ -51,14 +24,14 @@ def test_mission_upload_download_fly_and_every_item_reached(svc):
     for (e, n) in ((10, 0), (10, 10), (0, 10), (0, 0)):
         lat, lon, _ = pymap3d.enu2geodetic(e, n, 0, *HOME)
         pts.append((lat, lon))
-    items = [_item(0, M.MAV_CMD_NAV_TAKEOFF, rel_alt=4.0)]
-    items += [_item(i + 1, M.MAV_CMD_NAV_WAYPOINT, lat, lon, 4.0) for i, (lat, lon) in enumerate(pts)]
-    items += [_item(5, M.MAV_CMD_NAV_LAND, *pts[-1], 0.0)]
+    items = [item(0, M.MAV_CMD_NAV_TAKEOFF, rel_alt_m=4.0)]
+    items += [item(i + 1, M.MAV_CMD_NAV_WAYPOINT, lat, lon, 4.0) for i, (lat, lon) in enumerate(pts)]
+    items += [item(5, M.MAV_CMD_NAV_LAND, *pts[-1], 0.0)]
     # a refused upload first: an unsupported command keeps the (empty) mission
-    bad = [_item(0, M.MAV_CMD_NAV_TAKEOFF, rel_alt=4.0), _item(1, 31000, *pts[0], 4.0)]
-    _upload(c, bad, expect=M.MAV_MISSION_UNSUPPORTED)
+    bad = [item(0, M.MAV_CMD_NAV_TAKEOFF, rel_alt_m=4.0), item(1, 31000, *pts[0], 4.0)]
+    upload(c, bad, expect=M.MAV_MISSION_UNSUPPORTED)
     assert any("command 31000 is not supported" in t for _, _, t in c.texts)
-    assert _upload(c, items) == len(items)
+    assert upload(c, items)[1] == len(items)
 
     # download gives back what was uploaded (PX4: home is not item 0)
     c.mav.mission_request_list_send(1, 1, M.MAV_MISSION_TYPE_MISSION)
@@ -66,8 +39,8 @@ def test_mission_upload_download_fly_and_every_item_reached(svc):
     for i in range(len(items)):
         c.mav.mission_request_int_send(1, 1, i, M.MAV_MISSION_TYPE_MISSION)
         got = c.wait_type("MISSION_ITEM_INT", 5, lambda m, i=i: m.seq == i)
-        assert (got.command, got.x, got.y, got.z) == (items[i]["command"], items[i]["x"], items[i]["y"],
-                                                       pytest.approx(items[i]["z"]))
+        assert (got.command, got.x, got.y, got.z) == (items[i].command, items[i].x, items[i].y,
+                                                       pytest.approx(items[i].z))
     c.mav.mission_ack_send(1, 1, M.MAV_MISSION_ACCEPTED, M.MAV_MISSION_TYPE_MISSION)
 
     # fly it: AUTO.MISSION, arm; every MISSION_ITEM_REACHED in order

@@ -5,14 +5,13 @@ from __future__ import annotations
 import math
 import random
 import socket
-import subprocess
-import sys
 import time
 
 import pytest
 from pymavlink import mavutil
 
-from support.mavlink_client import ROOT, Client, ServiceProc, run_cli
+from support.mavlink_client import Client
+from support.service import ServiceProc, run_cli
 from tiltrotor_sitl.cli import run as service_cli
 
 from pymavlink.dialects.v20 import common as M  # noqa: E402  (the dialect the service speaks)

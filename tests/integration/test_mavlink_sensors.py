@@ -20,7 +20,7 @@ import time
 
 from pymavlink import mavutil
 
-from support.mavlink_client import ServiceProc
+from support.service import ServiceProc
 
 M = mavutil.mavlink
 DURATION_S = 8

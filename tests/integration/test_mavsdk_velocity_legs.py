@@ -28,7 +28,7 @@ import math
 import pytest
 from pymavlink import mavutil
 
-from support.mavlink_client import ServiceProc
+from support.service import ServiceProc
 
 M = mavutil.mavlink
 SPEEDUP = 4

@@ -26,18 +26,12 @@ import pytest
 import zenoh
 
 from tiltrotor_sitl.telemetry import zenoh_config as zc
+from support.net import free_port
+from support.service import SITL, run_mission
 
-ROOT = Path(__file__).resolve().parents[2]
 BIN = Path(sys.executable).parent
-SITL = str(BIN / "tiltrotor-sitl")
 SPEEDUP = "25"
 LAP_S = 2 * math.pi / 0.1
-
-
-def free_port(kind=socket.SOCK_STREAM) -> int:
-    with socket.socket(socket.AF_INET, kind) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def start_service(tmp: Path, *zenoh_args: str) -> tuple[subprocess.Popen, int]:
@@ -68,11 +62,6 @@ def stop(proc: subprocess.Popen, sig=signal.SIGTERM, timeout=20) -> int:
         return proc.wait()
 
 
-def mission(script: str, *args: str, timeout: float = 120) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, str(ROOT / "mission" / script), *args], capture_output=True,
-                          text=True, timeout=timeout)
-
-
 @pytest.fixture(scope="module")
 def service(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("e2e")
@@ -94,7 +83,7 @@ def circle_flight(service):
                                "--out", str(log_path), "--quiet"],
                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     time.sleep(1.0)  # the logger's session is up before the flight starts
-    flown = mission("circle.py", "--url", service["url"], "--laps", "2", "--max-rms-m", "0.05")
+    flown = run_mission("circle.py", "--url", service["url"], "--laps", "2", "--max-rms-m", "0.05")
     rc = stop(logger)
     out, err = logger.communicate()
     return {"mission": flown, "log": log_path, "logger_rc": rc, "logger_out": out + err}
@@ -169,14 +158,14 @@ def test_waypoint_mission_reports_each_item(service, tmp_path):
             "geoFence": {"circles": [], "polygons": [], "version": 2}, "rallyPoints": {"points": [], "version": 2}}
     path = tmp_path / "short.plan"
     path.write_text(json.dumps(plan))
-    r = mission("waypoints.py", "--url", service["url"], "--plan", str(path))
+    r = run_mission("waypoints.py", "--url", service["url"], "--plan", str(path))
     assert r.returncode == 0, r.stdout + r.stderr
     assert re.findall(r"reached item (\d)/3", r.stdout) == ["1", "2", "3"]
     assert "landed and disarmed" in r.stdout
 
 
 def test_hover_step_reports_rise_and_overshoot(service):
-    r = mission("hover_step.py", "--url", service["url"], "--axes", "z", "--settle-s", "4")
+    r = run_mission("hover_step.py", "--url", service["url"], "--axes", "z", "--settle-s", "4")
     assert r.returncode == 0, r.stdout + r.stderr
     m = re.search(r"step z: rise ([\d.]+) s \(10-90 %\), overshoot ([\d.]+) %", r.stdout)
     assert m and 0.0 < float(m.group(1)) < 4.0 and float(m.group(2)) < 50.0

@@ -5,26 +5,16 @@ from __future__ import annotations
 
 import json
 import signal
-import socket
 import subprocess
-import sys
 import time
-from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[2]
-SITL = str(Path(sys.executable).parent / "tiltrotor-sitl")
-
-
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+from support.net import free_udp_port
+from support.service import SITL, run_mission
 
 
 def mission(script: str, *args: str, timeout: float = 60) -> tuple[subprocess.CompletedProcess, float]:
     t0 = time.monotonic()
-    r = subprocess.run([sys.executable, str(ROOT / "mission" / script), *args], capture_output=True, text=True,
-                       timeout=timeout)
+    r = run_mission(script, *args, timeout=timeout)
     return r, time.monotonic() - t0
 
 

@@ -6,8 +6,6 @@ from __future__ import annotations
 
 import json
 import math
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -19,15 +17,11 @@ from tiltrotor_sitl.core import presets
 from tiltrotor_sitl.errors import CliError
 from tiltrotor_sitl.core.params import ConfigError, SimConfig
 from tiltrotor_sitl.core.sim import CircleReference, Simulation
+from support.service import run_cli
 
-EXE = [sys.executable, "-m", "tiltrotor_sitl.cli"]
 #: README: `tiltrotor-sitl simulate --preset paper` gives a last-lap RMS of 10.1 cm.  The error is the
 #: steady lag behind the circle's centripetal acceleration, r omega^2 / K_pp = 0.05 / 0.5 = 10 cm.
 PAPER_LAST_LAP_RMS_BOUND_M = 0.11
-
-
-def run_cli(*args):
-    return subprocess.run([*EXE, *args], capture_output=True, text=True, timeout=300)
 
 
 def first_seconds(config, seconds: float):

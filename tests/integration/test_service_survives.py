@@ -13,7 +13,6 @@ again.  The real input that used to raise is flown in tests/integration/test_mav
 from __future__ import annotations
 
 import json
-import socket
 import threading
 import time
 
@@ -27,14 +26,9 @@ from tiltrotor_sitl.core.sim import Simulation
 
 from support.mavlink_client import Client
 from support.pilot import arm_and_takeoff
+from support.net import free_port
 
 SPEEDUP = "5"
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 class Fault:

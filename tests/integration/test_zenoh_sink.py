@@ -19,12 +19,7 @@ from tiltrotor_sitl.telemetry import zenoh_config as zc
 from tiltrotor_sitl.service.sinks import VehicleStatus
 from tiltrotor_sitl.errors import CliError
 from tiltrotor_sitl.core.sim import Simulation
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
+from support.net import free_port
 
 
 def drain(sub, settle_s: float = 0.3, want: int | None = None, limit_s: float = 5.0) -> list:

@@ -29,6 +29,18 @@ def raise_nofile() -> int:
     return resource.getrlimit(resource.RLIMIT_NOFILE)[0]
 
 
+def encoder(sysid: int, key: bytes | None = None, link_id: int = 0) -> mavlink2.MAVLink:
+    """A pymavlink MAVLink 2 encoder of its own (any system id); with ``key``, signing its frames
+    on ``link_id``, stamped from the wall clock as a GCS does (10 us units since 2015-01-01)."""
+    mav = mavlink2.MAVLink(None, srcSystem=sysid, srcComponent=190)
+    if key is not None:
+        mav.signing.secret_key = key
+        mav.signing.sign_outgoing = True
+        mav.signing.link_id = link_id
+        mav.signing.timestamp = int((time.time() - 1420070400) * 100_000)
+    return mav
+
+
 @dataclass
 class Served:
     messages: int
@@ -78,12 +90,7 @@ class RawMav:
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind(("127.0.0.1", 0))
         self.sock.setblocking(False)
-        self.mav = mavlink2.MAVLink(None, srcSystem=sysid, srcComponent=190)
-        if key is not None:
-            self.mav.signing.secret_key = key
-            self.mav.signing.sign_outgoing = True
-            self.mav.signing.link_id = link_id
-            self.mav.signing.timestamp = int((time.time() - 1420070400) * 100_000)
+        self.mav = encoder(sysid, key, link_id)
         self.bytes_out = 0
         self.bytes_in = 0
 

@@ -23,8 +23,8 @@ from tiltrotor_sitl.telemetry import zenoh_sink as zp
 from tiltrotor_sitl.telemetry import zenoh_config as zc
 from tiltrotor_sitl.service.sinks import VehicleStatus
 from tiltrotor_sitl.core.sim import Simulation
+from support.service import ROOT
 
-ROOT = Path(__file__).resolve().parents[2]
 STATUS = VehicleStatus(system_id=1, mode="OFFBOARD", armed=True, landed_state="IN_AIR", gait="gait1")
 #: Zenoh puts that must not be dropped (the sink's own publisher uses DROP, as the service does)
 BLOCK = zenoh.CongestionControl.BLOCK
@@ -115,3 +115,11 @@ def stop_line(stdout: str) -> str:
     lines = [l for l in stdout.splitlines() if " samples written to " in l]
     assert len(lines) == 1, stdout
     return lines[0]
+
+
+def read_table(out: Path) -> dict:
+    """A log the logger wrote (Parquet or CSV, by suffix) as {column: values}."""
+    import pyarrow.csv as pacsv
+    import pyarrow.parquet as pq
+
+    return pq.read_table(out).to_pydict() if out.suffix == ".parquet" else pacsv.read_csv(out).to_pydict()

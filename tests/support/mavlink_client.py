@@ -1,21 +1,14 @@
-"""Helpers for the MAVLink integration tests: the real service as a subprocess, and a
-pymavlink client on a real UDP socket on 127.0.0.1 (an ephemeral port, so tests can run
-next to other helpers' tests).  Imported by the integration and hardening tests."""
+"""The pymavlink test client: a real UDP socket on 127.0.0.1 (an ephemeral port, so tests can
+run next to each other) that keeps what it has seen, timed by the vehicle's own clock
+(``time_boot_ms``).  The service it talks to: ``support.service``."""
 
 from __future__ import annotations
 
 import math
-import os
-import signal
 import socket
-import subprocess
-import sys
 import time
-from pathlib import Path
 
 from pymavlink import mavutil
-
-ROOT = Path(__file__).resolve().parents[2]
 
 
 class Client:
@@ -150,47 +143,6 @@ class Client:
         self.conn.close()
 
 
-class ServiceProc:
-    """``tiltrotor-sitl run`` in a subprocess, talking to one Client over an api@udpout link."""
-
-    def __init__(self, tmp: Path, *args: str, speedup: float = 30, profile: str = "api", client: Client | None = None,
-                 instance: int = 0, default_links: bool = False, python_args: tuple[str, ...] = ()):
-        self.tmp = Path(tmp)
-        self.tmp.mkdir(parents=True, exist_ok=True)
-        self.client = client or Client()
-        self.out = self.tmp / "run"
-        self.log_path = self.tmp / "service.log"
-        cmd = [sys.executable, *python_args, "-m", "tiltrotor_sitl.cli", "run", "--no-zenoh", "--speedup", str(speedup),
-               "--mavlink", f"{profile}@udpout:127.0.0.1:{self.client.port}", "--out", str(self.out),
-               "--instance", str(instance), *args]
-        if not default_links:
-            cmd.insert(4 + len(python_args), "--no-default-links")
-        self.cmd = cmd
-        self.started = time.time()
-        self.proc = subprocess.Popen(cmd, cwd=ROOT, stdout=open(self.log_path, "w"), stderr=subprocess.STDOUT,
-                                     env={**os.environ, "PYTHONUNBUFFERED": "1"})
-
-    def log(self) -> str:
-        return self.log_path.read_text()
-
-    def alive(self) -> bool:
-        return self.proc.poll() is None
-
-    def stop(self, sig=signal.SIGTERM, timeout: float = 15.0) -> int:
-        if self.proc.poll() is None:
-            self.proc.send_signal(sig)
-            try:
-                self.proc.wait(timeout)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait(5)
-        return self.proc.returncode
-
-    def close(self) -> None:
-        self.stop()
-        self.client.close()
-
-
 def circle_ned(t_s: float, radius: float = 5.0, omega: float = 0.1, center_enu=(0.0, 0.0), alt: float = 3.0):
     """The paper's circle (eqs. 5-7: x = r cos wt, y = r sin wt in ENU) as NED position and velocity."""
     x = center_enu[0] + radius * math.cos(omega * t_s)
@@ -198,8 +150,3 @@ def circle_ned(t_s: float, radius: float = 5.0, omega: float = 0.1, center_enu=(
     vx = -radius * omega * math.sin(omega * t_s)
     vy = radius * omega * math.cos(omega * t_s)
     return (y, x, -alt), (vy, vx, 0.0)
-
-
-def run_cli(*args: str, timeout: float = 60.0) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "tiltrotor_sitl.cli", *args], cwd=ROOT, capture_output=True,
-                          text=True, timeout=timeout)

@@ -10,3 +10,8 @@ def free_port(kind: int = socket.SOCK_STREAM) -> int:
     with socket.socket(socket.AF_INET, kind) as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
+
+
+def free_udp_port() -> int:
+    """A UDP port free right now on 127.0.0.1."""
+    return free_port(socket.SOCK_DGRAM)

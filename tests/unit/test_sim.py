@@ -1,14 +1,13 @@
 """Simulation API: the integer-us clock, determinism, events and the options beyond the paper."""
 
 import dataclasses
-import math
 
 import numpy as np
 import pytest
 
 from tiltrotor_sitl.core import frames
 from tiltrotor_sitl.core import kernel
-from tiltrotor_sitl.core.params import PlantOptions, SimConfig, SimulationParams
+from tiltrotor_sitl.core.params import SimConfig
 from tiltrotor_sitl.core.sim import (Arm, CircleReference, Disarm, ExitReason, ResetState, SegmentReference,
                                 SetConfig, SetReference, Simulation)
 

@@ -2,7 +2,6 @@
 origin at rest with |varpi| = 300 rad/s, no ground, two laps."""
 
 import dataclasses
-import math
 
 import numpy as np
 import pytest
@@ -10,9 +9,8 @@ import pytest
 from tiltrotor_sitl.core import kernel
 from tiltrotor_sitl.core.params import SimConfig
 from tiltrotor_sitl.core.sim import ExitReason, Simulation
+from support.paper import LAP_S, TWO_LAPS_US
 
-LAP_S = 2 * math.pi / 0.1
-TWO_LAPS_US = int(2 * LAP_S * 1e6) // 1000 * 1000
 CFG = SimConfig()
 
 
@@ -28,11 +26,6 @@ def last_lap_rms(c):
 
 def run(config, until_us=TWO_LAPS_US):
     return Simulation(config).run(until_us, 10_000)
-
-
-@pytest.fixture(scope="module")
-def paper_run():
-    return run(CFG)
 
 
 def test_paper_setting_tracks_the_circle_within_3_cm(paper_run):

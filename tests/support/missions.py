@@ -1,0 +1,59 @@
+"""A mission upload as a ground station does it (the MAVLink mission protocol), for the tests.
+
+Items are ``Item``: the fields of MISSION_ITEM_INT in order, without target ids and mission type.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+from pymavlink.dialects.v20 import common as M
+
+REQUESTS = ("MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK")
+
+
+class Item(NamedTuple):
+    seq: int
+    frame: int
+    command: int
+    current: int
+    autocontinue: int
+    param1: float
+    param2: float
+    param3: float
+    param4: float
+    x: int  # latitude, degE7
+    y: int  # longitude, degE7
+    z: float  # altitude, m (relative to home in GLOBAL_RELATIVE_ALT_INT)
+
+
+def item(seq: int, command: int, lat_deg: float = 0.0, lon_deg: float = 0.0, rel_alt_m: float = 0.0,
+         p1: float = 0.0, p2: float = 0.0, frame: int | None = None) -> Item:
+    """One item; DO_CHANGE_SPEED in MAV_FRAME_MISSION, the rest relative to home's altitude."""
+    if frame is None:
+        frame = M.MAV_FRAME_MISSION if command == M.MAV_CMD_DO_CHANGE_SPEED else M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
+    return Item(seq, frame, command, 0, 1, p1, p2, 0.0, math.nan, int(round(lat_deg * 1e7)), int(round(lon_deg * 1e7)),
+                rel_alt_m)
+
+
+def upload(c, items, *, expect: int | None = M.MAV_MISSION_ACCEPTED, count: int | None = None,
+           stop_after: int | None = None, swap: bool = False, timeout: float = 15.0):
+    """MISSION_COUNT, then answer each request with the item asked for, until the MISSION_ACK.
+
+    ``expect``: the ACK type asserted (None: not checked); ``count``: announce another count;
+    ``stop_after``: answer only that many requests, then go quiet and wait for the vehicle's
+    verdict; ``swap``: answer the first request with item 1 instead of item 0.
+    Returns (the MISSION_ACK, the number of items sent)."""
+    c.mav.mission_count_send(1, 1, len(items) if count is None else count, M.MAV_MISSION_TYPE_MISSION)
+    sent = 0
+    while True:
+        m = c.wait(lambda m: m.get_type() in REQUESTS, timeout, "mission request or ack")
+        if m.get_type() == "MISSION_ACK":
+            assert expect is None or m.type == expect, (m.type, c.texts[-3:])
+            return m, sent
+        if stop_after is not None and sent >= stop_after:
+            continue  # the client went quiet; keep listening for the vehicle's verdict
+        seq = 1 if swap and sent == 0 else m.seq
+        c.mav.mission_item_int_send(1, 1, *items[seq], M.MAV_MISSION_TYPE_MISSION)
+        sent += 1
