@@ -335,7 +335,7 @@ def test_the_documented_router_acl_keeps_forged_samples_out(tmp_path, acl):
     m = meta_of(out)
     assert rc == 0
     if acl:
-        assert m["bad_samples"] == 0 and m["seq_conflicts"] == 0 and 1e6 not in pq.readread_table(out).column("x_m").to_pylist()
+        assert m["bad_samples"] == 0 and m["seq_conflicts"] == 0 and 1e6 not in pq.read_table(out).column("x_m").to_pylist()
     else:
         assert m["bad_samples"] == 75 and m["seq_conflicts"] == 75  # what the ACL stopped
     REPORT.append(f"  docs/zenoh-acl-router.json5, {'ACL on' if acl else 'ACL off'}: 150 forged puts by a reader's "

@@ -139,7 +139,7 @@ def test_resume_appends_to_csv_and_parquet_logs(vehicle, tmp_path):
         wait_meta(out, lambda m: m["samples_written"] + m["state"].get("1", {}).get("missing", 0) >= 150, proc=proc)
         rc, stdout, _ = stop_logger(proc)
         m = meta_of(out)
-        t = pacsv.read_csv(out) if name.endswith(".csv") else pq.readread_table(out)
+        t = pacsv.read_csv(out) if name.endswith(".csv") else pq.read_table(out)
         assert rc == 0 and m["resumed"]["rows_before"] == first and out.exists()
         assert t.num_rows == first + m["samples_written"], (t.num_rows, first, m)
         assert t.column_names[0] == "t_us" and sorted(t.column("seq").to_pylist()) == t.column("seq").to_pylist()
@@ -204,7 +204,7 @@ def test_a_full_disk_mid_run_keeps_a_whole_log_and_the_stop_line(vehicle, tmp_pa
             rows = pacsv.read_csv(out).num_rows
         else:
             assert not list(out.glob(".*.tmp")) if out.is_dir() else True  # no half part left
-            rows = pq.readread_table(out).num_rows
+            rows = pq.read_table(out).num_rows
             a = cli("analyze", str(out), "--window", "all", "--out", str(tmp_path / "an"))
             assert a.returncode == 0, a.stderr  # what a full disk leaves, analyze reads (class 10)
         on_disk = int(line.split(" rows on disk")[0].rsplit(" ", 1)[-1])
@@ -252,8 +252,8 @@ def test_no_room_to_compact_keeps_the_part_directory(vehicle, tmp_path):
         with open(where / "filler", "wb") as f:  # leave less than a compacted copy needs
             f.write(b"\0" * max(0, free - 4096))
         rc, stdout, _ = stop_logger(proc)
-        assert out.is_dir() and pq.readread_table(out).num_rows == meta_of(out)["samples_written"]
-        REPORT.append(f"  no room to compact: exit {rc}, part directory kept, {pq.readread_table(out).num_rows} rows readable")
+        assert out.is_dir() and pq.read_table(out).num_rows == meta_of(out)["samples_written"]
+        REPORT.append(f"  no room to compact: exit {rc}, part directory kept, {pq.read_table(out).num_rows} rows readable")
     finally:
         if proc is not None and proc.poll() is None:
             proc.kill()

@@ -77,5 +77,5 @@ def test_sighup_with_the_terminal_gone_still_closes_the_log(vehicle, tmp_path):
     stderr = proc.stderr.read()
     m = meta_of(out)
     assert proc.returncode == 0 and "Traceback" not in stderr, stderr
-    assert m["status"] == "stopped by SIGHUP" and out.is_file() and pq.readread_table(out).num_rows == m["samples_written"]
+    assert m["status"] == "stopped by SIGHUP" and out.is_file() and pq.read_table(out).num_rows == m["samples_written"]
     REPORT.append(f"  SIGHUP with stdout closed: rc 0, {m['samples_written']} rows compacted, sidecar says SIGHUP")
