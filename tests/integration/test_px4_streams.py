@@ -17,7 +17,7 @@ import time
 
 from pymavlink.dialects.v20 import common as mav
 
-from support.mavlink_client import ServiceProc
+from support.service import ServiceProc
 from tiltrotor_sitl.mavlink import px4_streams
 from tiltrotor_sitl.mavlink.codec import Telemetry
 from tiltrotor_sitl.mavlink.streams import PROFILE_RATES_HZ
