@@ -2,7 +2,9 @@
 arm, change mode, take off, stream setpoints on the vehicle's clock, land.
 
 Nothing here imports the simulator: these scripts fly PX4 SITL (and, best effort, ArduPilot
-SITL) the same way.  Conventions:
+SITL) the same way.  From the package they import only PX4's mode table
+(``tiltrotor_sitl.mavlink.px4``, pymavlink only), which is installed wherever they run (the
+project's venv, the Docker image), so the table is written once.  Conventions:
 
 * The vehicle's clock is ``time_boot_ms`` of the messages it sends (:attr:`Vehicle.now_ms`).
   Setpoint streams and in-flight timeouts count in that clock, so a mission is right at any
@@ -30,6 +32,10 @@ from typing import Callable, Iterable
 os.environ.setdefault("MAVLINK20", "1")  # MISSION_ITEM_INT's mission_type needs MAVLink 2
 from pymavlink import mavutil  # noqa: E402
 
+# PX4's mode table, defined once in the package (a MAVLink-only module: pymavlink and nothing
+# of the simulator; tests/unit/test_architecture.py holds that this is all a mission imports)
+from tiltrotor_sitl.mavlink import px4  # noqa: E402
+
 mavlink = mavutil.mavlink
 
 DEFAULT_URL = "udpin:127.0.0.1:14540"  # the API link of PX4 SITL (and of tiltrotor-sitl run)
@@ -37,20 +43,16 @@ DEFAULT_URL = "udpin:127.0.0.1:14540"  # the API link of PX4 SITL (and of tiltro
 LINK_TIMEOUT_S = 5.0
 #: a wait (an answer, a mode change) lasts at least this much wall time, whatever the speed-up
 MIN_WAIT_WALL_S = 2.0
-#: position/velocity setpoints: ignore acceleration, yaw and yaw rate (mavlink-surface.md)
-TYPE_MASK_POS_VEL = 3520
-TYPE_MASK_POS = 3576
+#: position/velocity setpoints: ignore acceleration, yaw and yaw rate (docs/mavlink.md)
+TYPE_MASK_POS_VEL = (mavlink.POSITION_TARGET_TYPEMASK_AX_IGNORE | mavlink.POSITION_TARGET_TYPEMASK_AY_IGNORE
+                     | mavlink.POSITION_TARGET_TYPEMASK_AZ_IGNORE | mavlink.POSITION_TARGET_TYPEMASK_YAW_IGNORE
+                     | mavlink.POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE)  # 3520
+TYPE_MASK_POS = (TYPE_MASK_POS_VEL | mavlink.POSITION_TARGET_TYPEMASK_VX_IGNORE
+                 | mavlink.POSITION_TARGET_TYPEMASK_VY_IGNORE | mavlink.POSITION_TARGET_TYPEMASK_VZ_IGNORE)  # 3576
 SETPOINT_PERIOD_MS = 50  # 20 Hz of vehicle time
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_CHECK = 0, 1, 2, 3
 
-# PX4 custom_mode = (main_mode << 16) | (sub_mode << 24)  (mavlink-surface.md)
-PX4_MODES = {
-    "MANUAL": (1, 0), "ALTCTL": (2, 0), "POSCTL": (3, 0), "AUTO.READY": (4, 1),
-    "AUTO.TAKEOFF": (4, 2), "AUTO.LOITER": (4, 3), "AUTO.MISSION": (4, 4), "AUTO.RTL": (4, 5),
-    "AUTO.LAND": (4, 6), "ACRO": (5, 0), "OFFBOARD": (6, 0), "STABILIZED": (7, 0),
-}
-PX4_MODE_NAMES = {(m, s): n for n, (m, s) in PX4_MODES.items()}
 # ArduCopter equivalents of the PX4 modes these scripts use
 ARDUPILOT_MODES = {"OFFBOARD": "GUIDED", "AUTO.LOITER": "LOITER", "AUTO.MISSION": "AUTO",
                    "AUTO.LAND": "LAND", "AUTO.RTL": "RTL", "POSCTL": "POSHOLD"}
@@ -67,11 +69,6 @@ def say(text: str) -> None:
 def result_name(result: int) -> str:
     entry = mavlink.enums["MAV_RESULT"].get(result)
     return entry.name.replace("MAV_RESULT_", "") if entry else str(result)
-
-
-def px4_mode_name(custom_mode: int) -> str:
-    main, sub = (custom_mode >> 16) & 0xFF, (custom_mode >> 24) & 0xFF
-    return PX4_MODE_NAMES.get((main, sub if main == 4 else 0), f"custom({main},{sub})")
 
 
 @dataclass
@@ -171,7 +168,7 @@ class Vehicle:
         if kind == "HEARTBEAT" and msg.get_srcComponent() == self.component:
             self.armed = bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
             if self.autopilot == mavlink.MAV_AUTOPILOT_PX4:
-                self.mode = px4_mode_name(msg.custom_mode)
+                self.mode = px4.mode_name(msg.custom_mode)
             else:
                 self.mode = mavutil.mode_string_v10(msg)
         elif kind == "LOCAL_POSITION_NED":
@@ -316,7 +313,7 @@ def wait_for_health(v: Vehicle, *, vehicle_s: float = 30.0) -> None:
 def set_mode(v: Vehicle, name: str, *, vehicle_s: float = 5.0) -> None:
     """Switch to a PX4 mode (DO_SET_MODE, as MAVSDK does) and wait for the HEARTBEAT to show it."""
     if v.autopilot == mavlink.MAV_AUTOPILOT_PX4:
-        main, sub = PX4_MODES[name]
+        main, sub = px4.PX4_MODES[name]
         v.require(mavlink.MAV_CMD_DO_SET_MODE, mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, main, sub,
                   what=f"mode {name}")
         shown = name

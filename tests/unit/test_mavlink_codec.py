@@ -217,3 +217,14 @@ def test_link_urls():
     with pytest.raises(LinkError):
         parse_link("udpout:192.168.1.10:14550")
     assert parse_link("udpout:192.168.1.10:14550", allow_remote=True).host == "192.168.1.10"
+
+
+def test_severities_and_mode_table_are_mavlinks_and_px4s():
+    """The pure logic's Severity is MAV_SEVERITY number for number; the PX4 table is PX4's."""
+    from tiltrotor_sitl.flight.severity import SEVERITY_NAMES, Severity, severity_name
+    for s in Severity:
+        assert getattr(mav, f"MAV_SEVERITY_{s.name}") == s
+    assert SEVERITY_NAMES[Severity.WARNING] == "WARNING" and severity_name(9) == "9"
+    assert px4.custom_mode("AUTO.LOITER") == (4 << 16) | (3 << 24)
+    assert px4.mode_name(px4.custom_mode("OFFBOARD")) == "OFFBOARD"
+    assert set(px4.MODES) | set(px4.KNOWN_UNSUPPORTED.values()) == set(px4.PX4_MODES)

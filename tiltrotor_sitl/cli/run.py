@@ -21,6 +21,7 @@ from pathlib import Path
 
 from ..service import console as con
 from ..errors import CliError, ConfigError, GaitError
+from ..flight.severity import Severity
 from ..core.gait import check_gait, get_gait
 from ..core.geodesy import Home
 from .config_file import load_cli_config
@@ -290,7 +291,7 @@ def _run(args, console: con.Console, early: list[int]) -> int:
     # Compile (or load from numba's cache) the stepping kernel now, before any link opens and
     # the pacer starts: a stale cache (after a code change) would otherwise freeze the loop.
     Simulation(settings.sim, armed=False).advance(1)
-    recorder.set_on_error(lambda text: vehicle.say(3, text))  # MAV_SEVERITY_ERROR
+    recorder.set_on_error(lambda text: vehicle.say(Severity.ERROR, text))
     from ..mavlink.streams import DEFAULT_BUDGET_B_S
     endpoint = MavlinkEndpoint(vehicle, links, vehicle.t_us, epoch_us, record=recorder.tlog.write, signing=policy,
                                link_rate_B_s=args.mavlink_rate or DEFAULT_BUDGET_B_S)

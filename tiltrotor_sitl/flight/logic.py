@@ -47,6 +47,7 @@ import numpy as np
 from ..core import frames
 from ..core.params import _non_negative, _positive
 from ..errors import ConfigError
+from .severity import Severity
 from ..core.sim import Arm, Disarm, Event, SegmentReference, SetReference, Snapshot
 
 #: armed on the ground, the reference sits this far below the ground (see module doc)
@@ -58,8 +59,8 @@ FORCE_MAGIC = 21196.0
 
 # MAV_RESULT values (kept here so the pure logic does not import pymavlink)
 ACCEPTED, TEMPORARILY_REJECTED, DENIED, UNSUPPORTED, FAILED = 0, 1, 2, 3, 4
-# MAV_SEVERITY
-EMERGENCY, ALERT, CRITICAL, ERROR, WARNING, NOTICE, INFO = 0, 1, 2, 3, 4, 5, 6
+# MAV_SEVERITY (severity.py)
+EMERGENCY, ALERT, CRITICAL, ERROR, WARNING, NOTICE, INFO = tuple(Severity)[:7]
 # MAV_CMD values of the mission items we fly
 NAV_WAYPOINT, NAV_LOITER_UNLIM, NAV_LOITER_TIME, NAV_RETURN_TO_LAUNCH, NAV_LAND, NAV_TAKEOFF = 16, 17, 19, 20, 21, 22
 DO_CHANGE_SPEED = 178

@@ -50,7 +50,7 @@ P = {cls.id: packer(cls) for cls in (
     mav.MAVLink_mission_item_message, mav.MAVLink_mission_ack_message, mav.MAVLink_message_interval_message,
 )} | _PX4_PACKERS
 
-LANDED = {"UNDEFINED": 0, "ON_GROUND": 1, "IN_AIR": 2, "TAKEOFF": 3, "LANDING": 4}
+LANDED = {name: getattr(mav, f"MAV_LANDED_STATE_{name}") for name in ("UNDEFINED", "ON_GROUND", "IN_AIR", "TAKEOFF", "LANDING")}
 
 _SENSORS = (mav.MAV_SYS_STATUS_SENSOR_3D_GYRO | mav.MAV_SYS_STATUS_SENSOR_3D_ACCEL
             | mav.MAV_SYS_STATUS_SENSOR_3D_MAG | mav.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
@@ -223,31 +223,31 @@ class Telemetry(Px4Messages):
         st = self.status
         system_status = (mav.MAV_STATE_CRITICAL if st.failsafe else
                          mav.MAV_STATE_ACTIVE if st.armed else mav.MAV_STATE_STANDBY)
-        return P[0].payload(mav.MAV_TYPE_QUADROTOR, mav.MAV_AUTOPILOT_PX4, px4.base_mode(st.mode, st.armed),
+        return P[mav.MAVLINK_MSG_ID_HEARTBEAT].payload(mav.MAV_TYPE_QUADROTOR, mav.MAV_AUTOPILOT_PX4, px4.base_mode(st.mode, st.armed),
                             px4.custom_mode(st.mode), system_status, 3)
 
     def _sys_status(self) -> bytes:
         health = _SENSORS | (_PREARM if self.vehicle.prearm_ok else 0)
         b = self.battery
         v = self.vehicle
-        return P[1].payload(_SENSORS | _PREARM, _SENSORS | _PREARM, health, int(v.load_permille),
+        return P[mav.MAVLINK_MSG_ID_SYS_STATUS].payload(_SENSORS | _PREARM, _SENSORS | _PREARM, health, int(v.load_permille),
                             int(b.cell_voltage * BATTERY_CELLS * 1000), _clamp_i(b.current_a * 100, -1, 32767),
                             int(round(b.remaining * 100)), 0, min(v.errors_comm, UINT16_MAX), 0, 0, 0, 0, 0, 0, 0)
 
     def _extended_sys_state(self) -> bytes:
-        return P[245].payload(mav.MAV_VTOL_STATE_UNDEFINED, LANDED.get(self.status.landed_state, 0))
+        return P[mav.MAVLINK_MSG_ID_EXTENDED_SYS_STATE].payload(mav.MAV_VTOL_STATE_UNDEFINED, LANDED.get(self.status.landed_state, 0))
 
     def _attitude(self) -> bytes:
         (r, p, y), (wr, wp, wy) = self.euler()
-        return P[30].payload(self.time_boot_ms, r, p, y, wr, wp, wy)
+        return P[mav.MAVLINK_MSG_ID_ATTITUDE].payload(self.time_boot_ms, r, p, y, wr, wp, wy)
 
     def _attitude_quaternion(self) -> bytes:
         q, _, (wr, wp, wy) = self.att()
-        return P[31].payload(self.time_boot_ms, q[0], q[1], q[2], q[3], wr, wp, wy, (0.0, 0.0, 0.0, 0.0))
+        return P[mav.MAVLINK_MSG_ID_ATTITUDE_QUATERNION].payload(self.time_boot_ms, q[0], q[1], q[2], q[3], wr, wp, wy, (0.0, 0.0, 0.0, 0.0))
 
     def _local_position_ned(self) -> bytes:
         (x, y, z), (vx, vy, vz) = self.pos()
-        return P[32].payload(self.time_boot_ms, x, y, z, vx, vy, vz)
+        return P[mav.MAVLINK_MSG_ID_LOCAL_POSITION_NED].payload(self.time_boot_ms, x, y, z, vx, vy, vz)
 
     def _global_position_int(self) -> bytes:
         lat, lon, alt = self.geo_fix()
@@ -255,7 +255,7 @@ class Telemetry(Px4Messages):
         (_, _, yaw), _ = self.euler()
         hdg = int(round(math.degrees(yaw) * 100.0)) % 36000
         rel = self.snap.position_enu_m[2]
-        return P[33].payload(self.time_boot_ms, int(round(lat * 1e7)), int(round(lon * 1e7)),
+        return P[mav.MAVLINK_MSG_ID_GLOBAL_POSITION_INT].payload(self.time_boot_ms, int(round(lat * 1e7)), int(round(lon * 1e7)),
                              int(round(alt * 1000)), int(round(rel * 1000)),
                              _clamp_i(vn * 100, -32768, 32767), _clamp_i(ve * 100, -32768, 32767),
                              _clamp_i(vd * 100, -32768, 32767), hdg)
@@ -269,13 +269,13 @@ class Telemetry(Px4Messages):
         cog = int(round(math.degrees(math.atan2(ve, vn)) * 100)) % 36000 if speed > 0.2 else UINT16_MAX
         noise = self.vehicle.config.simulation.gps_noise_m
         acc_mm = max(1, int(noise * 1000))
-        return P[24].payload(ms.gnss_t_us, mav.GPS_FIX_TYPE_3D_FIX, int(round(lat * 1e7)), int(round(lon * 1e7)),
+        return P[mav.MAVLINK_MSG_ID_GPS_RAW_INT].payload(ms.gnss_t_us, mav.GPS_FIX_TYPE_3D_FIX, int(round(lat * 1e7)), int(round(lon * 1e7)),
                              int(round(alt * 1000)), 80, 120, _clamp_i(speed * 100, 0, 65534), cog, 12,
                              int(round(alt * 1000)), acc_mm, acc_mm, 10, 0, 0)
 
     def _home_position(self) -> bytes:
         h = self.vehicle.home
-        return P[242].payload(int(round(h.lat_deg * 1e7)), int(round(h.lon_deg * 1e7)), int(round(h.alt_m * 1000)),
+        return P[mav.MAVLINK_MSG_ID_HOME_POSITION].payload(int(round(h.lat_deg * 1e7)), int(round(h.lon_deg * 1e7)), int(round(h.alt_m * 1000)),
                               0.0, 0.0, 0.0, (1.0, 0.0, 0.0, 0.0), 0.0, 0.0, 0.0, self.snap.t_us)
 
     def _position_target(self) -> bytes:
@@ -284,7 +284,7 @@ class Telemetry(Px4Messages):
         v = frames.enu_to_ned(s.reference_velocity_enu_m_s)
         yaw = frames.yaw_enu_to_ned(s.reference_yaw_rad)
         mask = 0b0000_1001_1100_0000  # acceleration and yaw rate ignored
-        return P[85].payload(self.time_boot_ms, mav.MAV_FRAME_LOCAL_NED, mask, float(p[0]), float(p[1]), float(p[2]),
+        return P[mav.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED].payload(self.time_boot_ms, mav.MAV_FRAME_LOCAL_NED, mask, float(p[0]), float(p[1]), float(p[2]),
                              float(v[0]), float(v[1]), float(v[2]), 0.0, 0.0, 0.0, yaw, 0.0)
 
     def _servo_output_raw(self) -> bytes:
@@ -300,18 +300,18 @@ class Telemetry(Px4Messages):
                min(2000, int(1000 + kw * abs(w3))), min(2000, int(1000 + kw * abs(w4))))
         tilt = (_clamp_i(1500 + ka * a1, 1000, 2000), _clamp_i(1500 + ka * a2, 1000, 2000),
                 _clamp_i(1500 + ka * a3, 1000, 2000), _clamp_i(1500 + ka * a4, 1000, 2000))
-        return P[36].payload(s.t_us & 0xFFFFFFFF, 0, *rot, *tilt, 0, 0, 0, 0, 0, 0, 0, 0)
+        return P[mav.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW].payload(s.t_us & 0xFFFFFFFF, 0, *rot, *tilt, 0, 0, 0, 0, 0, 0, 0, 0)
 
     def _actuator_output_status(self) -> bytes:
         s = self.snap
-        return P[375].payload(s.t_us, 8, (*s.rotor_speed_rad_s, *s.tilt_rad) + (0.0,) * 24)
+        return P[mav.MAVLINK_MSG_ID_ACTUATOR_OUTPUT_STATUS].payload(s.t_us, 8, (*s.rotor_speed_rad_s, *s.tilt_rad) + (0.0,) * 24)
 
     def _highres_imu(self) -> bytes:
         ms = self.snap.measured
         acc = frames.flu_to_frd(ms.accel_flu_m_s2)
         gyr = frames.flu_to_frd(ms.gyro_flu_rad_s)
         mag = frames.flu_to_frd(ms.mag_flu_gauss)
-        return P[105].payload(ms.imu_t_us, acc[0], acc[1], acc[2], gyr[0], gyr[1], gyr[2], mag[0], mag[1], mag[2],
+        return P[mav.MAVLINK_MSG_ID_HIGHRES_IMU].payload(ms.imu_t_us, acc[0], acc[1], acc[2], gyr[0], gyr[1], gyr[2], mag[0], mag[1], mag[2],
                               ms.pressure_hpa, 0.0, ms.pressure_altitude_m, ms.temperature_c, 0x1FFF, 0)
 
     def _vfr_hud(self) -> bytes:
@@ -324,45 +324,45 @@ class Telemetry(Px4Messages):
         wmax = self.vehicle.config.limits.rotor_speed_max_rad_s
         thr = sum(abs(x) for x in s.rotor_speed_rad_s) / (4 * wmax) * 100
         heading = int(round(math.degrees(yaw))) % 360
-        return P[74].payload(air, math.hypot(vn, ve), heading, _clamp_i(thr, 0, 100),
+        return P[mav.MAVLINK_MSG_ID_VFR_HUD].payload(air, math.hypot(vn, ve), heading, _clamp_i(thr, 0, 100),
                              self.vehicle.home.alt_m + s.position_enu_m[2], -vd)
 
     def _battery_status(self) -> bytes:
         b = self.battery
         cells = [int(b.cell_voltage * 1000)] * BATTERY_CELLS + [UINT16_MAX] * (10 - BATTERY_CELLS)
         t_rem = int(b.remaining * BATTERY_CAPACITY_MAH * 3.6 / max(b.current_a, 1e-3)) if b.current_a > 0.1 else 0
-        return P[147].payload(0, mav.MAV_BATTERY_FUNCTION_ALL, mav.MAV_BATTERY_TYPE_LIPO, INT16_MAX, cells,
+        return P[mav.MAVLINK_MSG_ID_BATTERY_STATUS].payload(0, mav.MAV_BATTERY_FUNCTION_ALL, mav.MAV_BATTERY_TYPE_LIPO, INT16_MAX, cells,
                               _clamp_i(b.current_a * 100, -1, 32767), int(b.consumed_mah),
                               int(b.energy_j / 100), int(round(b.remaining * 100)), min(t_rem, 2 ** 31 - 1),
                               mav.MAV_BATTERY_CHARGE_STATE_OK, (0, 0, 0, 0), 0, 0)
 
     def _timesync(self) -> bytes:
         # a request (tc1 = 0) stamped with our clock in ns; PX4 sends these on its API link
-        return P[111].payload(0, self.snap.t_us * 1000)
+        return P[mav.MAVLINK_MSG_ID_TIMESYNC].payload(0, self.snap.t_us * 1000)
 
     def _system_time(self) -> bytes:
-        return P[2].payload(self.epoch_us + self.snap.t_us, self.time_boot_ms)
+        return P[mav.MAVLINK_MSG_ID_SYSTEM_TIME].payload(self.epoch_us + self.snap.t_us, self.time_boot_ms)
 
     def _odometry(self) -> bytes:
         (x, y, z), v_ned = self.pos()
         q, _, (wr, wp, wy) = self.att()
         v_frd = self.rot().T @ v_ned  # PX4 reports the velocity in the body frame
         nan_cov = (math.nan,) + (0.0,) * 20
-        return P[331].payload(self.snap.t_us, mav.MAV_FRAME_LOCAL_NED, mav.MAV_FRAME_BODY_FRD, x, y, z, q,
+        return P[mav.MAVLINK_MSG_ID_ODOMETRY].payload(self.snap.t_us, mav.MAV_FRAME_LOCAL_NED, mav.MAV_FRAME_BODY_FRD, x, y, z, q,
                               float(v_frd[0]), float(v_frd[1]), float(v_frd[2]), wr, wp, wy, nan_cov, nan_cov,
                               0, mav.MAV_ESTIMATOR_TYPE_AUTOPILOT, 100)
 
     def _named_value_float(self) -> list[bytes]:
         s = self.snap
         t = self.time_boot_ms
-        return [P[251].payload(t, b"DET_RATIO", s.det_ratio), P[251].payload(t, b"GAIT_PHASE", s.gait_phase)]
+        return [P[mav.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT].payload(t, b"DET_RATIO", s.det_ratio), P[mav.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT].payload(t, b"GAIT_PHASE", s.gait_phase)]
 
     def _named_value_int(self) -> bytes:
-        return P[252].payload(self.time_boot_ms, b"SAT_COUNT", min(self.snap.saturated_steps, 2 ** 31 - 1))
+        return P[mav.MAVLINK_MSG_ID_NAMED_VALUE_INT].payload(self.time_boot_ms, b"SAT_COUNT", min(self.snap.saturated_steps, 2 ** 31 - 1))
 
     def _mission_current(self) -> bytes:
         v = self.vehicle
-        return P[42].payload(v.mission_seq, v.mission_total, v.mission_state, 1 if self.status.mode == "AUTO.MISSION"
+        return P[mav.MAVLINK_MSG_ID_MISSION_CURRENT].payload(v.mission_seq, v.mission_total, v.mission_state, 1 if self.status.mode == "AUTO.MISSION"
                              else 0)
 
 
@@ -469,15 +469,15 @@ def statustext_payloads(severity: int, text: str, text_id: int) -> list[bytes]:
     """STATUSTEXT, split into 50-byte chunks (MAVLink 2 id/chunk_seq) when longer."""
     raw = text.encode("utf-8", "replace")
     if len(raw) <= 50:
-        return [P[253].payload(severity, raw, 0, 0)]
+        return [P[mav.MAVLINK_MSG_ID_STATUSTEXT].payload(severity, raw, 0, 0)]
     chunks = [raw[i:i + 50] for i in range(0, len(raw), 50)]
     if len(raw) % 50 == 0:
         chunks.append(b"")  # receivers (QGC, MAVSDK) end a chunked text at a chunk shorter than 50
-    return [P[253].payload(severity, c, text_id, k) for k, c in enumerate(chunks)]
+    return [P[mav.MAVLINK_MSG_ID_STATUSTEXT].payload(severity, c, text_id, k) for k, c in enumerate(chunks)]
 
 
 def param_value_payload(name: str, wire_value: float, mav_type: int, count: int, index: int) -> bytes:
-    return P[22].payload(name.encode("ascii"), wire_value, mav_type, count, index)
+    return P[mav.MAVLINK_MSG_ID_PARAM_VALUE].payload(name.encode("ascii"), wire_value, mav_type, count, index)
 
 
 def pack_float_bits(value: float) -> float:

@@ -29,6 +29,7 @@ from typing import Callable
 
 from pymavlink.dialects.v20 import common as mav
 
+from ..flight.severity import Severity
 from ..core import frames
 from .signing import MSG_ID_SETUP_SIGNING, SigningPolicy, Verdict, redact_setup_signing
 from ..service.param_table import decode_wire, encode_wire
@@ -473,13 +474,13 @@ class MavlinkEndpoint(StreamRequests):
         if msg.param_index >= 0:
             d = store.by_index(msg.param_index)
             if d is None:
-                self.vehicle.say(4, f"PARAM_REQUEST_READ: no parameter at index {msg.param_index}")
+                self.vehicle.say(Severity.WARNING, f"PARAM_REQUEST_READ: no parameter at index {msg.param_index}")
                 return
             name = d.name
         else:
             name = _param_name(msg.param_id)
             if store.definition(name) is None:
-                self.vehicle.say(4, f"PARAM_REQUEST_READ: unknown parameter {name!r}")
+                self.vehicle.say(Severity.WARNING, f"PARAM_REQUEST_READ: unknown parameter {name!r}")
                 return
         self._send_param(ls, name)
 
@@ -488,7 +489,7 @@ class MavlinkEndpoint(StreamRequests):
         name = _param_name(msg.param_id)
         d = store.definition(name)
         if d is None:
-            self.vehicle.say(4, f"PARAM_SET refused: unknown parameter {name!r}")
+            self.vehicle.say(Severity.WARNING, f"PARAM_SET refused: unknown parameter {name!r}")
             return
         value = decode_wire(d, msg.param_value, msg.param_type)
         ok = self.vehicle.set_param(name, value)
@@ -514,7 +515,7 @@ class MavlinkEndpoint(StreamRequests):
         try:
             sp = parse()
         except SetpointError as exc:
-            v.say(4, f"Offboard setpoint rejected: {exc}; keeping the last good target")
+            v.say(Severity.WARNING, f"Offboard setpoint rejected: {exc}; keeping the last good target")
             return
         res = v.flight.offboard_setpoint(v.t_us, v.snapshot, sp)
         if res.text:
@@ -530,7 +531,7 @@ class MavlinkEndpoint(StreamRequests):
     def _report_drops(self, t_us: int) -> None:
         c = self.signing.counters
         self._drops_reported, self._drops_report_us = c.dropped, t_us
-        self.vehicle.say(4, f"Signing: dropped {c.dropped} messages so far (unsigned {c.dropped_unsigned}, "
+        self.vehicle.say(Severity.WARNING, f"Signing: dropped {c.dropped} messages so far (unsigned {c.dropped_unsigned}, "
                             f"bad signature {c.dropped_bad_signature}, replayed {c.dropped_replay}, "
                             f"too far ahead {c.dropped_future})")
 
@@ -540,7 +541,7 @@ class MavlinkEndpoint(StreamRequests):
         self.signing.advance_clock(time.time())  # the wall clock bounds initial_timestamp
         res = self.signing.setup_signing(msg.secret_key, msg.initial_timestamp, armed=self.vehicle.flight.armed)
         self._apply_signing()
-        self.vehicle.say(6 if res.accepted else 4, res.text)
+        self.vehicle.say(Severity.INFO if res.accepted else Severity.WARNING, res.text)
 
     def _timesync(self, ls: LinkState, msg) -> None:
         if msg.tc1 == 0:  # a request: answer with our clock (simulation time, ns)

@@ -25,6 +25,7 @@ from dataclasses import dataclass
 
 from pymavlink.dialects.v20 import common as mav
 
+from ..flight.severity import Severity
 from ..flight.logic import MISSION_COMMANDS, MissionItem
 from ..core.geodesy import LocalGeodetic
 
@@ -173,7 +174,7 @@ class MissionProtocol:
                 self._ack(link, src, mav.MAV_MISSION_ACCEPTED, mtype)
             else:
                 self._ack(link, src, mav.MAV_MISSION_UNSUPPORTED, mtype)
-                self.ep.vehicle.say(4, "Only MISSION items are supported (no geofence or rally points)")
+                self.ep.vehicle.say(Severity.WARNING, "Only MISSION items are supported (no geofence or rally points)")
             return
         if count == 0:
             self.items = []
@@ -181,7 +182,7 @@ class MissionProtocol:
             self._ack(link, src, mav.MAV_MISSION_ACCEPTED, mtype)
             return
         if count > MAX_MISSION_ITEMS:
-            self.ep.vehicle.say(4, f"Mission rejected: {count} items, at most {MAX_MISSION_ITEMS} fit")
+            self.ep.vehicle.say(Severity.WARNING, f"Mission rejected: {count} items, at most {MAX_MISSION_ITEMS} fit")
             self._ack(link, src, mav.MAV_MISSION_NO_SPACE, mtype)
             return
         self._upload = {"link": link, "src": src, "count": count, "items": [], "wall": wall_s, "retries": 0}
@@ -211,13 +212,13 @@ class MissionProtocol:
         try:
             resolved = resolve(u["items"], v.geo, v.home.alt_m, v.flight._within_limits)
         except MissionError as exc:
-            v.say(4, str(exc))  # the reason first, then the refusal
+            v.say(Severity.WARNING, str(exc))  # the reason first, then the refusal
             self._ack(link, src, exc.result, mav.MAV_MISSION_TYPE_MISSION)
             return
         self.items = u["items"]
         v.set_mission(resolved)
         self._ack(link, src, mav.MAV_MISSION_ACCEPTED, mav.MAV_MISSION_TYPE_MISSION)
-        v.say(6, f"Mission accepted: {len(resolved)} items")
+        v.say(Severity.INFO, f"Mission accepted: {len(resolved)} items")
 
     @property
     def busy(self) -> bool:
@@ -232,7 +233,7 @@ class MissionProtocol:
         if u["retries"] >= MAX_RETRIES:
             self._upload = None
             self._ack(u["link"], u["src"], mav.MAV_MISSION_OPERATION_CANCELLED, mav.MAV_MISSION_TYPE_MISSION)
-            self.ep.vehicle.say(4, "Mission upload timed out")
+            self.ep.vehicle.say(Severity.WARNING, "Mission upload timed out")
             return
         u["retries"] += 1
         u["wall"] = wall_s

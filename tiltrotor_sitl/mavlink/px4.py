@@ -1,4 +1,4 @@
-"""PX4's custom-mode encoding (mavlink-surface.md "Identity").
+"""PX4's custom-mode encoding (docs/mavlink.md "Identity").
 
 custom_mode = (main_mode << 16) | (sub_mode << 24); base_mode carries
 MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, plus SAFETY_ARMED while armed.  The flag sets per
@@ -12,25 +12,24 @@ from pymavlink.dialects.v20 import common as mav
 
 MAIN_MANUAL, MAIN_ALTCTL, MAIN_POSCTL, MAIN_AUTO, MAIN_ACRO, MAIN_OFFBOARD, MAIN_STABILIZED = 1, 2, 3, 4, 5, 6, 7
 SUB_READY, SUB_TAKEOFF, SUB_LOITER, SUB_MISSION, SUB_RTL, SUB_LAND = 1, 2, 3, 4, 5, 6
+SUB_RTGS, SUB_FOLLOW_TARGET, SUB_PRECLAND = 7, 8, 9
 
-#: the modes this vehicle flies: name -> (main, sub)
-MODES: dict[str, tuple[int, int]] = {
-    "POSCTL": (MAIN_POSCTL, 0),
-    "OFFBOARD": (MAIN_OFFBOARD, 0),
-    "AUTO.TAKEOFF": (MAIN_AUTO, SUB_TAKEOFF),
-    "AUTO.LOITER": (MAIN_AUTO, SUB_LOITER),
-    "AUTO.MISSION": (MAIN_AUTO, SUB_MISSION),
-    "AUTO.RTL": (MAIN_AUTO, SUB_RTL),
-    "AUTO.LAND": (MAIN_AUTO, SUB_LAND),
+#: every PX4 mode by name -> (main, sub): the one table (the mission scripts use it too)
+PX4_MODES: dict[str, tuple[int, int]] = {
+    "MANUAL": (MAIN_MANUAL, 0), "ALTCTL": (MAIN_ALTCTL, 0), "POSCTL": (MAIN_POSCTL, 0),
+    "AUTO.READY": (MAIN_AUTO, SUB_READY), "AUTO.TAKEOFF": (MAIN_AUTO, SUB_TAKEOFF),
+    "AUTO.LOITER": (MAIN_AUTO, SUB_LOITER), "AUTO.MISSION": (MAIN_AUTO, SUB_MISSION),
+    "AUTO.RTL": (MAIN_AUTO, SUB_RTL), "AUTO.LAND": (MAIN_AUTO, SUB_LAND),
+    "AUTO.RTGS": (MAIN_AUTO, SUB_RTGS), "AUTO.FOLLOW_TARGET": (MAIN_AUTO, SUB_FOLLOW_TARGET),
+    "AUTO.PRECLAND": (MAIN_AUTO, SUB_PRECLAND),
+    "ACRO": (MAIN_ACRO, 0), "OFFBOARD": (MAIN_OFFBOARD, 0), "STABILIZED": (MAIN_STABILIZED, 0),
 }
+#: the modes this vehicle flies (no RC sticks, no attitude-only modes)
+FLOWN = ("POSCTL", "OFFBOARD", "AUTO.TAKEOFF", "AUTO.LOITER", "AUTO.MISSION", "AUTO.RTL", "AUTO.LAND")
+MODES: dict[str, tuple[int, int]] = {name: PX4_MODES[name] for name in FLOWN}
 _BY_NUMBERS = {v: k for k, v in MODES.items()}
-
-#: PX4 modes that exist but that this vehicle does not fly (no RC sticks, no attitude-only modes)
-KNOWN_UNSUPPORTED: dict[tuple[int, int], str] = {
-    (MAIN_MANUAL, 0): "MANUAL", (MAIN_ALTCTL, 0): "ALTCTL", (MAIN_ACRO, 0): "ACRO",
-    (MAIN_STABILIZED, 0): "STABILIZED", (MAIN_AUTO, SUB_READY): "AUTO.READY",
-    (MAIN_AUTO, 7): "AUTO.RTGS", (MAIN_AUTO, 8): "AUTO.FOLLOW_TARGET", (MAIN_AUTO, 9): "AUTO.PRECLAND",
-}
+#: PX4 modes that exist but that this vehicle does not fly
+KNOWN_UNSUPPORTED: dict[tuple[int, int], str] = {v: k for k, v in PX4_MODES.items() if k not in MODES}
 
 _AUTO_FLAGS = (mav.MAV_MODE_FLAG_AUTO_ENABLED | mav.MAV_MODE_FLAG_STABILIZE_ENABLED
                | mav.MAV_MODE_FLAG_GUIDED_ENABLED)
@@ -66,3 +65,8 @@ def describe(main: int, sub: int) -> str:
 
 def decode_custom_mode(value: int) -> tuple[int, int]:
     return (value >> 16) & 0xFF, (value >> 24) & 0xFF
+
+
+def mode_name(value: int) -> str:
+    """The PX4 name of a HEARTBEAT custom_mode (``main M sub S`` for one PX4 does not have)."""
+    return describe(*decode_custom_mode(value))

@@ -101,15 +101,15 @@ class Px4Messages:
         _, _, amsl = self.geo_fix()
         up = self.snap.position_enu_m[2]
         home = self.vehicle.home.alt_m
-        return P[141].payload(self.snap.t_us, self.snap.measured.pressure_altitude_m, amsl, up, amsl - home,
+        return P[mav.MAVLINK_MSG_ID_ALTITUDE].payload(self.snap.t_us, self.snap.measured.pressure_altitude_m, amsl, up, amsl - home,
                               home, up)
 
     def _estimator_status(self) -> bytes:
-        return P[230].payload(self.snap.t_us, _ESTIMATOR_GOOD, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+        return P[mav.MAVLINK_MSG_ID_ESTIMATOR_STATUS].payload(self.snap.t_us, _ESTIMATOR_GOOD, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
 
     def _gps_global_origin(self) -> bytes:
         o = self.geo.home  # the local frame's origin
-        return P[49].payload(int(round(o.lat_deg * 1e7)), int(round(o.lon_deg * 1e7)), int(round(o.alt_m * 1000)),
+        return P[mav.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN].payload(int(round(o.lat_deg * 1e7)), int(round(o.lon_deg * 1e7)), int(round(o.alt_m * 1000)),
                              self.snap.t_us)
 
     def _position_target_global(self) -> bytes:
@@ -118,26 +118,26 @@ class Px4Messages:
         lat, lon, alt = self.geo.enu_to_geodetic(e, n, u)
         v = frames.enu_to_ned(s.reference_velocity_enu_m_s)
         yaw = frames.yaw_enu_to_ned(s.reference_yaw_rad)
-        return P[87].payload(self.time_boot_ms, mav.MAV_FRAME_GLOBAL_INT, _TARGET_MASK, int(round(lat * 1e7)),
+        return P[mav.MAVLINK_MSG_ID_POSITION_TARGET_GLOBAL_INT].payload(self.time_boot_ms, mav.MAV_FRAME_GLOBAL_INT, _TARGET_MASK, int(round(lat * 1e7)),
                              int(round(lon * 1e7)), alt, float(v[0]), float(v[1]), float(v[2]), 0.0, 0.0, 0.0, yaw, 0.0)
 
     def _scaled_pressure(self) -> bytes:
         ms = self.snap.measured
         t_c = ms.temperature_c
         cdeg = int(round(t_c * 100)) if math.isfinite(t_c) else 0
-        return P[29].payload((ms.baro_t_us // 1000) & 0xFFFFFFFF, ms.pressure_hpa, 0.0, max(-32768, min(32767, cdeg)),
+        return P[mav.MAVLINK_MSG_ID_SCALED_PRESSURE].payload((ms.baro_t_us // 1000) & 0xFFFFFFFF, ms.pressure_hpa, 0.0, max(-32768, min(32767, cdeg)),
                              0)
 
     def _wind_cov(self) -> bytes:
         wn, we, wd = frames.enu_to_ned(self.vehicle.config.plant.wind_enu_m_s)
         _, _, amsl = self.geo_fix()
-        return P[231].payload(self.snap.t_us, float(wn), float(we), float(wd), 0.0, 0.0, amsl, 0.0, 0.0)
+        return P[mav.MAVLINK_MSG_ID_WIND_COV].payload(self.snap.t_us, float(wn), float(we), float(wd), 0.0, 0.0, amsl, 0.0, 0.0)
 
     def _ping(self) -> bytes:
         self._ping_seq = (self._ping_seq + 1) & 0xFFFFFFFF
-        return P[4].payload(self.snap.t_us, self._ping_seq, 0, 0)
+        return P[mav.MAVLINK_MSG_ID_PING].payload(self.snap.t_us, self._ping_seq, 0, 0)
 
     def _autopilot_version(self) -> bytes:
         uid = self.vehicle.system_id
-        return P[148].payload(CAPABILITIES, FLIGHT_SW_VERSION, MIDDLEWARE_SW_VERSION, 0, 0, b"\0" * 8, b"\0" * 8,
+        return P[mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION].payload(CAPABILITIES, FLIGHT_SW_VERSION, MIDDLEWARE_SW_VERSION, 0, 0, b"\0" * 8, b"\0" * 8,
                               b"\0" * 8, 0, 0, uid, b"\0" * 18)

@@ -27,6 +27,7 @@ from typing import TYPE_CHECKING
 
 from pymavlink.dialects.v20 import common as mav
 
+from ..flight.severity import Severity
 from ..flight.logic import ACCEPTED, DENIED, CommandResult
 from .codec import P
 from .links import PEER_EXPIRY_S
@@ -51,7 +52,7 @@ class StreamRequests:
         for ls in self.links:
             factor = ls.schedule.scale_to(ls.budget_B_s, self._frame_bytes)
             if factor > 1.0:
-                self.vehicle.say(4, f"MAVLink {ls.link.spec.text or ls.link.spec.scheme}: the {ls.link.profile} "
+                self.vehicle.say(Severity.WARNING, f"MAVLink {ls.link.spec.text or ls.link.spec.scheme}: the {ls.link.profile} "
                                     f"streams need {factor:.2f}x the link budget of {ls.budget_B_s:g} B/s: every "
                                     f"stream slowed by that factor (--mavlink-rate)")
 
@@ -122,4 +123,4 @@ class StreamRequests:
             if why:
                 clamped.append(why)
         if clamped:  # REQUEST_DATA_STREAM has no ACK: the operator hears it once per request
-            self.vehicle.say(4, f"REQUEST_DATA_STREAM {msg.req_stream_id}: {'; '.join(clamped)}"[:400])
+            self.vehicle.say(Severity.WARNING, f"REQUEST_DATA_STREAM {msg.req_stream_id}: {'; '.join(clamped)}"[:400])

@@ -18,9 +18,8 @@ from ..core.gait import check_gait, get_gait
 from ..core.geodesy import Home, LocalGeodetic
 from ..errors import ConfigError
 from ..core.sim import ResetState, SegmentReference, SetConfig, SetReference, Simulation
-from ..flight.logic import CRITICAL, ERROR, GROUND_PUSH_M, FlightLogic
-
-SEVERITY_NAMES = ("EMERGENCY", "ALERT", "CRITICAL", "ERROR", "WARNING", "NOTICE", "INFO", "DEBUG")
+from ..flight.logic import GROUND_PUSH_M, FlightLogic
+from ..flight.severity import SEVERITY_NAMES, Severity
 
 
 class Vehicle:
@@ -111,7 +110,7 @@ class Vehicle:
 
     def report_exception(self, where: str, exc: BaseException) -> None:
         """STATUSTEXT ERROR, and the traceback on stderr when that text was not held back."""
-        if self.say(ERROR, f"Internal error in {where}: {type(exc).__name__}: {exc}"[:200]):
+        if self.say(Severity.ERROR, f"Internal error in {where}: {type(exc).__name__}: {exc}"[:200]):
             con.err(f"Internal error in {where}:", exc)
 
     def set_param(self, name: str, value: float) -> bool:
@@ -121,7 +120,7 @@ class Vehicle:
                 raise ConfigError(name, "the gait can only change while disarmed")
             new = self.params.with_value(name, value)
         except ConfigError as exc:
-            self.say(ERROR, f"Parameter {name} = {value:g} refused: {exc.reason}")
+            self.say(Severity.ERROR, f"Parameter {name} = {value:g} refused: {exc.reason}")
             return False
         old = self.params.settings
         if new.sim != old.sim:
@@ -131,7 +130,7 @@ class Vehicle:
                 self.flight.gait_predicts_saturation = gc.predicts_saturation
                 self.flight.gait_name = new.sim.gait
                 for w in gc.warnings:
-                    self.say(4, f"Gait {new.sim.gait}: {w}"[:200])
+                    self.say(Severity.WARNING, f"Gait {new.sim.gait}: {w}"[:200])
         if new.flight != old.flight:
             self.flight.set_params(new.flight)
         self.params.settings = new
@@ -145,7 +144,7 @@ class Vehicle:
         """A failed run or a step that raised (a crash): report it and reset the vehicle
         landed and disarmed at home, on the same simulation clock."""
         self.crashes += 1
-        self.say(CRITICAL, f"Crash: {reason}. Respawning landed and disarmed at home"[:200])
+        self.say(Severity.CRITICAL, f"Crash: {reason}. Respawning landed and disarmed at home"[:200])
         t_us = self.sim.t_us
         try:
             self._reset_sim(self.sim, t_us)

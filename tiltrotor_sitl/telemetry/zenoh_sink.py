@@ -37,6 +37,7 @@ import orjson
 import zenoh
 
 from ..service import console as con
+from ..flight.severity import severity_name
 from ..service.sinks import VehicleStatus
 from ..core.sim import Snapshot
 from .zenoh_config import DEFAULT_PREFIX, endpoints_of, open_session
@@ -73,7 +74,6 @@ STATE_META_TYPES: Mapping[str, type] = {
 }
 STATE_META_FIELDS = tuple(STATE_META_TYPES)
 
-SEVERITY_NAMES = ("EMERGENCY", "ALERT", "CRITICAL", "ERROR", "WARNING", "NOTICE", "INFO", "DEBUG")
 
 
 # ------------------------------------------------------------------ payloads (pure)
@@ -224,7 +224,7 @@ class ZenohTelemetrySink:
         try:
             sev = int(severity)
             self._put_status({"event": "statustext", "t_us": int(t_us), "severity": sev,
-                              "severity_name": SEVERITY_NAMES[sev] if 0 <= sev < 8 else str(sev),
+                              "severity_name": severity_name(sev),
                               "text": str(text)})
         except Exception as exc:
             self._report(exc)
