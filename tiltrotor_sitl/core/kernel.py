@@ -80,20 +80,92 @@ LOSS_NONE, LOSS_ROLL, LOSS_PITCH, LOSS_DET_SIGN = range(4)
 # ---------------------------------------------------------------- exit codes
 EXIT_RUNNING, EXIT_SINGULAR, EXIT_SATURATED_SINGULAR, EXIT_DIVERGED, EXIT_NONFINITE, EXIT_LOST_CONTROL = range(6)
 
-# ---------------------------------------------------------------- log columns
-LOG_COLUMNS = (
-    "t_s",
-    "x_m", "y_m", "z_m", "vx_m_s", "vy_m_s", "vz_m_s",
-    "roll_rad", "pitch_rad", "yaw_rad",
-    "qw", "qx", "qy", "qz",
-    "p_rad_s", "q_rad_s", "r_rad_s",
-    "rotor1_rad_s", "rotor2_rad_s", "rotor3_rad_s", "rotor4_rad_s",
-    "tilt1_rad", "tilt2_rad", "tilt3_rad", "tilt4_rad",
-    "ref_x_m", "ref_y_m", "ref_z_m", "ref_vx_m_s", "ref_vy_m_s", "ref_vz_m_s",
-    "err_x_m", "err_y_m", "err_z_m", "err_m",
-    "det_ratio", "saturated", "gait_phase", "roll_ref_rad", "pitch_ref_rad",
+# ---------------------------------------------------------------- the state row (ONE definition)
+# Every number of the state an edge sees, named once, here: each entry is (group, columns,
+# where).  Everything else is derived from it by name: the state table's columns and the
+# offsets write_log_row writes at (state.csv, simulate's table), the layout of
+# snapshot_values, the Snapshot fields that are row groups (sim.py), the Zenoh state sample
+# and so the logger's columns (telemetry/zenoh_sink.py, log_schema.py), and the rows the
+# logger builds from MAVLink (telemetry/log_sources.py).  A group's columns are contiguous
+# by construction.  It lives in this file, not a module of its own, because numba freezes the
+# offsets below into its cache, and that cache is keyed on this file only (issue 10 item 1).
+#   where TABLE:  in the state table (and so in every snapshot), in this order;
+#   where SAMPLE: in the Zenoh state sample (and the logger's table), in this order;
+#   a group in neither is a snapshot extra (after the table columns in snapshot_values);
+#   INTEGER: a count (the Snapshot field and the sample's value are ints);
+#   FLAG: 1.0 or 0.0 (the Snapshot field is a bool, true when > 0).
+TABLE, SAMPLE, INTEGER, FLAG = 1, 2, 4, 8
+STATE_ROW = (
+    ("t_s", ("t_s",), TABLE | SAMPLE),
+    ("position_enu_m", ("x_m", "y_m", "z_m"), TABLE | SAMPLE),
+    ("velocity_enu_m_s", ("vx_m_s", "vy_m_s", "vz_m_s"), TABLE | SAMPLE),
+    ("euler_rad", ("roll_rad", "pitch_rad", "yaw_rad"), TABLE | SAMPLE),
+    ("quat_enu_flu", ("qw", "qx", "qy", "qz"), TABLE | SAMPLE),
+    ("omega_flu_rad_s", ("p_rad_s", "q_rad_s", "r_rad_s"), TABLE | SAMPLE),
+    ("rotor_speed_rad_s", ("rotor1_rad_s", "rotor2_rad_s", "rotor3_rad_s", "rotor4_rad_s"), TABLE | SAMPLE),
+    ("tilt_rad", ("tilt1_rad", "tilt2_rad", "tilt3_rad", "tilt4_rad"), TABLE | SAMPLE),
+    ("reference_position_enu_m", ("ref_x_m", "ref_y_m", "ref_z_m"), TABLE | SAMPLE),
+    ("reference_velocity_enu_m_s", ("ref_vx_m_s", "ref_vy_m_s", "ref_vz_m_s"), TABLE | SAMPLE),
+    ("reference_yaw_rad", ("ref_yaw_rad",), SAMPLE),
+    ("error_enu_m", ("err_x_m", "err_y_m", "err_z_m"), TABLE | SAMPLE),  # reference - position
+    ("error_m", ("err_m",), TABLE | SAMPLE),
+    ("det_ratio", ("det_ratio",), TABLE | SAMPLE),  # |det Delta| / |det Delta_hover|
+    ("clipped", ("saturated",), TABLE | SAMPLE | FLAG),  # a rotor clipped at this step
+    ("saturated_steps", ("saturated_steps",), SAMPLE | INTEGER),  # C_SAT_STEPS
+    ("gait_phase", ("gait_phase",), TABLE | SAMPLE),
+    ("roll_ref_rad", ("roll_ref_rad",), TABLE),
+    ("pitch_ref_rad", ("pitch_ref_rad",), TABLE),
+    ("reference_clamped", ("ref_clamped",), FLAG),  # the decoupler clamped the roll/pitch references
+    ("specific_force_flu_m_s2", ("fx_flu_m_s2", "fy_flu_m_s2", "fz_flu_m_s2"), 0),  # f_B / m
 )
+
+
+def row_layout(state_row):
+    """(table columns, sample columns, snapshot columns, {group: (start, stop)} in the snapshot
+    layout) of a state-row definition: the table columns first, then the others in order.
+    Pure Python, so a test can derive the layout of an edited definition."""
+    table = tuple(c for _, cols, where in state_row if where & TABLE for c in cols)
+    sample = tuple(c for _, cols, where in state_row if where & SAMPLE for c in cols)
+    order = [g for g in state_row if g[2] & TABLE] + [g for g in state_row if not g[2] & TABLE]
+    groups, at = {}, 0
+    for name, cols, _ in order:
+        groups[name] = (at, at + len(cols))
+        at += len(cols)
+    snapshot = tuple(c for _, cols, _ in order for c in cols)
+    if len(set(snapshot)) != len(snapshot) or len(groups) != len(state_row):
+        raise ValueError("a state-row column or group is named twice")
+    return table, sample, snapshot, groups
+
+
+LOG_COLUMNS, SAMPLE_COLUMNS, SNAPSHOT_COLUMNS, ROW_GROUPS = row_layout(STATE_ROW)
 N_LOG = len(LOG_COLUMNS)
+N_SNAPSHOT = len(SNAPSHOT_COLUMNS)
+#: column name -> its index in a snapshot_values array (the same in a state-table row for a TABLE column)
+LOG_INDEX = {name: i for i, name in enumerate(SNAPSHOT_COLUMNS)}
+#: the columns that hold counts (ints in a Snapshot and a Zenoh sample)
+INTEGER_COLUMNS = frozenset(c for _, cols, where in STATE_ROW if where & INTEGER for c in cols)
+# the offsets the compiled writers use (numba freezes these module globals at compile time)
+ROW_T = ROW_GROUPS["t_s"][0]
+ROW_P = ROW_GROUPS["position_enu_m"][0]
+ROW_V = ROW_GROUPS["velocity_enu_m_s"][0]
+ROW_EULER = ROW_GROUPS["euler_rad"][0]
+ROW_Q = ROW_GROUPS["quat_enu_flu"][0]
+ROW_W = ROW_GROUPS["omega_flu_rad_s"][0]
+ROW_ROT = ROW_GROUPS["rotor_speed_rad_s"][0]
+ROW_TILT = ROW_GROUPS["tilt_rad"][0]
+ROW_REF_P = ROW_GROUPS["reference_position_enu_m"][0]
+ROW_REF_V = ROW_GROUPS["reference_velocity_enu_m_s"][0]
+ROW_REF_YAW = ROW_GROUPS["reference_yaw_rad"][0]
+ROW_ERR = ROW_GROUPS["error_enu_m"][0]
+ROW_ERR_NORM = ROW_GROUPS["error_m"][0]
+ROW_DET = ROW_GROUPS["det_ratio"][0]
+ROW_CLIPPED = ROW_GROUPS["clipped"][0]
+ROW_SAT_STEPS = ROW_GROUPS["saturated_steps"][0]
+ROW_PHASE = ROW_GROUPS["gait_phase"][0]
+ROW_PHI_REF = ROW_GROUPS["roll_ref_rad"][0]
+ROW_THETA_REF = ROW_GROUPS["pitch_ref_rad"][0]
+ROW_REF_CLAMPED = ROW_GROUPS["reference_clamped"][0]
+ROW_FORCE = ROW_GROUPS["specific_force_flu_m_s2"][0]
 
 # Scratch rows handed down from advance(): control 0-30, derivative 31-38, rk4 39-43,
 # ground_contact 44-49, advance 50-54.
@@ -641,49 +713,53 @@ def ground_contact(X, P, S):
 
 @njit(cache=True)
 def write_log_row(row, t_s, X, D):
-    row[0] = t_s
-    for i in range(6):
-        row[1 + i] = X[i]
-    phi, theta, psi = euler_zyx(X[X_Q:X_Q + 4])
-    row[7] = phi
-    row[8] = theta
-    row[9] = psi
-    for i in range(4):
-        row[10 + i] = X[X_Q + i]
+    """The state-table row (LOG_COLUMNS, offsets ROW_* from STATE_ROW) of the state X at t_s
+    with the diagnostics D of the control step that ended there."""
+    row[ROW_T] = t_s
     for i in range(3):
-        row[14 + i] = X[X_W + i]
+        row[ROW_P + i] = X[X_P + i]
+        row[ROW_V + i] = X[X_V + i]
+    phi, theta, psi = euler_zyx(X[X_Q:X_Q + 4])
+    row[ROW_EULER] = phi
+    row[ROW_EULER + 1] = theta
+    row[ROW_EULER + 2] = psi
     for i in range(4):
-        row[17 + i] = X[X_ROT + i]
-        row[21 + i] = X[X_TILT + i]
+        row[ROW_Q + i] = X[X_Q + i]
+    for i in range(3):
+        row[ROW_W + i] = X[X_W + i]
+    for i in range(4):
+        row[ROW_ROT + i] = X[X_ROT + i]
+        row[ROW_TILT + i] = X[X_TILT + i]
     e2 = 0.0
     for i in range(3):
-        row[25 + i] = D[D_REF_PX + i]
-        row[28 + i] = D[D_REF_VX + i]
+        row[ROW_REF_P + i] = D[D_REF_PX + i]
+        row[ROW_REF_V + i] = D[D_REF_VX + i]
         e = D[D_REF_PX + i] - X[X_P + i]
-        row[31 + i] = e
+        row[ROW_ERR + i] = e
         e2 += e * e
-    row[34] = math.sqrt(e2)  # finite: advance keeps X and D within STATE_LIMIT
-    row[35] = D[D_DET_RATIO]
-    row[36] = D[D_CLIPPED]
-    row[37] = D[D_PHASE]
-    row[38] = D[D_PHI_REF]
-    row[39] = D[D_THETA_REF]
+    row[ROW_ERR_NORM] = math.sqrt(e2)  # finite: advance keeps X and D within STATE_LIMIT
+    row[ROW_DET] = D[D_DET_RATIO]
+    row[ROW_CLIPPED] = D[D_CLIPPED]
+    row[ROW_PHASE] = D[D_PHASE]
+    row[ROW_PHI_REF] = D[D_PHI_REF]
+    row[ROW_THETA_REF] = D[D_THETA_REF]
 
 
 @njit(cache=True)
-def snapshot_values(X, D, P):
-    """Every number of a sim.Snapshot in one array: the state-table row (LOG_COLUMNS, with
-    t_s left 0) at [0:40], then ref_yaw [40], reference clamped [41], and the specific force
-    f_B / m in FLU [42:45]."""
-    out = np.zeros(N_LOG + 5)
-    write_log_row(out, 0.0, X, D)
-    out[N_LOG] = D[D_REF_YAW]
-    out[N_LOG + 1] = D[D_REF_CLAMPED]
+def snapshot_values(t_s, X, D, C, P):
+    """Every number of a sim.Snapshot in one array, laid out as SNAPSHOT_COLUMNS: the
+    state-table row, then the extras of STATE_ROW (the reference yaw, the saturated-step
+    count, the clamp flag, and the specific force f_B / m in FLU)."""
+    out = np.zeros(N_SNAPSHOT)
+    write_log_row(out, t_s, X, D)
+    out[ROW_REF_YAW] = D[D_REF_YAW]
+    out[ROW_SAT_STEPS] = C[C_SAT_STEPS]
+    out[ROW_REF_CLAMPED] = D[D_REF_CLAMPED]
     fB = np.empty(3)
     tB = np.empty(3)
     body_wrench(X, P, np.empty(4), fB, tB)
     for i in range(3):
-        out[N_LOG + 2 + i] = fB[i] / P[P_M]
+        out[ROW_FORCE + i] = fB[i] / P[P_M]
     return out
 
 

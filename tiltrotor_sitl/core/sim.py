@@ -52,15 +52,18 @@ class ExitReason(enum.Enum):
         return self not in (ExitReason.RUNNING, ExitReason.COMPLETED)
 
 
-#: where kernel.snapshot_values puts the specific force f_B / m (after the row and two extras)
-_FORCE = kernel.N_LOG + 2
+_G = kernel.ROW_GROUPS  # every offset below is looked up by name in the one state-row definition
 _NO_FORCE = (0.0, 0.0, 0.0)
-#: the state X from a state-table row (kernel.write_log_row: position, velocity, then the
-#: quaternion, body rates, rotor speeds and tilts from column qw on)
+#: the state X from a state-table row (the groups of kernel.STATE_ROW that hold X's parts)
 _ROW_TO_X = np.empty(kernel.N_X, dtype=np.int64)
-_ROW_TO_X[kernel.X_P:kernel.X_P + 6] = range(1, 7)
-_QW = kernel.LOG_COLUMNS.index("qw")
-_ROW_TO_X[kernel.X_Q:kernel.N_X] = range(_QW, _QW + kernel.N_X - kernel.X_Q)
+for _x, _n, _group in ((kernel.X_P, 3, "position_enu_m"), (kernel.X_V, 3, "velocity_enu_m_s"),
+                       (kernel.X_Q, 4, "quat_enu_flu"), (kernel.X_W, 3, "omega_flu_rad_s"),
+                       (kernel.X_ROT, 4, "rotor_speed_rad_s"), (kernel.X_TILT, 4, "tilt_rad")):
+    _ROW_TO_X[_x:_x + _n] = range(*_G[_group])
+#: what the sensors read of a row: Truth's position, velocity, attitude, body rates, f_B / m
+_POS, _VEL, _QUAT, _RATES, _FORCE = (slice(*_G[g]) for g in (
+    "position_enu_m", "velocity_enu_m_s", "quat_enu_flu", "omega_flu_rad_s", "specific_force_flu_m_s2"))
+_Z = kernel.ROW_P + 2
 
 _EXIT_BY_CODE = {
     kernel.EXIT_RUNNING: ExitReason.RUNNING,
@@ -238,6 +241,59 @@ class Snapshot(NamedTuple):
     #: the sensor stage's latest samples (each at its own instant <= t_us, with its noise);
     #: everything above is the true state, which the controller flies on
     measured: Measured
+    #: every number above and more, laid out as kernel.SNAPSHOT_COLUMNS (the state-table row
+    #: first): what the state table, the Zenoh sample and the logger take, by column name
+    values: tuple[float, ...]
+
+    def column(self, name: str) -> float:
+        """One named column of kernel.STATE_ROW (e.g. ``"err_x_m"``)."""
+        return self.values[kernel.LOG_INDEX[name]]
+
+    @property
+    def table_row(self) -> tuple[float, ...]:
+        """The state-table row (kernel.LOG_COLUMNS), as kernel.write_log_row writes it."""
+        return self.values[:kernel.N_LOG]
+
+
+#: how a Snapshot field that is a group of kernel.STATE_ROW is read from its columns (a FLAG
+#: is true when > 0; an INTEGER is an int); the fields not in STATE_ROW are the loop's own
+_FLAGS = frozenset(name for name, _, where in kernel.STATE_ROW if where & kernel.FLAG)
+_COUNTS = frozenset(name for name, _, where in kernel.STATE_ROW if where & kernel.INTEGER)
+_OWN = ("t_us", "armed", "on_ground", "exit_reason", "measured")
+
+
+def _snapshot_builder() -> Callable[..., Snapshot]:
+    """``build(v, t_us, armed, on_ground, exit_reason, measured)``: a Snapshot from the list
+    ``v`` of kernel.snapshot_values, every field found by its name in kernel.STATE_ROW.
+
+    The constructor's source is generated once from the definition (as collections.namedtuple
+    does), so a Snapshot costs one call with constant indices: the service builds thousands
+    per wall second at --speedup max."""
+    args = []
+    for name in Snapshot._fields:
+        if name in _OWN:
+            args.append(name)
+        elif name == "values":
+            args.append("tuple(v)")
+        else:
+            a, b = kernel.ROW_GROUPS[name]  # a Snapshot field not in STATE_ROW fails here, at import
+            if name in _FLAGS:
+                args.append(f"v[{a}] > 0.0")
+            elif name in _COUNTS:
+                args.append(f"int(v[{a}])")
+            elif b - a == 1:
+                args.append(f"v[{a}]")
+            else:
+                args.append("(" + ", ".join(f"v[{i}]" for i in range(a, b)) + ")")
+    src = f"def build(v, {', '.join(_OWN)}):\n    return _new(_cls, ({', '.join(args)}))\n"
+    scope = {"_new": tuple.__new__, "_cls": Snapshot}
+    exec(src, scope)  # noqa: S102  (source built above from names only)
+    return scope["build"]
+
+
+_build_snapshot = _snapshot_builder()
+
+
 
 
 @dataclass(frozen=True)
@@ -462,10 +518,11 @@ class Simulation:
             m = self._P[kernel.P_M]
             fx, fy, fz = w[0, :3].tolist()
             f = (fx / m, fy / m, fz / m)
-        return Truth(t_us, tuple(v[1:4]), tuple(v[4:7]), tuple(v[10:14]), tuple(v[14:17]), f, on_ground)
+        return Truth(t_us, tuple(v[_POS]), tuple(v[_VEL]), tuple(v[_QUAT]), tuple(v[_RATES]), f, on_ground)
 
     def _on_ground_row(self, v) -> bool:
-        return bool(self.config.plant.ground and v[3] <= 0.0 and v[4] == v[5] == v[6] == 0.0)
+        vx, vy, vz = v[_VEL]
+        return bool(self.config.plant.ground and v[_Z] <= 0.0 and vx == vy == vz == 0.0)
 
     def _sample_sensors(self, v_now, on_ground_now: bool, rows: np.ndarray, t0_us: int) -> None:
         """Every sample due by t_us, from the row the kernel logged at its instant (rows from
@@ -484,43 +541,21 @@ class Simulation:
                 if t != self.t_us and 0 <= i < rows.shape[0] and round(rows[i, 0] * 1e6) == t:
                     tr = self._truth(t, rows[i])
                 else:
-                    tr = Truth(t, tuple(v_now[1:4]), tuple(v_now[4:7]), tuple(v_now[10:14]), tuple(v_now[14:17]),
-                               tuple(v_now[_FORCE:_FORCE + 3]), on_ground_now)
+                    tr = Truth(t, tuple(v_now[_POS]), tuple(v_now[_VEL]), tuple(v_now[_QUAT]), tuple(v_now[_RATES]),
+                               tuple(v_now[_FORCE]), on_ground_now)
             stage.take(sensor, tr)
         stage.scheduled()
 
     def snapshot(self, rows: np.ndarray | None = None, t0_us: int | None = None) -> Snapshot:
         """The state now, with the latest sensor samples (``rows``/``t0_us``: what ``advance`` logged)."""
         # One compiled call gathers every number (adapters snapshot thousands of times per
-        # wall second at high speed-up), then one tolist() and slicing build the tuples.
-        v = kernel.snapshot_values(self.X, self.D, self._P).tolist()  # LOG_COLUMNS + extras
+        # wall second at high speed-up), then one tolist() and the generated builder.
+        v = kernel.snapshot_values(self.t_us * 1e-6, self.X, self.D, self.C, self._P).tolist()
         on_ground = self._on_ground_row(v)
         if rows is None:
             rows, t0_us = self._no_log, self.t_us
         self._sample_sensors(v, on_ground, rows, t0_us)
-        return Snapshot(
-            t_us=self.t_us,
-            position_enu_m=tuple(v[1:4]),
-            velocity_enu_m_s=tuple(v[4:7]),
-            quat_enu_flu=tuple(v[10:14]),
-            euler_rad=tuple(v[7:10]),
-            omega_flu_rad_s=tuple(v[14:17]),
-            rotor_speed_rad_s=tuple(v[17:21]),
-            tilt_rad=tuple(v[21:25]),
-            reference_position_enu_m=tuple(v[25:28]),
-            reference_velocity_enu_m_s=tuple(v[28:31]),
-            reference_yaw_rad=v[40],
-            error_m=v[34],
-            det_ratio=v[35],
-            clipped=v[36] > 0.0,
-            reference_clamped=v[41] > 0.0,
-            saturated_steps=int(self.C[kernel.C_SAT_STEPS]),
-            gait_phase=v[37],
-            armed=self.armed,
-            on_ground=on_ground,
-            exit_reason=self.exit_reason,
-            measured=self.sensors.measured(),
-        )
+        return _build_snapshot(v, self.t_us, self.armed, on_ground, self.exit_reason, self.sensors.measured())
 
 
 def noise_std(config: SimConfig) -> NoiseStd:

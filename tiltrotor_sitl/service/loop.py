@@ -9,7 +9,7 @@
             control step: setpoint -> control within one physics step)
         advance the simulation to the deadline in one compiled call (sim.advance(n))
         flight.tick -> events for the next advance; a crash -> report, respawn at home
-        publish: MAVLink streams due, extra sinks, state table; flush logs now and then
+        publish: MAVLink streams due, extra sinks, the run folder (state table); flush logs now and then
 
 Every input handler, sink and the flight logic run under a guard: an exception is
 reported (STATUSTEXT ERROR, and the traceback on stderr) and the loop carries on with the
@@ -60,7 +60,9 @@ class Service:
         self.pacer = pacer
         self.recorder = recorder
         self.duration_us = duration_us
-        vehicle.sinks = [endpoint, *extra_sinks]
+        # the run folder's recorder is a sink like the others, last: it closes after every
+        # other sink, so the tlog holds what they sent while closing
+        vehicle.sinks = [endpoint, *extra_sinks, *([recorder] if recorder is not None else [])]
         self.stop_requested = False
         self.iterations = 0
         self._wake_r, self._wake_w = socket.socketpair()
@@ -184,12 +186,6 @@ class Service:
                 sink.publish(snap, status)
             except Exception as exc:
                 v.report_exception(f"sink {type(sink).__name__}", exc)
-        rec = self.recorder
-        if rec is not None and rec.state is not None and rec.state.due(snap.t_us):
-            try:
-                rec.state.record(snap.t_us, v.sim.X, v.sim.D)
-            except Exception as exc:
-                v.report_exception("the state table", exc)
 
     def _handle_input(self, readable, wall: float) -> None:
         v = self.vehicle
@@ -290,7 +286,5 @@ class Service:
                 sink.close()
             except Exception as exc:
                 con.err(f"closing {type(sink).__name__} failed: {exc}")
-        if self.recorder is not None:
-            self.recorder.close()
         for s in (self._wake_r, self._wake_w):
             s.close()

@@ -1,9 +1,10 @@
 """The logger's table schema and the check every received state sample must pass.
 
 The columns come from the publisher's own definition of the state payload
-(``zenoh_sink.STATE_FIELDS``, ``STATE_INT_FIELDS``, ``STATE_META_TYPES``): t_us, seq, sysid,
-the numeric state fields, then mode, armed, landed_state and failsafe.  Nothing here
-keeps a second list of field names.
+(``zenoh_sink.STATE_FIELDS``, ``STATE_INT_FIELDS``, ``STATE_META_TYPES``; the numeric fields
+are the SAMPLE columns of the core's one state-row definition, ``kernel.STATE_ROW``): t_us,
+seq, sysid, the numeric state fields, then mode, armed, landed_state and failsafe.  Nothing
+here keeps a second list of field names.
 
 A sample is accepted only if it is a JSON object of at most :data:`MAX_PAYLOAD_BYTES`,
 carries the schema ``tiltrotor.state/1``, has every field of that schema with its JSON type

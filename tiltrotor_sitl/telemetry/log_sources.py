@@ -82,15 +82,24 @@ def zenoh_samples(args: argparse.Namespace, recorder: Recorder, stop: Callable[[
             pass
 
 
+def _named(group: str, values) -> dict[str, float]:
+    """The columns of one group of the core's state-row definition (kernel.STATE_ROW), by name."""
+    from ..core import kernel
+    a, b = kernel.ROW_GROUPS[group]
+    return dict(zip(kernel.SNAPSHOT_COLUMNS[a:b], (float(x) for x in values), strict=True))
+
+
 def _mavlink_rows(conn, sysid: int | None, is_file: bool) -> Iterator[dict[str, Any] | None]:
     """Rows from a pymavlink connection: one per LOCAL_POSITION_NED, the other fields the
     latest of ATTITUDE, POSITION_TARGET_LOCAL_NED and HEARTBEAT (sample and hold).
-    Frames: MAVLink NED/FRD -> the state table's ENU/FLU via frames.py."""
+    Frames: MAVLink NED/FRD -> the state table's ENU/FLU via frames.py; the columns are named
+    by the groups of kernel.STATE_ROW they fill."""
     from pymavlink import mavutil
 
     from ..core import frames
     from ..mavlink import px4
     latest: dict[str, Any] = {"mode": "", "armed": False}
+    ref = None  # the latest reference position (ENU), for the error columns
     seq = 0
     while True:
         msg = conn.recv_match() if is_file else conn.recv_match(blocking=False)
@@ -111,26 +120,25 @@ def _mavlink_rows(conn, sysid: int | None, is_file: bool) -> Iterator[dict[str, 
         elif kind == "ATTITUDE":
             q_ned = frames.matrix_to_quat(frames.matrix_from_euler_zyx(msg.roll, msg.pitch, msg.yaw))
             q = frames.quat_ned_frd_to_enu_flu(q_ned)
-            phi, theta, psi = frames.euler_zyx_from_matrix(frames.quat_to_matrix(q))
-            p, qq, r = frames.frd_to_flu((msg.rollspeed, msg.pitchspeed, msg.yawspeed))
-            latest.update(roll_rad=phi, pitch_rad=theta, yaw_rad=psi, qw=q[0], qx=q[1], qy=q[2], qz=q[3],
-                          p_rad_s=p, q_rad_s=qq, r_rad_s=r)
+            latest.update(_named("euler_rad", frames.euler_zyx_from_matrix(frames.quat_to_matrix(q))))
+            latest.update(_named("quat_enu_flu", q))
+            latest.update(_named("omega_flu_rad_s", frames.frd_to_flu((msg.rollspeed, msg.pitchspeed, msg.yawspeed))))
         elif kind == "POSITION_TARGET_LOCAL_NED":
-            rp = frames.ned_to_enu((msg.x, msg.y, msg.z))
-            rv = frames.ned_to_enu((msg.vx, msg.vy, msg.vz))
-            latest.update(ref_x_m=rp[0], ref_y_m=rp[1], ref_z_m=rp[2], ref_vx_m_s=rv[0], ref_vy_m_s=rv[1],
-                          ref_vz_m_s=rv[2], ref_yaw_rad=frames.yaw_ned_to_enu(msg.yaw))
+            ref = frames.ned_to_enu((msg.x, msg.y, msg.z))
+            latest.update(_named("reference_position_enu_m", ref))
+            latest.update(_named("reference_velocity_enu_m_s", frames.ned_to_enu((msg.vx, msg.vy, msg.vz))))
+            latest.update(_named("reference_yaw_rad", (frames.yaw_ned_to_enu(msg.yaw),)))
         elif kind == "LOCAL_POSITION_NED":
             p = frames.ned_to_enu((msg.x, msg.y, msg.z))
-            v = frames.ned_to_enu((msg.vx, msg.vy, msg.vz))
             row = dict(latest)
-            row.update(t_us=int(msg.time_boot_ms) * 1000, t_s=msg.time_boot_ms * 1e-3, seq=seq,
-                       sysid=msg.get_srcSystem(), x_m=float(p[0]), y_m=float(p[1]), z_m=float(p[2]),
-                       vx_m_s=float(v[0]), vy_m_s=float(v[1]), vz_m_s=float(v[2]))
-            if "ref_x_m" in latest:
-                ex, ey, ez = (latest["ref_x_m"] - p[0], latest["ref_y_m"] - p[1], latest["ref_z_m"] - p[2])
-                row.update(err_x_m=float(ex), err_y_m=float(ey), err_z_m=float(ez),
-                           err_m=math.sqrt(ex * ex + ey * ey + ez * ez))
+            row.update(t_us=int(msg.time_boot_ms) * 1000, seq=seq, sysid=msg.get_srcSystem())
+            row.update(_named("t_s", (msg.time_boot_ms * 1e-3,)))
+            row.update(_named("position_enu_m", p))
+            row.update(_named("velocity_enu_m_s", frames.ned_to_enu((msg.vx, msg.vy, msg.vz))))
+            if ref is not None:
+                e = [float(r) - float(x) for r, x in zip(ref, p)]  # reference - position, as the core's table
+                row.update(_named("error_enu_m", e))
+                row.update(_named("error_m", (math.sqrt(e[0] * e[0] + e[1] * e[1] + e[2] * e[2]),)))
             seq += 1
             yield {k: (float(x) if hasattr(x, "dtype") else x) for k, x in row.items()}
 

@@ -13,10 +13,12 @@
   dataflash log record at the logger's own rates, not the GCS's.  Received frames, replies
   and STATUSTEXT are recorded in full (the operator messages are rate-limited at their
   source, :mod:`tiltrotor_sitl.service.textlimit`).
-* ``state.csv``: the core's state table (kernel.LOG_COLUMNS, rows written by the core's
-  own ``kernel.write_log_row``) every ``interval_us`` of simulation time.  Each row is the
-  state at t with the controller diagnostics (reference, det ratio, ...) of the control step
-  that ended at t.
+* ``state.csv``: the core's state table (kernel.LOG_COLUMNS: the table row of the
+  :class:`~tiltrotor_sitl.core.sim.Snapshot`, which the core's own ``kernel.write_log_row``
+  wrote) every ``interval_us`` of simulation time.  Each row is the state at t with the
+  controller diagnostics (reference, det ratio, ...) of the control step that ended at t.
+  The recorder is a :class:`~tiltrotor_sitl.service.sinks.TelemetrySink` like the others:
+  it sees the snapshots the loop hands every sink, never the Simulation.
 
 Both are buffered and written out by :meth:`RunRecorder.flush` (the service calls it about
 every 0.25 s of wall time) and at close, which the service reaches on Ctrl-C, SIGTERM,
@@ -46,6 +48,8 @@ import pyarrow as pa
 import pyarrow.csv as pacsv
 
 from ..core import kernel
+from ..core.sim import Snapshot
+from ..service.sinks import VehicleStatus
 
 _STAMP = struct.Struct(">Q")
 #: run --max-log-mb default: about 5.5 h of a default run (README, resource bounds)
@@ -264,12 +268,12 @@ class StateTableWriter(_Writer):
     def due(self, t_us: int) -> bool:
         return self.interval_us > 0 and t_us >= self.next_us
 
-    def record(self, t_us: int, X: np.ndarray, D: np.ndarray) -> None:
-        self.next_us = (t_us // self.interval_us + 1) * self.interval_us
+    def record(self, snapshot: Snapshot) -> None:
+        self.next_us = (snapshot.t_us // self.interval_us + 1) * self.interval_us
         if self.stopped:
             self.dropped += 1
             return
-        kernel.write_log_row(self._buf[self._n], t_us * 1e-6, X, D)
+        self._buf[self._n] = snapshot.table_row
         self._n += 1
         self.rows += 1
         if self._n == self.BLOCK:
@@ -311,6 +315,14 @@ class RunRecorder:
                       if state_interval_us > 0 else None)
         self._report = lambda text: None
         self._cap_reported = False
+
+    # the sink contract (service/sinks.py): the state table is due in simulation time
+    def publish(self, snapshot: Snapshot, status: VehicleStatus) -> None:
+        if self.state is not None and self.state.due(snapshot.t_us):
+            self.state.record(snapshot)
+
+    def status_text(self, t_us: int, severity: int, text: str) -> None:
+        """Nothing to do: the tlog holds each STATUSTEXT as the endpoint sent it."""
 
     @property
     def writers(self) -> list[_Writer]:

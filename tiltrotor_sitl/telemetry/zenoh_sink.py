@@ -16,9 +16,9 @@ Key expressions (``<prefix>`` defaults to ``tiltrotor``, ``<sysid>`` is the MAVL
 Every payload is one JSON object (encoding ``application/json;<schema>``, e.g.
 ``application/json;tiltrotor.state/1``) carrying ``schema`` (name/version), ``seq`` (a
 per-topic counter from 0, so a subscriber can count gaps) and ``t_us`` (simulation time).
-Field names carry frame and unit; state fields use the names of the core's state table
-(``kernel.LOG_COLUMNS``: world ENU, body FLU) where the quantity is the same, so a log of
-the stream is analysed like a headless run.  The schema is documented in the README
+Field names carry frame and unit; the state's numeric fields are the SAMPLE columns of the
+core's one state-row definition (``kernel.STATE_ROW``: world ENU, body FLU), taken from the
+Snapshot by name, so a log of the stream is analysed like a headless run.  The schema is documented in the README
 (section zenoh-missions-logs); :data:`STATE_FIELDS` is its machine-readable form.
 
 Session defaults follow the project rule "loopback unless told otherwise": peer mode,
@@ -30,6 +30,7 @@ Zenoh's own JSON5 configuration as given.
 
 from __future__ import annotations
 
+import operator
 import threading
 from typing import Any, Mapping
 
@@ -39,6 +40,7 @@ import zenoh
 from ..service import console as con
 from ..flight.severity import severity_name
 from ..service.sinks import VehicleStatus
+from ..core import kernel
 from ..core.sim import Snapshot
 from .zenoh_config import DEFAULT_PREFIX, endpoints_of, open_session
 
@@ -51,22 +53,13 @@ PARAM_SCHEMA = f"tiltrotor.param/{SCHEMA_VERSION}"
 DEFAULT_STATE_HZ = 50.0
 DEFAULT_GAIT_HZ = 10.0
 
-#: numeric fields of a state sample, in order (names as in kernel.LOG_COLUMNS where the
-#: quantity is the same; world frame ENU, body frame FLU, SI units)
-STATE_FIELDS = (
-    "t_s",
-    "x_m", "y_m", "z_m", "vx_m_s", "vy_m_s", "vz_m_s",
-    "roll_rad", "pitch_rad", "yaw_rad",
-    "qw", "qx", "qy", "qz",
-    "p_rad_s", "q_rad_s", "r_rad_s",
-    "rotor1_rad_s", "rotor2_rad_s", "rotor3_rad_s", "rotor4_rad_s",
-    "tilt1_rad", "tilt2_rad", "tilt3_rad", "tilt4_rad",
-    "ref_x_m", "ref_y_m", "ref_z_m", "ref_vx_m_s", "ref_vy_m_s", "ref_vz_m_s", "ref_yaw_rad",
-    "err_x_m", "err_y_m", "err_z_m", "err_m",
-    "det_ratio", "saturated", "saturated_steps", "gait_phase",
-)
+#: numeric fields of a state sample, in order: the SAMPLE columns of the core's one state-row
+#: definition (kernel.STATE_ROW; world frame ENU, body frame FLU, SI units)
+STATE_FIELDS = kernel.SAMPLE_COLUMNS
 #: the numeric fields above that are integers (the others are floats; null = not finite)
-STATE_INT_FIELDS = frozenset({"saturated_steps"})
+STATE_INT_FIELDS = frozenset(kernel.INTEGER_COLUMNS & set(STATE_FIELDS))
+#: each state field's value, found by name in a Snapshot's values
+_STATE_VALUES = operator.itemgetter(*(kernel.LOG_INDEX[name] for name in STATE_FIELDS))
 #: non-numeric fields of a state sample and their JSON types (what a subscriber checks)
 STATE_META_TYPES: Mapping[str, type] = {
     "schema": str, "seq": int, "t_us": int, "sysid": int, "mode": str, "armed": bool,
@@ -78,29 +71,18 @@ STATE_META_FIELDS = tuple(STATE_META_TYPES)
 
 # ------------------------------------------------------------------ payloads (pure)
 def state_sample(seq: int, snap: Snapshot, status: VehicleStatus, sysid: int) -> dict[str, Any]:
-    """The ``state`` payload for one snapshot (before JSON encoding); ``sysid`` as in the key."""
-    p, v, q = snap.position_enu_m, snap.velocity_enu_m_s, snap.quat_enu_flu
-    e, w = snap.euler_rad, snap.omega_flu_rad_s
-    rot, tilt = snap.rotor_speed_rad_s, snap.tilt_rad
-    rp, rv = snap.reference_position_enu_m, snap.reference_velocity_enu_m_s
-    return {
+    """The ``state`` payload for one snapshot (before JSON encoding); ``sysid`` as in the key.
+    The numbers are the snapshot's own columns, by name (error = reference - position, as in
+    the core's state table)."""
+    out = {
         "schema": STATE_SCHEMA, "seq": seq, "t_us": snap.t_us, "sysid": sysid,
         "mode": status.mode, "armed": status.armed, "landed_state": status.landed_state,
         "on_ground": snap.on_ground, "failsafe": status.failsafe, "exit_reason": snap.exit_reason.name,
-        "t_s": snap.t_us * 1e-6,
-        "x_m": p[0], "y_m": p[1], "z_m": p[2], "vx_m_s": v[0], "vy_m_s": v[1], "vz_m_s": v[2],
-        "roll_rad": e[0], "pitch_rad": e[1], "yaw_rad": e[2],
-        "qw": q[0], "qx": q[1], "qy": q[2], "qz": q[3],
-        "p_rad_s": w[0], "q_rad_s": w[1], "r_rad_s": w[2],
-        "rotor1_rad_s": rot[0], "rotor2_rad_s": rot[1], "rotor3_rad_s": rot[2], "rotor4_rad_s": rot[3],
-        "tilt1_rad": tilt[0], "tilt2_rad": tilt[1], "tilt3_rad": tilt[2], "tilt4_rad": tilt[3],
-        "ref_x_m": rp[0], "ref_y_m": rp[1], "ref_z_m": rp[2],
-        "ref_vx_m_s": rv[0], "ref_vy_m_s": rv[1], "ref_vz_m_s": rv[2], "ref_yaw_rad": snap.reference_yaw_rad,
-        # error = reference - position, as in the core's state table
-        "err_x_m": rp[0] - p[0], "err_y_m": rp[1] - p[1], "err_z_m": rp[2] - p[2], "err_m": snap.error_m,
-        "det_ratio": snap.det_ratio, "saturated": 1.0 if snap.clipped else 0.0,
-        "saturated_steps": snap.saturated_steps, "gait_phase": snap.gait_phase,
     }
+    out.update(zip(STATE_FIELDS, _STATE_VALUES(snap.values)))
+    for name in STATE_INT_FIELDS:
+        out[name] = int(out[name])
+    return out
 
 
 def gait_sample(seq: int, snap: Snapshot, status: VehicleStatus, colour: str, sysid: int) -> dict[str, Any]:
