@@ -9,6 +9,8 @@ Figures, each printed:
 * `tiltrotor-sitl simulate` end to end as a user runs it (process start, numba cache
   load, the run, CSV + Parquet + summary), median of 5 runs, for two laps and for
   twenty laps (start-up is a fixed ~1 s, so long runs approach the loop's rate);
+* the cost of one ``Simulation.snapshot()`` and one ``step()`` while hovering (what the
+  service pays per loop iteration at --speedup max), best of 7 batches;
 * RotorPy flying its circle at sim_rate=1000 on the same machine, side by side with
   ours over the same simulated time, and the ratio.
 """
@@ -42,6 +44,25 @@ def test_simulate_loop_real_time_factor():
     print(f"\n[bench] simulate loop (1 kHz physics, 100 Hz table), paper scenario 2 laps: "
           f"median {med:.0f}x real time over 5 runs ({', '.join(f'{r:.0f}' for r in all_)})")
     assert med > 0
+
+
+def test_snapshot_and_step_cost():
+    from tiltrotor_sitl.core.sim import SegmentReference
+    sim = Simulation(reference=SegmentReference(position_enu_m=(0.0, 0.0, 3.0)))
+    sim.advance(20_000)  # airborne, sensors running
+
+    def per_call_us(fn, n=20_000):
+        best = math.inf
+        for _ in range(7):
+            t0 = time.perf_counter()
+            for _ in range(n):
+                fn()
+            best = min(best, (time.perf_counter() - t0) / n * 1e6)
+        return best
+    snap_us, step_us = per_call_us(sim.snapshot), per_call_us(sim.step)
+    print(f"\n[bench] Simulation.snapshot(): {snap_us:.2f} us; step() (one physics step + snapshot): "
+          f"{step_us:.2f} us (best of 7 batches of 20000, hovering)")
+    assert snap_us > 0
 
 
 @pytest.mark.parametrize("laps", [2, 20])

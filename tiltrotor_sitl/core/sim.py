@@ -216,7 +216,10 @@ class Snapshot(NamedTuple):
 
     Immutable like the frozen dataclasses, but a NamedTuple: the service builds one per loop
     iteration (thousands per wall second at --speedup max), and a frozen dataclass's
-    __init__ (one object.__setattr__ per field) cost more than the numbers inside."""
+    __init__ (one object.__setattr__ per field) cost more than the numbers inside.
+
+    A field named as a group of kernel.STATE_ROW (the one state-row definition) holds that
+    group's columns; :func:`_snapshot_builder` finds each by name, never by position."""
 
     t_us: int
     position_enu_m: tuple[float, float, float]
