@@ -71,7 +71,7 @@ def test_offboard_loss_holds_at_com_of_loss_t_and_lands_com_fail_act_t_later_in_
     d = Driver(params=prm)
     _fly_to(d)
     x, y, z = d.snap.position_enu_m
-    sp = Setpoint((y, x, -z), NAN3, NAN3)
+    sp = Setpoint((x, y, z), NAN3, NAN3)
     last = [None]
 
     def stream(dd):
@@ -95,11 +95,11 @@ def test_setpoint_is_applied_at_the_next_control_step():
     d = Driver()
     _fly_to(d, 3.0)
     x, y, z = d.snap.position_enu_m
-    d.do(d.fl.offboard_setpoint, Setpoint((y, x, -z), NAN3, NAN3))
+    d.do(d.fl.offboard_setpoint, Setpoint((x, y, z), NAN3, NAN3))
     d.do(d.fl.set_mode, "OFFBOARD")
     d.run_until(d.t + 100_000)
     t0 = d.t
-    res = d.do(d.fl.offboard_setpoint, Setpoint((y + 1.0, x, -z), (0.5, 0.0, 0.0), NAN3))  # 1 m north, 0.5 m/s
+    res = d.do(d.fl.offboard_setpoint, Setpoint((x, y + 1.0, z), (0.0, 0.5, 0.0), NAN3))  # 1 m north, 0.5 m/s (setpoints are ENU)
     assert res.result == ACCEPTED
     snap = d.sim.advance(1, d.events)  # one physics step
     d.events = []
@@ -115,19 +115,19 @@ def test_a_setpoint_stamped_with_the_vehicle_clock_extrapolates_from_its_stamp()
     d = Driver()
     _fly_to(d, 3.0)
     x, y, z = d.snap.position_enu_m
-    d.do(d.fl.offboard_setpoint, Setpoint((y, x, -z), NAN3, NAN3))
+    d.do(d.fl.offboard_setpoint, Setpoint((x, y, z), NAN3, NAN3))
     d.do(d.fl.set_mode, "OFFBOARD")
     d.run_until(d.t + 500_000)
     late_ms = 300
     stamp = d.t // 1000 - late_ms
-    d.do(d.fl.offboard_setpoint, Setpoint((y + 1.0, x, -z), (0.5, 0.0, 0.0), NAN3, sent_time_boot_ms=stamp))
+    d.do(d.fl.offboard_setpoint, Setpoint((x, y + 1.0, z), (0.0, 0.5, 0.0), NAN3, sent_time_boot_ms=stamp))
     snap = d.sim.advance(1, d.events)
     d.events = []
     # the reference at the step that ran at arrival: 1 m north + 0.5 m/s * 0.3 s
     assert snap.reference_position_enu_m[1] == pytest.approx(y + 1.0 + 0.5 * late_ms / 1000, abs=1e-9)
     for foreign in (0, stamp + 5_000, stamp - 10_000):  # not the vehicle's recent past: arrival counts
         t_arrival = d.t
-        d.do(d.fl.offboard_setpoint, Setpoint((y + 1.0, x, -z), (0.5, 0.0, 0.0), NAN3, sent_time_boot_ms=foreign))
+        d.do(d.fl.offboard_setpoint, Setpoint((x, y + 1.0, z), (0.0, 0.5, 0.0), NAN3, sent_time_boot_ms=foreign))
         snap = d.sim.advance(1, d.events)
         d.events = []
         assert snap.reference_position_enu_m[1] == pytest.approx(y + 1.0, abs=1e-9), foreign
@@ -136,18 +136,18 @@ def test_a_setpoint_stamped_with_the_vehicle_clock_extrapolates_from_its_stamp()
 
 @pytest.mark.parametrize("sp, why", [
     (Setpoint(NAN3, NAN3, NAN3), "no position"),
-    (Setpoint((0.0, 600.0, -3.0), NAN3, NAN3), "GF_MAX_HOR_DIST"),
-    (Setpoint((0.0, 0.0, -200.0), NAN3, NAN3), "GF_MAX_VER_DIST"),
-    (Setpoint((0.0, 0.0, 1.0), NAN3, NAN3), "below the ground"),
-    (Setpoint(NAN3, (20.0, 0.0, 0.0), NAN3), "MPC_XY_VEL_MAX"),
-    (Setpoint(NAN3, (0.0, 0.0, -5.0), NAN3), "MPC_Z_VEL_MAX_UP"),
-    (Setpoint(NAN3, NAN3, (9.0, 0.0, 0.0)), "MPC_ACC_HOR_MAX"),
+    (Setpoint((600.0, 0.0, 3.0), NAN3, NAN3), "GF_MAX_HOR_DIST"),
+    (Setpoint((0.0, 0.0, 200.0), NAN3, NAN3), "GF_MAX_VER_DIST"),
+    (Setpoint((0.0, 0.0, -1.0), NAN3, NAN3), "below the ground"),
+    (Setpoint(NAN3, (0.0, 20.0, 0.0), NAN3), "MPC_XY_VEL_MAX"),
+    (Setpoint(NAN3, (0.0, 0.0, 5.0), NAN3), "MPC_Z_VEL_MAX_UP"),
+    (Setpoint(NAN3, NAN3, (0.0, 9.0, 0.0)), "MPC_ACC_HOR_MAX"),
 ])
 def test_setpoints_beyond_the_limits_are_rejected_and_the_last_good_target_kept(sp, why):
     d = Driver()
     _fly_to(d)
     x, y, z = d.snap.position_enu_m
-    d.do(d.fl.offboard_setpoint, Setpoint((y, x, -z), NAN3, NAN3))
+    d.do(d.fl.offboard_setpoint, Setpoint((x, y, z), NAN3, NAN3))
     d.do(d.fl.set_mode, "OFFBOARD")
     ref_before = d.fl.reference
     d.events = []
@@ -159,7 +159,7 @@ def test_setpoints_beyond_the_limits_are_rejected_and_the_last_good_target_kept(
 def test_velocity_only_setpoints_track_a_velocity():
     d = Driver()
     _fly_to(d, 3.0)
-    sp = Setpoint(NAN3, (0.0, 1.0, 0.0), NAN3)  # 1 m/s east, altitude held by its reference
+    sp = Setpoint(NAN3, (1.0, 0.0, 0.0), NAN3)  # 1 m/s east, altitude held by its reference
 
     def stream(dd):
         if dd.t % 50_000 == 0:

@@ -109,6 +109,22 @@ class SegmentReference:
     yaw_rate_rad_s: float = 0.0
     t0_us: int = 0
 
+    def at(self, t_us: int) -> tuple[tuple[float, float, float], tuple[float, float, float], float]:
+        """(position, velocity, yaw) at ``t_us`` (ENU): p0 + v0 tau + a0 tau^2 / 2, v0 + a0 tau,
+        yaw0 + yaw_rate tau, with tau = t - t0 in seconds.
+
+        The one Python copy of the segment polynomial (the flight logic's profiles and the
+        offboard converter evaluate through it).  The kernel keeps its own compiled copy
+        (kernel.py, ``REF_SEGMENT``): numba's nopython code cannot call a Python method, and
+        the reference is evaluated there every control step from the packed array (``R_T0``
+        in float seconds, tau clamped at 0).  Python callers evaluate at t >= t0 only."""
+        tau = (t_us - self.t0_us) * 1e-6
+        p0, v0, a0 = self.position_enu_m, self.velocity_enu_m_s, self.acceleration_enu_m_s2
+        p = (p0[0] + v0[0] * tau + 0.5 * a0[0] * tau * tau, p0[1] + v0[1] * tau + 0.5 * a0[1] * tau * tau,
+             p0[2] + v0[2] * tau + 0.5 * a0[2] * tau * tau)
+        v = (v0[0] + a0[0] * tau, v0[1] + a0[1] * tau, v0[2] + a0[2] * tau)
+        return p, v, self.yaw_rad + self.yaw_rate_rad_s * tau
+
 
 Reference = CircleReference | SegmentReference
 

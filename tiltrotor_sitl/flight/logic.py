@@ -21,245 +21,41 @@ How the vehicle is driven (the gait always stays onboard; setpoints choose *wher
   profile (PX4's MPC_* speed and acceleration limits), so the FL controller is never
   handed a position step.  Waypoints are flown stop-and-go (no corner cutting).
 * **OFFBOARD** setpoints become a SegmentReference at the next control step, field by
-  field (type_mask semantics are resolved in mavlink.codec): a given position is held
-  with its velocity and acceleration as feed-forward of the reference; a velocity-only
-  axis continues from the current reference position (integrated velocity), an
-  unused axis holds its reference.  Between setpoints the reference extrapolates along
-  its velocity, which keeps a 20 Hz circle smooth.  PX4's rules: any valid setpoint is
+  field (offboard.py; type_mask semantics are resolved in mavlink.codec).  PX4's rules: any valid setpoint is
   proof of life in any mode; OFFBOARD needs one within COM_OF_LOSS_T; losing the stream
   for COM_OF_LOSS_T holds (failsafe), and COM_FAIL_ACT_T later lands.
 * **Pre-arm checks** are real: a gait that the sign-fixed saturation cannot hover
   (red gaits) is refused unless forced, OFFBOARD needs a live setpoint stream, MISSION
   needs a mission, and LAND/RTL are not armable.
 
-Frames: the core is ENU; MAVLink-facing values (setpoints) are NED and converted here
-through frames.py only.
+The parts: limits.py (limits and geofence, "" or the reason), offboard.py (setpoint ->
+reference), missions.py (the sequencer: what to fly next), profiles.py (the pieces),
+types.py (modes, states, results).  This class owns the state and flies their decisions.
+
+Frames: the core is ENU, and so is everything here; the MAVLink codec resolves every
+MAVLink frame (NED, body, global) before a value reaches the flight logic.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import math
-from dataclasses import dataclass, field
 
-import numpy as np
-
-from ..core import frames
-from ..core.params import _non_negative, _positive
-from ..errors import ConfigError
-from .severity import Severity
 from ..core.sim import Arm, Disarm, Event, SegmentReference, SetReference, Snapshot
+from . import missions as seq
+from .limits import Limits
+from .missions import Mission
+from .offboard import VELOCITY_REBASE_M, reference_from_setpoint, setpoint_anchor_us  # noqa: F401 (re-export)
+from .params import FlightParams
+from .profiles import Piece, Plan, brake_profile, line_profile
+from .types import (ACCEPTED, CRITICAL, DENIED, DO_CHANGE_SPEED, ERROR, FAILED, FORCE_MAGIC, INFO,  # noqa: F401
+                    MISSION_COMMANDS, MODES, NAV_LAND, NAV_LOITER_TIME, NAV_LOITER_UNLIM, NAV_RETURN_TO_LAUNCH,
+                    NAV_TAKEOFF, NAV_WAYPOINT, TEMPORARILY_REJECTED, UNSUPPORTED, WARNING, Activity,
+                    CommandResult, FlightMode, LandedState, MissionItem, MissionState, RtlStage, Setpoint)
 
 #: armed on the ground, the reference sits this far below the ground (see module doc)
 GROUND_PUSH_M = 0.25
-#: a velocity-only offboard axis re-bases on the vehicle when its reference ran this far ahead
-VELOCITY_REBASE_M = 2.0
-#: PX4's arming "force" magic number (MAV_CMD_COMPONENT_ARM_DISARM param2)
-FORCE_MAGIC = 21196.0
 
-# MAV_RESULT values (kept here so the pure logic does not import pymavlink)
-ACCEPTED, TEMPORARILY_REJECTED, DENIED, UNSUPPORTED, FAILED = 0, 1, 2, 3, 4
-# MAV_SEVERITY (severity.py)
-EMERGENCY, ALERT, CRITICAL, ERROR, WARNING, NOTICE, INFO = tuple(Severity)[:7]
-# MAV_CMD values of the mission items we fly
-NAV_WAYPOINT, NAV_LOITER_UNLIM, NAV_LOITER_TIME, NAV_RETURN_TO_LAUNCH, NAV_LAND, NAV_TAKEOFF = 16, 17, 19, 20, 21, 22
-DO_CHANGE_SPEED = 178
-MISSION_COMMANDS = (NAV_WAYPOINT, NAV_LOITER_UNLIM, NAV_LOITER_TIME, NAV_RETURN_TO_LAUNCH, NAV_LAND, NAV_TAKEOFF,
-                    DO_CHANGE_SPEED)
-
-MODES = ("POSCTL", "OFFBOARD", "AUTO.TAKEOFF", "AUTO.LOITER", "AUTO.MISSION", "AUTO.RTL", "AUTO.LAND")
-
-
-# ============================================================================ parameters
-@dataclass(frozen=True)
-class FlightParams:
-    """Flight-logic settings, PX4's names and defaults where PX4 has them (units in names)."""
-
-    #: COM_OF_LOSS_T: offboard setpoint stream considered lost after this
-    offboard_loss_timeout_s: float = 1.0
-    #: COM_FAIL_ACT_T: hold this long after a failsafe triggers, then act (land)
-    failsafe_action_delay_s: float = 5.0
-    #: COM_DISARM_LAND: auto-disarm this long after landing (0 = never)
-    disarm_after_land_s: float = 2.0
-    #: COM_DISARM_PRFLT: auto-disarm when armed but not taken off for this long (0 = never)
-    disarm_preflight_s: float = 10.0
-    #: MIS_TAKEOFF_ALT: default takeoff altitude above home
-    takeoff_alt_m: float = 2.5
-    #: MPC_TKO_SPEED, MPC_LAND_SPEED
-    takeoff_speed_m_s: float = 1.5
-    land_speed_m_s: float = 0.7
-    #: MPC_XY_CRUISE: horizontal speed of auto modes
-    cruise_speed_m_s: float = 5.0
-    #: MPC_Z_V_AUTO_UP / MPC_Z_V_AUTO_DN: vertical speeds of auto modes
-    auto_up_speed_m_s: float = 3.0
-    auto_down_speed_m_s: float = 1.5
-    #: MPC_ACC_HOR, MPC_ACC_UP_MAX, MPC_ACC_DOWN_MAX: accelerations of auto modes
-    acc_hor_m_s2: float = 3.0
-    acc_up_m_s2: float = 4.0
-    acc_down_m_s2: float = 3.0
-    #: setpoint limits: MPC_XY_VEL_MAX, MPC_Z_VEL_MAX_UP, MPC_Z_VEL_MAX_DN, MPC_ACC_HOR_MAX, MC_YAWRATE_MAX
-    xy_vel_max_m_s: float = 12.0
-    z_vel_max_up_m_s: float = 3.0
-    z_vel_max_down_m_s: float = 1.5
-    acc_max_m_s2: float = 5.0
-    yaw_rate_max_rad_s: float = math.radians(200.0)
-    #: MPC_YAWRAUTO_MAX: yaw rate of auto-mode heading changes
-    auto_yaw_rate_rad_s: float = math.radians(45.0)
-    #: NAV_ACC_RAD: waypoint acceptance radius
-    acceptance_radius_m: float = 2.0
-    #: RTL_RETURN_ALT: RTL climbs to at least this altitude above home
-    rtl_return_alt_m: float = 10.0
-    #: GF_MAX_HOR_DIST, GF_MAX_VER_DIST: targets beyond these are refused
-    max_horizontal_m: float = 500.0
-    max_altitude_m: float = 120.0
-    #: TR_DET_WARN: warn when |det Delta| / |det Delta_hover| falls below this
-    det_warn_ratio: float = 0.1
-
-    def __post_init__(self) -> None:
-        for f in dataclasses.fields(self):
-            v = getattr(self, f.name)
-            if f.name in ("disarm_after_land_s", "disarm_preflight_s"):
-                _non_negative(f"flight.{f.name}", v)
-            else:
-                _positive(f"flight.{f.name}", v)
-        if self.det_warn_ratio >= 1.0:
-            raise ConfigError("flight.det_warn_ratio", f"must be < 1, got {self.det_warn_ratio}")
-        if self.takeoff_alt_m > self.max_altitude_m:
-            raise ConfigError("flight.takeoff_alt_m", f"must not exceed max_altitude_m ({self.max_altitude_m})")
-
-
-# ============================================================================ data
-@dataclass(frozen=True)
-class CommandResult:
-    result: int
-    text: str = ""
-    severity: int = INFO
-
-    @property
-    def ok(self) -> bool:
-        return self.result == ACCEPTED
-
-
-@dataclass(frozen=True)
-class Setpoint:
-    """An offboard setpoint in the local NED frame (already resolved from its MAVLink frame).
-    NaN marks an ignored field (type_mask bit set)."""
-
-    position_ned_m: tuple[float, float, float] = (math.nan,) * 3
-    velocity_ned_m_s: tuple[float, float, float] = (math.nan,) * 3
-    acceleration_ned_m_s2: tuple[float, float, float] = (math.nan,) * 3
-    yaw_ned_rad: float = math.nan
-    yaw_rate_ned_rad_s: float = math.nan
-    #: the sender's time_boot_ms, when the message carries one (see FlightLogic._setpoint_anchor_us)
-    sent_time_boot_ms: int | None = None
-
-
-@dataclass(frozen=True)
-class MissionItem:
-    """A mission item resolved to the local ENU frame.  NaN position axes mean "where the
-    vehicle is" (PX4: lat/lon of 0 or NaN keep the current position)."""
-
-    seq: int
-    command: int
-    position_enu_m: tuple[float, float, float]
-    param1: float = 0.0
-    param2: float = 0.0
-    param3: float = 0.0
-    param4: float = math.nan
-    autocontinue: bool = True
-
-
-# ============================================================================ profiles
-@dataclass(frozen=True)
-class Piece:
-    t_us: int
-    p: tuple[float, float, float]
-    v: tuple[float, float, float]
-    a: tuple[float, float, float]
-
-
-def _eval_piece(pc: Piece, t_us: int):
-    tau = (t_us - pc.t_us) * 1e-6
-    p = tuple(pc.p[k] + pc.v[k] * tau + 0.5 * pc.a[k] * tau * tau for k in range(3))
-    v = tuple(pc.v[k] + pc.a[k] * tau for k in range(3))
-    return p, v
-
-
-def line_profile(t0_us: int, p0, p1, v_hor: float, v_up: float, v_down: float,
-                 a_hor: float, a_up: float, a_down: float) -> tuple[list[Piece], int]:
-    """Rest-to-rest straight line p0 -> p1 with a trapezoidal (or triangular) speed profile.
-
-    The speed and acceleration along the line are the largest that keep the horizontal and
-    vertical components within their limits.  Returns the pieces and the arrival time."""
-    p0 = np.asarray(p0, float)
-    d_vec = np.asarray(p1, float) - p0
-    dist = float(np.linalg.norm(d_vec))
-    if dist < 1e-6:
-        return [Piece(t0_us, tuple(p1), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))], t0_us
-    u = d_vec / dist
-    uh = math.hypot(u[0], u[1])
-    uz = u[2]
-    vz_lim = v_up if uz > 0 else v_down
-    az_lim = a_up if uz > 0 else a_down
-    s_max = min(v_hor / uh if uh > 1e-9 else math.inf, vz_lim / abs(uz) if abs(uz) > 1e-9 else math.inf)
-    acc = min(a_hor / uh if uh > 1e-9 else math.inf, az_lim / abs(uz) if abs(uz) > 1e-9 else math.inf)
-    t_acc = s_max / acc
-    d_acc = 0.5 * acc * t_acc * t_acc
-    if 2.0 * d_acc > dist:  # triangle
-        s_max = math.sqrt(acc * dist)
-        t_acc = s_max / acc
-        d_acc = 0.5 * dist
-    t_cruise = (dist - 2.0 * d_acc) / s_max
-    pieces = []
-    t = t0_us
-    pieces.append(Piece(t, tuple(p0), (0.0, 0.0, 0.0), tuple(acc * u)))
-    t1 = t + int(round(t_acc * 1e6))
-    p, v = _eval_piece(pieces[-1], t1)
-    if t_cruise > 1e-6:
-        pieces.append(Piece(t1, p, tuple(s_max * u), (0.0, 0.0, 0.0)))
-        t1 = t1 + int(round(t_cruise * 1e6))
-        p, v = _eval_piece(pieces[-1], t1)
-    pieces.append(Piece(t1, p, v, tuple(-acc * u)))
-    t_end = t1 + int(round(t_acc * 1e6))
-    pieces.append(Piece(t_end, tuple(float(x) for x in p1), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)))
-    return pieces, t_end
-
-
-def brake_profile(t0_us: int, p0, v0, a_hor: float, a_vert: float) -> tuple[list[Piece], int]:
-    """Decelerate from velocity v0 to rest along v0 (PX4's braking when a hold starts)."""
-    v0 = np.asarray(v0, float)
-    speed = float(np.linalg.norm(v0))
-    if speed < 0.05:
-        return [Piece(t0_us, tuple(float(x) for x in p0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))], t0_us
-    u = v0 / speed
-    uh = math.hypot(u[0], u[1])
-    acc = min(a_hor / uh if uh > 1e-9 else math.inf, a_vert / abs(u[2]) if abs(u[2]) > 1e-9 else math.inf)
-    t_b = speed / acc
-    first = Piece(t0_us, tuple(float(x) for x in p0), tuple(v0), tuple(-acc * u))
-    t_end = t0_us + int(round(t_b * 1e6))
-    p, _ = _eval_piece(first, t_end)
-    return [first, Piece(t_end, p, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))], t_end
-
-
-@dataclass
-class Plan:
-    """A position profile plus a constant yaw target (ENU), with the time it arrives."""
-
-    pieces: list[Piece]
-    t_end_us: int
-    yaw_enu_rad: float
-    target_enu_m: tuple[float, float, float]
-    next_index: int = 0
-
-
-# ============================================================================ the logic
-@dataclass
-class _Mission:
-    items: list[MissionItem] = field(default_factory=list)
-    current: int = 0
-    state: str = "idle"  # idle | goto | takeoff | wait | land | rtl | done
-    reached_sent: bool = False
-    wait_until_us: int = 0
+M = FlightMode
 
 
 class FlightLogic:
@@ -268,20 +64,20 @@ class FlightLogic:
     def __init__(self, params: FlightParams | None = None, *, home_yaw_enu_rad: float = 0.0,
                  gait_predicts_saturation: bool = False, gait_name: str = ""):
         self.params = params or FlightParams()
-        self.mode = "AUTO.LOITER"  # PX4 boots in Hold
+        self.limits = Limits(self.params)
+        self.mode = M.AUTO_LOITER  # PX4 boots in Hold
         self.armed = False
         self.failsafe = ""
         self.home_yaw_enu_rad = home_yaw_enu_rad
         self.gait_predicts_saturation = gait_predicts_saturation
         self.gait_name = gait_name
-        self.mission = _Mission()
-        self.mission_changed = True
+        self.mission = Mission()
         self.cruise_speed_m_s = self.params.cruise_speed_m_s
         self._events: list[Event] = []
         self._texts: list[tuple[int, str]] = []
         self._reached: list[int] = []
         self._plan: Plan | None = None
-        self._activity = "idle"  # idle | ground | takeoff | hold | goto | land | offboard
+        self._activity = Activity.IDLE
         self._airborne = False
         self._armed_at_us = 0
         self._landed_since_us: int | None = None
@@ -293,7 +89,7 @@ class FlightLogic:
         self._takeoff_target_m: float | None = None
         self._det_warned = False
         self._on_ground = True
-        self._rtl_stage = "climb"
+        self._rtl_stage = RtlStage.CLIMB
 
     # ---------------------------------------------------------------- outputs
     def drain(self) -> tuple[list[Event], list[tuple[int, str]], list[int]]:
@@ -305,16 +101,24 @@ class FlightLogic:
         self._texts.append((severity, text))
 
     @property
-    def landed_state(self) -> str:
+    def mission_changed(self) -> bool:
+        return self.mission.changed
+
+    @mission_changed.setter
+    def mission_changed(self, value: bool) -> None:
+        self.mission.changed = value
+
+    @property
+    def landed_state(self) -> LandedState:
         if self._on_ground:
-            return "ON_GROUND"
+            return LandedState.ON_GROUND
         if not self.armed:
-            return "IN_AIR"
-        if self._activity == "takeoff":
-            return "TAKEOFF"
-        if self._activity == "land":
-            return "LANDING"
-        return "IN_AIR"
+            return LandedState.IN_AIR
+        if self._activity is Activity.TAKEOFF:
+            return LandedState.TAKEOFF
+        if self._activity is Activity.LAND:
+            return LandedState.LANDING
+        return LandedState.IN_AIR
 
     @property
     def reference(self) -> SegmentReference:
@@ -325,16 +129,7 @@ class FlightLogic:
         self._ref = ref
         self._events.append(SetReference(ref))
 
-    def _ref_state(self, t_us: int):
-        r = self._ref
-        tau = (t_us - r.t0_us) * 1e-6
-        p = [r.position_enu_m[k] + r.velocity_enu_m_s[k] * tau + 0.5 * r.acceleration_enu_m_s2[k] * tau * tau
-             for k in range(3)]
-        v = [r.velocity_enu_m_s[k] + r.acceleration_enu_m_s2[k] * tau for k in range(3)]
-        yaw = r.yaw_rad + r.yaw_rate_rad_s * tau
-        return p, v, yaw
-
-    def _start_plan(self, t_us: int, plan: Plan, activity: str) -> None:
+    def _start_plan(self, t_us: int, plan: Plan, activity: Activity) -> None:
         self._plan = plan
         self._activity = activity
         self._advance_plan(t_us)
@@ -343,13 +138,9 @@ class FlightLogic:
         plan = self._plan
         if plan is None:
             return
-        while plan.next_index < len(plan.pieces) and plan.pieces[plan.next_index].t_us <= t_us:
-            pc = plan.pieces[plan.next_index]
-            plan.next_index += 1
-            nxt = plan.pieces[plan.next_index].t_us if plan.next_index < len(plan.pieces) else None
-            if nxt is not None and nxt <= t_us:
-                continue  # a zero-length piece
-            self._set_ref(SegmentReference(pc.p, pc.v, pc.a, plan.yaw_enu_rad, 0.0, pc.t_us))
+        piece = plan.due(t_us)
+        if piece is not None:
+            self._set_ref(piece.reference(plan.yaw_enu_rad))
 
     def _rest_point(self, t_us: int, snap: Snapshot, within_m: float = 2.0):
         """The reference position if the reference is at rest near the vehicle (a reached target),
@@ -367,10 +158,10 @@ class FlightLogic:
     def _ground_idle(self, snap: Snapshot) -> None:
         x, y, _ = snap.position_enu_m
         self._plan = None
-        self._activity = "ground" if self.armed else "idle"
+        self._activity = Activity.GROUND if self.armed else Activity.IDLE
         self._set_ref(SegmentReference((x, y, -GROUND_PUSH_M), yaw_rad=snap.euler_rad[2], t0_us=snap.t_us))
 
-    def _goto(self, t_us: int, snap: Snapshot, target, activity: str, speed: float | None = None,
+    def _goto(self, t_us: int, snap: Snapshot, target, activity: Activity, speed: float | None = None,
               yaw: float | None = None, vertical_speed: tuple[float, float] | None = None) -> Plan:
         """Brake if moving, then a straight line to ``target`` (ENU)."""
         prm = self.params
@@ -402,11 +193,11 @@ class FlightLogic:
             return
         if self._rest_point(t_us, snap) is not None:
             self._plan = None
-            self._activity = "hold"
+            self._activity = Activity.HOLD
             return
         pieces, t_end = brake_profile(t_us, snap.position_enu_m, snap.velocity_enu_m_s,
                                       self.params.acc_hor_m_s2, self.params.acc_down_m_s2)
-        self._start_plan(t_us, Plan(pieces, t_end, snap.euler_rad[2], pieces[-1].p), "hold")
+        self._start_plan(t_us, Plan(pieces, t_end, snap.euler_rad[2], pieces[-1].p), Activity.HOLD)
 
     def _land(self, t_us: int, snap: Snapshot) -> None:
         """Descend at MPC_LAND_SPEED from where the vehicle is (after braking)."""
@@ -424,34 +215,21 @@ class FlightLogic:
         # a constant descent rate that continues below the ground: touchdown ends it
         pieces[-1] = Piece(t0, p, (0.0, 0.0, -prm.land_speed_m_s), (0.0, 0.0, 0.0))
         self._start_plan(t_us, Plan(pieces, t0 + int(1e6 * (p[2] + 1.0) / prm.land_speed_m_s), snap.euler_rad[2],
-                                    (p[0], p[1], 0.0)), "land")
+                                    (p[0], p[1], 0.0)), Activity.LAND)
 
     # ---------------------------------------------------------------- checks
-    def _within_limits(self, target_enu) -> str:
-        x, y, z = target_enu
-        prm = self.params
-        if not all(math.isfinite(c) for c in (x, y, z)):
-            return "target is not finite"
-        if math.hypot(x, y) > prm.max_horizontal_m:
-            return f"target {math.hypot(x, y):.1f} m from home is beyond GF_MAX_HOR_DIST = {prm.max_horizontal_m:g} m"
-        if z > prm.max_altitude_m:
-            return f"target altitude {z:.1f} m is above GF_MAX_VER_DIST = {prm.max_altitude_m:g} m"
-        if z < -1e-6:
-            return f"target altitude {z:.2f} m is below the ground (home)"
-        return ""
-
     def preflight_failures(self, mode: str | None = None, t_us: int | None = None) -> list[str]:
         """The pre-arm checks that fail now (empty = armable); also SYS_STATUS' PREARM bit."""
-        mode = mode or self.mode
+        mode = M(mode) if mode else self.mode
         out = []
         if self.gait_predicts_saturation:
             out.append(f"gait {self.gait_name} cannot hover under the sign-fixed rotor saturation "
                        f"(force-arm to fly it anyway)")
-        if mode in ("AUTO.LAND", "AUTO.RTL"):
+        if not mode.armable:
             out.append(f"{mode} is not an armable mode")
-        if mode == "AUTO.MISSION" and not self.mission.items:
+        if mode is M.AUTO_MISSION and not self.mission.items:
             out.append("no mission loaded")
-        if mode == "OFFBOARD" and t_us is not None and not self._offboard_signal(t_us):
+        if mode is M.OFFBOARD and t_us is not None and not self._offboard_signal(t_us):
             out.append("no offboard setpoint stream")
         return out
 
@@ -477,14 +255,14 @@ class FlightLogic:
         self._events.append(Arm())
         self._say(INFO, "Armed" + (" (forced)" if force else "") + f" in {self.mode}")
         # the mode decides what arming means
-        if self.mode == "AUTO.TAKEOFF":
+        if self.mode is M.AUTO_TAKEOFF:
             self._start_takeoff(t_us, snap)
-        elif self.mode == "AUTO.MISSION":
+        elif self.mode is M.AUTO_MISSION:
             why = self._mission_begin(t_us, snap)
             if why:  # armed for this mission only: disarm again, and stay in AUTO.MISSION (PX4 refuses the arm)
                 self.disarm(t_us, snap, force=True, reason="the mission could not start")
                 return CommandResult(FAILED, f"Arming failed: {why}; disarmed", CRITICAL)
-        elif self.mode == "OFFBOARD" and self._setpoint is not None:
+        elif self.mode is M.OFFBOARD and self._setpoint is not None:
             self._apply_setpoint(t_us, snap, self._setpoint)
         else:
             self._hold(t_us, snap)
@@ -498,38 +276,39 @@ class FlightLogic:
         self.armed = False
         self._events.append(Disarm())
         self._plan = None
-        self._activity = "idle"
+        self._activity = Activity.IDLE
         self._say(INFO, "Disarmed" + (f" ({reason})" if reason else ""))
         if self._on_ground:
             self._ground_idle(snap)
-        if self.mode in ("AUTO.LAND", "AUTO.RTL"):
+        if self.mode in (M.AUTO_LAND, M.AUTO_RTL):
             # the landing is over: back to Hold, so the vehicle can be armed again
-            self.mode = "AUTO.LOITER"
+            self.mode = M.AUTO_LOITER
             self.failsafe = ""
-            self._say(INFO, "Mode AUTO.LOITER")
+            self._say(INFO, f"Mode {M.AUTO_LOITER}")
         return CommandResult(ACCEPTED)
 
     # ---------------------------------------------------------------- modes
     def set_mode(self, t_us: int, snap: Snapshot, mode: str) -> CommandResult:
         if mode not in MODES:
             return CommandResult(DENIED, f"Mode {mode} is not supported by this vehicle", WARNING)
-        if mode == self.mode and not self.failsafe:
+        mode = M(mode)
+        if mode is self.mode and not self.failsafe:
             return CommandResult(ACCEPTED)
-        if mode == "OFFBOARD" and not self._offboard_signal(t_us):
+        if mode is M.OFFBOARD and not self._offboard_signal(t_us):
             return CommandResult(DENIED, "Switching to OFFBOARD is not possible: no offboard setpoint stream "
                                          f"(send setpoints first; lost after COM_OF_LOSS_T = "
                                          f"{self.params.offboard_loss_timeout_s:g} s)", WARNING)
-        if mode == "AUTO.MISSION" and not self.mission.items:
+        if mode is M.AUTO_MISSION and not self.mission.items:
             return CommandResult(DENIED, "Switching to AUTO.MISSION is not possible: no mission loaded", WARNING)
-        if mode == "AUTO.RTL" and self.armed and self._on_ground:
+        if mode is M.AUTO_RTL and self.armed and self._on_ground:
             return CommandResult(DENIED, "RTL denied: landed", WARNING)
         why = self._enter_mode(t_us, snap, mode)
         if why:  # only a mission start can fail here: hold where the vehicle is (PX4's Hold), armed as it was
-            self._enter_mode(t_us, snap, "AUTO.LOITER")
+            self._enter_mode(t_us, snap, M.AUTO_LOITER)
             return CommandResult(FAILED, f"Mission start failed: {why}; holding in AUTO.LOITER", CRITICAL)
         return CommandResult(ACCEPTED)
 
-    def _enter_mode(self, t_us: int, snap: Snapshot, mode: str, announce: bool = True) -> str:
+    def _enter_mode(self, t_us: int, snap: Snapshot, mode: FlightMode, announce: bool = True) -> str:
         """Switch to ``mode`` and start what it does when armed; the reason when it could not
         start (a mission only: see :meth:`_mission_begin`), else ""."""
         old = self.mode
@@ -537,22 +316,22 @@ class FlightLogic:
         self.failsafe = ""
         self._offboard_loss_at_us = None
         self._failsafe_action_at_us = None
-        if announce and old != mode:
+        if announce and old is not mode:
             self._say(INFO, f"Mode {mode}")
         if not self.armed:
             self._plan = None
             return ""
-        if mode in ("AUTO.LOITER", "POSCTL"):
+        if mode in (M.AUTO_LOITER, M.POSCTL):
             self._hold(t_us, snap)
-        elif mode == "AUTO.LAND":
+        elif mode is M.AUTO_LAND:
             self._land(t_us, snap)
-        elif mode == "AUTO.RTL":
+        elif mode is M.AUTO_RTL:
             self._rtl(t_us, snap)
-        elif mode == "AUTO.TAKEOFF":
+        elif mode is M.AUTO_TAKEOFF:
             self._start_takeoff(t_us, snap)
-        elif mode == "AUTO.MISSION":
+        elif mode is M.AUTO_MISSION:
             return self._mission_begin(t_us, snap)
-        elif mode == "OFFBOARD":
+        elif mode is M.OFFBOARD:
             if self._setpoint is not None:
                 self._apply_setpoint(t_us, snap, self._setpoint)
         return ""
@@ -561,35 +340,36 @@ class FlightLogic:
     def takeoff(self, t_us: int, snap: Snapshot, altitude_m: float | None) -> CommandResult:
         """NAV_TAKEOFF: ``altitude_m`` above home (None: MIS_TAKEOFF_ALT)."""
         alt = self.params.takeoff_alt_m if altitude_m is None else altitude_m
-        why = self._within_limits((snap.position_enu_m[0], snap.position_enu_m[1], alt))
+        why = self.limits.target((snap.position_enu_m[0], snap.position_enu_m[1], alt))
         if why or alt < 0.5:
             return CommandResult(DENIED, f"Takeoff denied: {why or f'altitude {alt:.2f} m is below 0.5 m'}", WARNING)
         self._takeoff_target_m = alt
-        self.mode = "AUTO.TAKEOFF"
+        self.mode = M.AUTO_TAKEOFF
         self.failsafe = ""
-        self._say(INFO, f"Mode AUTO.TAKEOFF (to {alt:.1f} m)")
+        self._say(INFO, f"Mode {M.AUTO_TAKEOFF} (to {alt:.1f} m)")
         if self.armed:
             self._start_takeoff(t_us, snap)
         return CommandResult(ACCEPTED)
 
-    def _start_takeoff(self, t_us: int, snap: Snapshot) -> None:
+    def _start_takeoff(self, t_us: int, snap: Snapshot, announce: bool = True) -> None:
         alt = self._takeoff_target_m if self._takeoff_target_m is not None else self.params.takeoff_alt_m
         x, y, z = snap.position_enu_m
         prm = self.params
         up = prm.takeoff_speed_m_s if self._on_ground else prm.auto_up_speed_m_s
-        self._goto(t_us, snap, (x, y, alt), "takeoff", vertical_speed=(up, prm.auto_down_speed_m_s))
-        if self._on_ground:
+        on_ground = self._on_ground
+        self._goto(t_us, snap, (x, y, alt), Activity.TAKEOFF, vertical_speed=(up, prm.auto_down_speed_m_s))
+        if on_ground and announce:
             self._say(INFO, f"Takeoff to {alt:.1f} m")
 
     def land(self, t_us: int, snap: Snapshot) -> CommandResult:
         if not self.armed or self._on_ground:
-            self.mode = "AUTO.LAND"
+            self.mode = M.AUTO_LAND
             return CommandResult(ACCEPTED)
-        self._enter_mode(t_us, snap, "AUTO.LAND")
+        self._enter_mode(t_us, snap, M.AUTO_LAND)
         return CommandResult(ACCEPTED)
 
     def rtl(self, t_us: int, snap: Snapshot) -> CommandResult:
-        return self.set_mode(t_us, snap, "AUTO.RTL")
+        return self.set_mode(t_us, snap, M.AUTO_RTL)
 
     def _rtl(self, t_us: int, snap: Snapshot) -> None:
         """Climb to RTL_RETURN_ALT (if lower), fly home at that altitude, then land."""
@@ -598,8 +378,20 @@ class FlightLogic:
             return
         x, y, z = snap.position_enu_m
         alt = max(z, self.params.rtl_return_alt_m)
-        self._rtl_stage = "climb"
-        self._goto(t_us, snap, (x, y, alt), "rtl")
+        self._rtl_stage = RtlStage.CLIMB
+        self._goto(t_us, snap, (x, y, alt), Activity.RTL)
+
+    def _rtl_tick(self, t_us: int, snap: Snapshot) -> None:
+        plan = self._plan
+        if plan is None or t_us < plan.t_end_us or self._activity is Activity.LAND:
+            return
+        if self._rtl_stage is RtlStage.CLIMB:
+            self._rtl_stage = RtlStage.HOME
+            self._goto(t_us, snap, (0.0, 0.0, snap.position_enu_m[2]), Activity.RTL)
+        elif self._rtl_stage is RtlStage.HOME:
+            self._rtl_stage = RtlStage.LAND
+            self._say(INFO, "RTL: landing at home")
+            self._land(t_us, snap)
 
     def reposition(self, t_us: int, snap: Snapshot, target_enu, speed_m_s: float | None,
                    yaw_enu_rad: float | None) -> CommandResult:
@@ -608,155 +400,67 @@ class FlightLogic:
             return CommandResult(DENIED, "Reposition denied: not flying", WARNING)
         tgt = tuple(snap.position_enu_m[k] if not math.isfinite(target_enu[k]) else float(target_enu[k])
                     for k in range(3))
-        why = self._within_limits(tgt)
+        why = self.limits.target(tgt)
         if why:
             return CommandResult(DENIED, f"Reposition denied: {why}", WARNING)
         if speed_m_s is not None and (not math.isfinite(speed_m_s) or speed_m_s > self.params.xy_vel_max_m_s):
             return CommandResult(DENIED, f"Reposition denied: speed {speed_m_s} m/s beyond MPC_XY_VEL_MAX", WARNING)
-        if self.mode != "AUTO.LOITER":
-            self._say(INFO, "Mode AUTO.LOITER")
-        self.mode = "AUTO.LOITER"
+        if self.mode is not M.AUTO_LOITER:
+            self._say(INFO, f"Mode {M.AUTO_LOITER}")
+        self.mode = M.AUTO_LOITER
         self.failsafe = ""
-        self._goto(t_us, snap, tgt, "goto", speed=speed_m_s, yaw=yaw_enu_rad)
+        self._goto(t_us, snap, tgt, Activity.GOTO, speed=speed_m_s, yaw=yaw_enu_rad)
         return CommandResult(ACCEPTED)
 
     def change_speed(self, speed_m_s: float) -> CommandResult:
-        if not math.isfinite(speed_m_s) or speed_m_s <= 0 or speed_m_s > self.params.xy_vel_max_m_s:
-            return CommandResult(DENIED, f"Speed change denied: {speed_m_s} m/s is not in (0, MPC_XY_VEL_MAX]",
-                                 WARNING)
+        why = self.limits.speed(speed_m_s)
+        if why:
+            return CommandResult(DENIED, f"Speed change denied: {why}", WARNING)
         self.cruise_speed_m_s = speed_m_s
         return CommandResult(ACCEPTED)
 
     # ---------------------------------------------------------------- offboard
     def validate_setpoint(self, sp: Setpoint) -> str:
-        """'' when the setpoint is within the configured limits, else the reason."""
-        prm = self.params
-        pos, vel, acc = sp.position_ned_m, sp.velocity_ned_m_s, sp.acceleration_ned_m_s2
-        used = [c for c in (*pos, *vel, *acc) if not math.isnan(c)]
-        if not used:
-            return "no position, velocity or acceleration field is used"
-        if any(not math.isfinite(c) for c in used):
-            return "a used field is infinite"
-        if not all(math.isnan(c) for c in pos):
-            n = 0.0 if math.isnan(pos[0]) else pos[0]
-            e = 0.0 if math.isnan(pos[1]) else pos[1]
-            if math.hypot(n, e) > prm.max_horizontal_m:
-                return (f"position {math.hypot(n, e):.1f} m from home is beyond GF_MAX_HOR_DIST = "
-                        f"{prm.max_horizontal_m:g} m")
-            if not math.isnan(pos[2]):
-                if -pos[2] > prm.max_altitude_m:
-                    return f"altitude {-pos[2]:.1f} m is above GF_MAX_VER_DIST = {prm.max_altitude_m:g} m"
-                if pos[2] > 1e-6:
-                    return f"z = {pos[2]:.2f} m (down) is below the ground"
-        vn, ve, vd = (0.0 if math.isnan(c) else c for c in vel)
-        if math.hypot(vn, ve) > prm.xy_vel_max_m_s:
-            return f"horizontal velocity {math.hypot(vn, ve):.2f} m/s beyond MPC_XY_VEL_MAX = {prm.xy_vel_max_m_s:g}"
-        if -vd > prm.z_vel_max_up_m_s:
-            return f"climb rate {-vd:.2f} m/s beyond MPC_Z_VEL_MAX_UP = {prm.z_vel_max_up_m_s:g}"
-        if vd > prm.z_vel_max_down_m_s:
-            return f"descent rate {vd:.2f} m/s beyond MPC_Z_VEL_MAX_DN = {prm.z_vel_max_down_m_s:g}"
-        an, ae, ad = (0.0 if math.isnan(c) else c for c in acc)
-        if math.sqrt(an * an + ae * ae + ad * ad) > prm.acc_max_m_s2:
-            return f"acceleration beyond MPC_ACC_HOR_MAX = {prm.acc_max_m_s2:g} m/s^2"
-        if math.isinf(sp.yaw_ned_rad):
-            return "yaw is infinite"
-        r = sp.yaw_rate_ned_rad_s
-        if not math.isnan(r) and (not math.isfinite(r) or abs(r) > prm.yaw_rate_max_rad_s):
-            return f"yaw rate beyond MC_YAWRATE_MAX = {math.degrees(prm.yaw_rate_max_rad_s):.0f} deg/s"
-        return ""
+        """'' when the setpoint is within the configured limits, else the reason (limits.py)."""
+        return self.limits.setpoint(sp)
 
     def offboard_setpoint(self, t_us: int, snap: Snapshot, sp: Setpoint) -> CommandResult:
         """A setpoint message: proof of life in any mode, flown in OFFBOARD at the next control step."""
-        why = self.validate_setpoint(sp)
+        why = self.limits.setpoint(sp)
         if why:
             return CommandResult(DENIED, f"Offboard setpoint rejected: {why}; keeping the last good target", WARNING)
         self._last_setpoint_us = t_us
         self._setpoint = sp
-        if self.mode == "AUTO.LOITER" and self.failsafe.startswith("offboard") and self._failsafe_action_at_us:
+        if self.mode is M.AUTO_LOITER and self.failsafe.startswith("offboard") and self._failsafe_action_at_us:
             # the stream came back during the failsafe hold: return to OFFBOARD (PX4 does)
             self._say(INFO, "Offboard setpoints regained: back to OFFBOARD")
-            self._enter_mode(t_us, snap, "OFFBOARD", announce=False)
-        if self.mode == "OFFBOARD" and self.armed:
+            self._enter_mode(t_us, snap, M.OFFBOARD, announce=False)
+        if self.mode is M.OFFBOARD and self.armed:
             self._apply_setpoint(t_us, snap, sp)
         return CommandResult(ACCEPTED)
 
     def _apply_setpoint(self, t_us: int, snap: Snapshot, sp: Setpoint) -> None:
-        ref_p, ref_v, ref_yaw = self._ref_state(t_us)
-        pos = frames.ned_to_enu(sp.position_ned_m)
-        vel = frames.ned_to_enu(sp.velocity_ned_m_s)
-        acc = frames.ned_to_enu(sp.acceleration_ned_m_s2)
-        p0, v0, a0 = [0.0] * 3, [0.0] * 3, [0.0] * 3
-        here = snap.position_enu_m
-        for k in range(3):
-            has_p, has_v, has_a = not math.isnan(pos[k]), not math.isnan(vel[k]), not math.isnan(acc[k])
-            if has_p:
-                p0[k] = float(pos[k])
-            elif has_v:
-                p0[k] = ref_p[k] if abs(ref_p[k] - here[k]) <= VELOCITY_REBASE_M else here[k]
-            elif has_a:
-                p0[k] = ref_p[k]
-                v0[k] = ref_v[k]
-            else:
-                p0[k] = ref_p[k]  # unused axis: hold where its reference is
-            if has_v:
-                v0[k] = float(vel[k])
-            if has_a:
-                a0[k] = float(acc[k])
-        yaw = ref_yaw if math.isnan(sp.yaw_ned_rad) else frames.yaw_ned_to_enu(sp.yaw_ned_rad)
-        rate = 0.0 if math.isnan(sp.yaw_rate_ned_rad_s) else frames.yaw_rate_ned_to_enu(sp.yaw_rate_ned_rad_s)
+        ref = reference_from_setpoint(t_us, sp, self._ref, snap.position_enu_m, self.params.offboard_loss_timeout_s)
         self._plan = None
-        self._activity = "offboard"
-        positioned = all(not math.isnan(pos[k]) or (math.isnan(vel[k]) and math.isnan(acc[k])) for k in range(3))
-        t0 = self._setpoint_anchor_us(t_us, sp) if positioned else t_us
-        self._set_ref(SegmentReference(tuple(p0), tuple(v0), tuple(a0), yaw, rate, t0))
+        self._activity = Activity.OFFBOARD
+        self._set_ref(ref)
 
-    def _setpoint_anchor_us(self, t_us: int, sp: Setpoint) -> int:
-        """Where a held position setpoint's extrapolation starts [ours, beyond PX4].
-
-        A position (+ velocity/acceleration) setpoint says where to be at one instant and how to
-        move on from there.  PX4 takes that instant to be the arrival; at a high speed-up the
-        transport lag of a script then becomes a position error of v * lag.  When the sender
-        stamped the message with the *vehicle's* clock (its time_boot_ms lies within the last
-        COM_OF_LOSS_T of ours, as MAVSDK-style scripts that follow the vehicle's clock do), the
-        extrapolation starts at that stamp instead.  Any other stamp (0, or the sender's own
-        boot clock) falls outside the window, and the arrival is used, as PX4 does."""
-        if sp.sent_time_boot_ms is None:
-            return t_us
-        now_ms = (t_us // 1000) & 0xFFFFFFFF
-        age_ms = (now_ms - int(sp.sent_time_boot_ms)) & 0xFFFFFFFF  # time_boot_ms wraps at 2^32
-        if age_ms <= int(self.params.offboard_loss_timeout_s * 1000):
-            return max(0, t_us - age_ms * 1000)
-        return t_us
-
-    # ---------------------------------------------------------------- missions
+    # ---------------------------------------------------------------- missions: fly the sequencer's steps
     def set_mission(self, items: list[MissionItem]) -> None:
-        self.mission = _Mission(items=list(items))
-        self.mission_changed = True
-        if self.mode == "AUTO.MISSION" and self.armed:
+        self.mission = Mission(items=list(items))
+        if self.mode is M.AUTO_MISSION and self.armed:
             self._say(WARNING, "Mission replaced while flying it: holding")
-            self.mode = "AUTO.LOITER"
+            self.mode = M.AUTO_LOITER
             self._plan = None
-            self._activity = "hold_pending"
+            self._activity = Activity.HOLD_PENDING
 
-    def set_mission_current(self, seq: int) -> CommandResult:
-        if not 0 <= seq < len(self.mission.items):
-            return CommandResult(DENIED, f"Mission item {seq} does not exist ({len(self.mission.items)} items)", WARNING)
-        self.mission.current = seq
-        self.mission.state = "idle"
-        self.mission_changed = True
-        return CommandResult(ACCEPTED)
+    def set_mission_current(self, seq_: int) -> CommandResult:
+        return self.mission.set_current(seq_)
 
     @property
     def mission_state(self) -> int:
         """MISSION_STATE: 1 no mission, 2 not started, 3 active, 4 paused, 5 complete."""
-        m = self.mission
-        if not m.items:
-            return 1
-        if m.state == "done":
-            return 5
-        if self.mode == "AUTO.MISSION" and self.armed:
-            return 3
-        return 2 if m.current == 0 and m.state == "idle" else 4
+        return self.mission.mavlink_state(self.mode is M.AUTO_MISSION and self.armed)
 
     def _mission_begin(self, t_us: int, snap: Snapshot) -> str:
         """Start (or resume) the mission; "" when it started, else why not.
@@ -767,134 +471,49 @@ class FlightLogic:
         known to raise here; the guard is what keeps the state sane if something does.  The
         callers decide the state: arming disarms again (the mode stays), a mode switch holds."""
         m = self.mission
-        if m.state == "done" or m.current >= len(m.items):
-            m.current = 0
-        m.state = "idle"
-        self.mission_changed = True
         try:
-            self._mission_start_item(t_us, snap)
+            self._fly_steps(t_us, snap, m.begin(self._on_ground, snap.position_enu_m, self.params.takeoff_alt_m))
         except Exception as exc:  # noqa: BLE001 - a core invariant: no input raises out of the logic
-            seq = m.current
-            m.state = "idle"
+            m.state = MissionState.IDLE
             self._plan = None
-            return f"item {seq}: {type(exc).__name__}: {exc}"[:160]
+            return f"item {m.current}: {type(exc).__name__}: {exc}"[:160]
         return ""
 
-    def _item_target(self, item: MissionItem, snap: Snapshot) -> tuple[float, float, float]:
-        return tuple(snap.position_enu_m[k] if math.isnan(item.position_enu_m[k]) else item.position_enu_m[k]
-                     for k in range(3))
-
-    def _mission_start_item(self, t_us: int, snap: Snapshot) -> None:
-        """Start the current item.  Items that are done at once (DO_CHANGE_SPEED; LAND or RTL
-        on the ground) are passed in a loop, never by recursion: 600 DO_CHANGE_SPEED items in
-        a row used to overflow Python's stack (issue 11).  Each pass moves to a later item,
-        so the loop ends within len(items) passes."""
-        m = self.mission
-        for _ in range(len(m.items)):
-            if not self._mission_start_one(t_us, snap) or not self._mission_advance(t_us, snap):
-                return
-
-    def _mission_mark_reached(self, item: MissionItem) -> None:
-        if not self.mission.reached_sent:
-            self._reached.append(item.seq)
-            self.mission.reached_sent = True
-
-    def _mission_start_one(self, t_us: int, snap: Snapshot) -> bool:
-        """Start the current item; True when it was done at once (and reported reached)."""
-        m = self.mission
-        item = m.items[m.current]
-        m.reached_sent = False
-        target = self._item_target(item, snap)
-        yaw = None if not math.isfinite(item.param4) else frames.yaw_ned_to_enu(math.radians(item.param4))
-        if item.command == DO_CHANGE_SPEED:
-            if item.param2 > 0:
-                self.change_speed(item.param2)
-            self._mission_mark_reached(item)
-            return True
-        if self._on_ground and item.command not in (NAV_TAKEOFF,):
-            if item.command in (NAV_LAND, NAV_RETURN_TO_LAUNCH):
-                self._mission_mark_reached(item)
-                return True
-            # PX4 takes off first when a mission starts on the ground without a takeoff item
-            alt = max(target[2], self.params.takeoff_alt_m)
-            self._say(INFO, f"Mission: taking off to {alt:.1f} m first")
-            m.state = "takeoff_implicit"
-            self._takeoff_target_m = alt
-            self._start_takeoff(t_us, snap)
-            return False
-        if item.command == NAV_TAKEOFF:
-            x, y, _ = snap.position_enu_m
-            alt = target[2] if not math.isnan(item.position_enu_m[2]) else self.params.takeoff_alt_m
-            m.state = "takeoff"
-            self._takeoff_target_m = alt
-            up = self.params.takeoff_speed_m_s if self._on_ground else self.params.auto_up_speed_m_s
-            self._goto(t_us, snap, (x, y, alt), "takeoff", vertical_speed=(up, self.params.auto_down_speed_m_s))
-        elif item.command in (NAV_WAYPOINT, NAV_LOITER_TIME, NAV_LOITER_UNLIM):
-            m.state = "goto"
-            self._goto(t_us, snap, target, "goto", yaw=yaw)
-        elif item.command == NAV_LAND:
-            m.state = "land_approach"
-            self._goto(t_us, snap, (target[0], target[1], snap.position_enu_m[2]), "goto")
-        elif item.command == NAV_RETURN_TO_LAUNCH:
-            m.state = "rtl"
-            self._rtl(t_us, snap)
-        return False
-
-    def _mission_reached(self, t_us: int, snap: Snapshot) -> None:
-        m = self.mission
-        item = m.items[m.current]
-        self._mission_mark_reached(item)
-        if item.command in (NAV_WAYPOINT, NAV_LOITER_TIME) and item.param1 > 0:
-            m.state = "wait"
-            m.wait_until_us = t_us + int(item.param1 * 1e6)
-            return
-        if item.command == NAV_LOITER_UNLIM:
-            m.state = "wait"
-            m.wait_until_us = 2 ** 62
-            return
-        self._mission_next(t_us, snap)
-
-    def _mission_next(self, t_us: int, snap: Snapshot) -> None:
-        if self._mission_advance(t_us, snap):
-            self._mission_start_item(t_us, snap)
-
-    def _mission_advance(self, t_us: int, snap: Snapshot) -> bool:
-        """Move past the current item: True when there is a next one to start; False when
-        the mission is finished (after LAND/RTL, or the last item), holding if airborne."""
-        m = self.mission
-        item = m.items[m.current]
-        if item.command in (NAV_LAND, NAV_RETURN_TO_LAUNCH) or m.current + 1 >= len(m.items):
-            m.state = "done"
-            self.mission_changed = True
-            self._say(INFO, "Mission finished" + ("" if self._on_ground else ", holding"))
-            if not self._on_ground:
+    def _fly_steps(self, t_us: int, snap: Snapshot, steps: list[seq.Step]) -> None:
+        """Carry out the sequencer's decisions, in order."""
+        for step in steps:
+            if isinstance(step, seq.Reached):
+                self._reached.append(step.seq)
+            elif isinstance(step, seq.Say):
+                self._say(step.severity, step.text)
+            elif isinstance(step, seq.ChangeSpeed):
+                self.change_speed(step.speed_m_s)  # a speed beyond MPC_XY_VEL_MAX is ignored, as before
+            elif isinstance(step, seq.TakeOff):
+                self._takeoff_target_m = step.alt_m
+                self._start_takeoff(t_us, snap, announce=step.implicit)
+            elif isinstance(step, seq.FlyTo):
+                self._goto(t_us, snap, step.target_enu_m, Activity.GOTO, yaw=step.yaw_enu_rad)
+            elif isinstance(step, seq.Land):
+                self._land(t_us, snap)
+            elif isinstance(step, seq.ReturnHome):
+                self._rtl(t_us, snap)
+            elif isinstance(step, seq.Hold):
                 self._hold(t_us, snap)
-            return False
-        m.current += 1
-        self.mission_changed = True
-        return True
+            else:  # pragma: no cover - a new step kind must be flown here
+                raise TypeError(f"unknown mission step {step!r}")
 
     def _mission_tick(self, t_us: int, snap: Snapshot) -> None:
         m = self.mission
-        if not m.items or m.state == "done" or m.current >= len(m.items):
+        if not m.active:
             return
-        item = m.items[m.current]
         plan = self._plan
-        arrived = plan is not None and t_us >= plan.t_end_us and self._near(snap, plan.target_enu_m, item)
-        if m.state == "takeoff_implicit" and arrived:
-            m.state = "idle"
-            self._mission_start_item(t_us, snap)
-        elif m.state in ("takeoff", "goto") and arrived:
-            self._mission_reached(t_us, snap)
-        elif m.state == "wait" and t_us >= m.wait_until_us:
-            self._mission_next(t_us, snap)
-        elif m.state == "land_approach" and arrived:
-            m.state = "land"
-            self._land(t_us, snap)
+        arrived = plan is not None and t_us >= plan.t_end_us and \
+            self._near(snap, plan.target_enu_m, m.acceptance_radius_m(self.params.acceptance_radius_m))
+        self._fly_steps(t_us, snap, m.tick(t_us, arrived, self._on_ground, snap.position_enu_m,
+                                           self.params.takeoff_alt_m))
 
-    def _near(self, snap: Snapshot, target, item: MissionItem | None = None) -> bool:
-        radius = item.param2 if item is not None and item.command == NAV_WAYPOINT and item.param2 > 0 \
-            else self.params.acceptance_radius_m
+    def _near(self, snap: Snapshot, target, radius_m: float | None = None) -> bool:
+        radius = self.params.acceptance_radius_m if radius_m is None else radius_m
         d2 = sum((snap.position_enu_m[k] - target[k]) ** 2 for k in range(3))
         return d2 <= radius * radius
 
@@ -903,20 +522,21 @@ class FlightLogic:
         if params.cruise_speed_m_s != self.params.cruise_speed_m_s:
             self.cruise_speed_m_s = params.cruise_speed_m_s
         self.params = params
+        self.limits = Limits(params)
 
     def reset(self, snap: Snapshot) -> None:
         """After a crash the service respawns the vehicle landed and disarmed at home."""
         self.armed = False
-        self.mode = "AUTO.LOITER"
+        self.mode = M.AUTO_LOITER
         self.failsafe = ""
         self._plan = None
-        self._activity = "idle"
+        self._activity = Activity.IDLE
         self._on_ground = True
         self._airborne = False
         self._offboard_loss_at_us = None
         self._failsafe_action_at_us = None
-        if self.mission.state != "done":
-            self.mission.state = "idle"
+        if self.mission.state is not MissionState.DONE:
+            self.mission.state = MissionState.IDLE
         self._ref = SegmentReference((0.0, 0.0, -GROUND_PUSH_M), yaw_rad=self.home_yaw_enu_rad, t0_us=snap.t_us)
 
     # ---------------------------------------------------------------- the clock
@@ -929,11 +549,11 @@ class FlightLogic:
                 cands.append(plan.pieces[plan.next_index].t_us)
             elif plan.t_end_us > t_us:
                 cands.append(plan.t_end_us)
-        if self.mode == "OFFBOARD" and self.armed and self._last_setpoint_us is not None:
+        if self.mode is M.OFFBOARD and self.armed and self._last_setpoint_us is not None:
             cands.append(self._last_setpoint_us + int(self.params.offboard_loss_timeout_s * 1e6))
         if self._failsafe_action_at_us is not None:
             cands.append(self._failsafe_action_at_us)
-        if self.mission.state == "wait" and self.mode == "AUTO.MISSION":
+        if self.mission.state is MissionState.WAIT and self.mode is M.AUTO_MISSION:
             cands.append(self.mission.wait_until_us)
         if self.armed and self._landed_since_us is not None:
             delay = self.params.disarm_after_land_s if self._airborne else self.params.disarm_preflight_s
@@ -944,60 +564,75 @@ class FlightLogic:
 
     def tick(self, t_us: int, snap: Snapshot) -> None:
         """Run the logic at ``t_us`` with the state ``snap`` (the state at that time)."""
-        prm = self.params
         self._advance_plan(t_us)
-        # ---- land detector: the ground plane reports contact (snapshot.on_ground)
+        if self._land_detector(t_us, snap):
+            return
+        if self.armed:
+            self._mode_tick(t_us, snap)
+        self._det_watch(snap)
+
+    def _land_detector(self, t_us: int, snap: Snapshot) -> bool:
+        """The ground plane reports contact (snapshot.on_ground); True when it auto-disarmed."""
+        prm = self.params
         was_on_ground = self._on_ground
         self._on_ground = snap.on_ground
-        if self.armed:
-            if not snap.on_ground:
-                if was_on_ground and not self._airborne:
-                    self._airborne = True
-                self._landed_since_us = None
-            elif not was_on_ground:
-                self._landed_since_us = t_us
-                self._say(INFO, "Landing detected")
-                # a landing that was meant: keep the vehicle down (OFFBOARD keeps its own target)
-                if self._activity == "land" or self.mode in ("AUTO.LAND", "AUTO.RTL") or self.failsafe:
-                    self._ground_idle(snap)
-                if self.mode == "AUTO.MISSION" and self.mission.state in ("land", "rtl"):
-                    self._ground_idle(snap)
-                    self._mission_reached(t_us, snap)
-            if self._landed_since_us is not None:
-                delay = prm.disarm_after_land_s if self._airborne else prm.disarm_preflight_s
-                if delay > 0 and t_us - self._landed_since_us >= int(delay * 1e6):
-                    self.disarm(t_us, snap, reason="auto disarm: landed" if self._airborne
-                                else f"auto disarm: no takeoff within COM_DISARM_PRFLT = {delay:g} s")
-                    return
-        # ---- mode logic
-        if self.armed:
-            if self.mode == "AUTO.TAKEOFF" and self._plan is not None and t_us >= self._plan.t_end_us \
-                    and self._activity == "takeoff" and self._near(snap, self._plan.target_enu_m):
-                self._say(INFO, "Takeoff complete: holding")
-                self._enter_mode(t_us, snap, "AUTO.LOITER")
-            elif self.mode == "AUTO.RTL" or (self.mode == "AUTO.MISSION" and self.mission.state == "rtl"):
-                self._rtl_tick(t_us, snap)
-            elif self.mode == "AUTO.MISSION":
-                self._mission_tick(t_us, snap)
-            elif self.mode == "OFFBOARD":
-                last = self._last_setpoint_us
-                if last is None or t_us - last >= int(prm.offboard_loss_timeout_s * 1e6):
-                    self.mode = "AUTO.LOITER"
-                    self.failsafe = "offboard setpoint loss: hold"
-                    self._failsafe_action_at_us = t_us + int(prm.failsafe_action_delay_s * 1e6)
-                    self._say(WARNING, f"Failsafe: offboard setpoints lost for COM_OF_LOSS_T = "
-                                       f"{prm.offboard_loss_timeout_s:g} s: hold, land in "
-                                       f"{prm.failsafe_action_delay_s:g} s")
-                    self._hold(t_us, snap)
-            elif self.mode == "AUTO.LOITER" and self._activity == "hold_pending":
+        if not self.armed:
+            return False
+        if not snap.on_ground:
+            if was_on_ground and not self._airborne:
+                self._airborne = True
+            self._landed_since_us = None
+        elif not was_on_ground:
+            self._landed_since_us = t_us
+            self._say(INFO, "Landing detected")
+            # a landing that was meant: keep the vehicle down (OFFBOARD keeps its own target)
+            if self._activity is Activity.LAND or self.mode in (M.AUTO_LAND, M.AUTO_RTL) or self.failsafe:
+                self._ground_idle(snap)
+            if self.mode is M.AUTO_MISSION and self.mission.state in (MissionState.LAND, MissionState.RTL):
+                self._ground_idle(snap)
+                self._fly_steps(t_us, snap, self.mission.reached(t_us, self._on_ground, snap.position_enu_m,
+                                                                 prm.takeoff_alt_m))
+        if self._landed_since_us is not None:
+            delay = prm.disarm_after_land_s if self._airborne else prm.disarm_preflight_s
+            if delay > 0 and t_us - self._landed_since_us >= int(delay * 1e6):
+                self.disarm(t_us, snap, reason="auto disarm: landed" if self._airborne
+                            else f"auto disarm: no takeoff within COM_DISARM_PRFLT = {delay:g} s")
+                return True
+        return False
+
+    def _mode_tick(self, t_us: int, snap: Snapshot) -> None:
+        prm = self.params
+        mode = self.mode
+        if mode is M.AUTO_TAKEOFF and self._plan is not None and t_us >= self._plan.t_end_us \
+                and self._activity is Activity.TAKEOFF and self._near(snap, self._plan.target_enu_m):
+            self._say(INFO, "Takeoff complete: holding")
+            self._enter_mode(t_us, snap, M.AUTO_LOITER)
+        elif mode is M.AUTO_RTL or (mode is M.AUTO_MISSION and self.mission.state is MissionState.RTL):
+            self._rtl_tick(t_us, snap)
+        elif mode is M.AUTO_MISSION:
+            self._mission_tick(t_us, snap)
+        elif mode is M.OFFBOARD:
+            last = self._last_setpoint_us
+            if last is None or t_us - last >= int(prm.offboard_loss_timeout_s * 1e6):
+                self.mode = M.AUTO_LOITER
+                self.failsafe = "offboard setpoint loss: hold"
+                self._failsafe_action_at_us = t_us + int(prm.failsafe_action_delay_s * 1e6)
+                self._say(WARNING, f"Failsafe: offboard setpoints lost for COM_OF_LOSS_T = "
+                                   f"{prm.offboard_loss_timeout_s:g} s: hold, land in "
+                                   f"{prm.failsafe_action_delay_s:g} s")
                 self._hold(t_us, snap)
-            if self._failsafe_action_at_us is not None and t_us >= self._failsafe_action_at_us:
-                self._failsafe_action_at_us = None
-                self.failsafe = "offboard setpoint loss: land"
-                self._say(WARNING, "Failsafe: landing")
-                self.mode = "AUTO.LAND"
-                self._land(t_us, snap)
-        # ---- decoupling margin watch (with hysteresis: re-arms above twice the threshold)
+        elif mode is M.AUTO_LOITER and self._activity is Activity.HOLD_PENDING:
+            self._hold(t_us, snap)
+        if self._failsafe_action_at_us is not None and t_us >= self._failsafe_action_at_us:
+            self._failsafe_action_at_us = None
+            self.failsafe = "offboard setpoint loss: land"
+            self._say(WARNING, "Failsafe: landing")
+            self.mode = M.AUTO_LAND
+            self._land(t_us, snap)
+
+    def _det_watch(self, snap: Snapshot) -> None:
+        """Decoupling margin watch (with hysteresis: re-arms above twice the threshold)."""
+        prm = self.params
         if self.armed and not snap.on_ground:
             if snap.det_ratio < prm.det_warn_ratio and not self._det_warned:
                 self._det_warned = True
@@ -1005,16 +640,3 @@ class FlightLogic:
                                    f"(< TR_DET_WARN = {prm.det_warn_ratio:g})")
             elif snap.det_ratio > 2.0 * prm.det_warn_ratio:
                 self._det_warned = False
-
-    def _rtl_tick(self, t_us: int, snap: Snapshot) -> None:
-        plan = self._plan
-        if plan is None or t_us < plan.t_end_us or self._activity == "land":
-            return
-        stage = self._rtl_stage
-        if stage == "climb":
-            self._rtl_stage = "home"
-            self._goto(t_us, snap, (0.0, 0.0, snap.position_enu_m[2]), "rtl")
-        elif stage == "home":
-            self._rtl_stage = "land"
-            self._say(INFO, "RTL: landing at home")
-            self._land(t_us, snap)

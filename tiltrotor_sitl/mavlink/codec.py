@@ -29,7 +29,7 @@ import struct
 from pymavlink.dialects.v20 import common as mav
 
 from ..core import frames
-from ..flight.logic import Setpoint
+from ..flight.types import Setpoint
 from ..core.geodesy import LocalGeodetic
 from ..core.sim import Snapshot
 from . import px4
@@ -408,13 +408,25 @@ def _rotate_yaw(vec_frd, yaw_ned: float) -> tuple[float, float, float]:
     return (c * x - s * y, s * x + c * y, z)
 
 
-def setpoint_from_local(msg, snap: Snapshot, yaw_ned_now: float) -> Setpoint:
-    """SET_POSITION_TARGET_LOCAL_NED -> Setpoint in LOCAL_NED.
+def _enu_setpoint(msg, pos_enu, vel_ned, acc_ned, yaw_ned: float, rate_ned: float) -> Setpoint:
+    """The one place a setpoint leaves MAVLink's NED for the flight logic's ENU (frames.py).
+    NaN (unused) stays NaN; a non-finite yaw never gets here (_yaw_fields refuses it)."""
+    return Setpoint(tuple(pos_enu), frames.ned_to_enu(vel_ned), frames.ned_to_enu(acc_ned),
+                    math.nan if math.isnan(yaw_ned) else frames.yaw_ned_to_enu(yaw_ned),
+                    math.nan if math.isnan(rate_ned) else frames.yaw_rate_ned_to_enu(rate_ned),
+                    sent_time_boot_ms=getattr(msg, "time_boot_ms", None))
+
+
+def setpoint_from_local(msg, snap: Snapshot, yaw_ned_now: float | None = None) -> Setpoint:
+    """SET_POSITION_TARGET_LOCAL_NED -> Setpoint in the local ENU frame.
 
     Frames (MAVLink's definitions): LOCAL_NED absolute; LOCAL_OFFSET_NED positions relative
     to the vehicle; BODY_NED positions absolute, velocity/acceleration in the heading frame;
     BODY_OFFSET_NED positions relative to the vehicle in the heading frame, velocity and
-    acceleration in the heading frame.  Yaw is always absolute (NED)."""
+    acceleration in the heading frame.  Yaw is always absolute (NED).  The heading frame is
+    the vehicle's heading in ``snap`` unless ``yaw_ned_now`` is given."""
+    if yaw_ned_now is None:
+        yaw_ned_now = frames.yaw_enu_to_ned(snap.euler_rad[2])
     frame = msg.coordinate_frame
     if frame not in LOCAL_FRAMES:
         raise SetpointError(f"frame {frame} is not supported (use LOCAL_NED, LOCAL_OFFSET_NED, BODY_NED or "
@@ -437,11 +449,11 @@ def setpoint_from_local(msg, snap: Snapshot, yaw_ned_now: float) -> Setpoint:
     if frame in (mav.MAV_FRAME_LOCAL_OFFSET_NED, mav.MAV_FRAME_BODY_OFFSET_NED):
         here = frames.enu_to_ned(snap.position_enu_m)
         pos = tuple(c if math.isnan(c) else float(here[k]) + c for k, c in enumerate(pos))
-    return Setpoint(pos, vel, acc, yaw, rate, sent_time_boot_ms=getattr(msg, "time_boot_ms", None))
+    return _enu_setpoint(msg, frames.ned_to_enu(pos), vel, acc, yaw, rate)
 
 
 def setpoint_from_global(msg, geo: LocalGeodetic, home_alt_m: float) -> Setpoint:
-    """SET_POSITION_TARGET_GLOBAL_INT -> Setpoint in LOCAL_NED (velocities are NED)."""
+    """SET_POSITION_TARGET_GLOBAL_INT -> Setpoint in the local ENU frame (the message's velocities are NED)."""
     frame = msg.coordinate_frame
     if frame not in GLOBAL_FRAMES:
         raise SetpointError(f"frame {frame} is not supported (use GLOBAL_INT or GLOBAL_RELATIVE_ALT_INT)")
@@ -454,15 +466,17 @@ def setpoint_from_global(msg, geo: LocalGeodetic, home_alt_m: float) -> Setpoint
     vel = _fields(mask, _VEL_BITS, (msg.vx, msg.vy, msg.vz))
     acc = _fields(mask, _ACC_BITS, (msg.afx, msg.afy, msg.afz))
     yaw, rate = _yaw_fields(mask, msg.yaw, msg.yaw_rate)
-    pos = (math.nan,) * 3
+    pos_enu = (math.nan,) * 3
     if not all(mask & b for b in _POS_BITS):
         if not math.isfinite(alt):
             raise SetpointError(f"altitude is {alt!r}")
         if frame in (mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, mav.MAV_FRAME_GLOBAL_RELATIVE_ALT):
             alt += home_alt_m
-        n, e, d = geo.geodetic_to_ned(lat, lon, alt)
-        pos = tuple(math.nan if mask & b else c for b, c in zip(_POS_BITS, (n, e, d)))
-    return Setpoint(pos, vel, acc, yaw, rate, sent_time_boot_ms=getattr(msg, "time_boot_ms", None))
+        # the type_mask's position bits are x = north (1), y = east (2), z = down (4)
+        e, n, u = geo.geodetic_to_enu(lat, lon, alt)
+        pos_enu = tuple(math.nan if mask & b else c for b, c in zip((_POS_BITS[1], _POS_BITS[0], _POS_BITS[2]),
+                                                                   (e, n, u)))
+    return _enu_setpoint(msg, pos_enu, vel, acc, yaw, rate)
 
 
 def statustext_payloads(severity: int, text: str, text_id: int) -> list[bytes]:

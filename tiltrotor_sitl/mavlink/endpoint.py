@@ -501,8 +501,7 @@ class MavlinkEndpoint(StreamRequests):
     # ================================================================ setpoints
     def _setpoint_local(self, ls: LinkState, msg) -> None:
         v = self.vehicle
-        yaw_now = frames.yaw_enu_to_ned(v.snapshot.euler_rad[2])
-        self._fly_setpoint(lambda: codec.setpoint_from_local(msg, v.snapshot, yaw_now))
+        self._fly_setpoint(lambda: codec.setpoint_from_local(msg, v.snapshot))
 
     def _setpoint_global(self, ls: LinkState, msg) -> None:
         v = self.vehicle

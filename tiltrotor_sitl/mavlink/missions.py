@@ -26,7 +26,7 @@ from dataclasses import dataclass
 from pymavlink.dialects.v20 import common as mav
 
 from ..flight.severity import Severity
-from ..flight.logic import MISSION_COMMANDS, MissionItem
+from ..flight.types import MISSION_COMMANDS, MissionItem
 from ..core.geodesy import LocalGeodetic
 
 NAV_FRAMES = (mav.MAV_FRAME_GLOBAL, mav.MAV_FRAME_GLOBAL_INT, mav.MAV_FRAME_GLOBAL_RELATIVE_ALT,
@@ -210,7 +210,7 @@ class MissionProtocol:
         self._upload = None
         v = self.ep.vehicle
         try:
-            resolved = resolve(u["items"], v.geo, v.home.alt_m, v.flight._within_limits)
+            resolved = resolve(u["items"], v.geo, v.home.alt_m, v.flight.limits.target)
         except MissionError as exc:
             v.say(Severity.WARNING, str(exc))  # the reason first, then the refusal
             self._ack(link, src, exc.result, mav.MAV_MISSION_TYPE_MISSION)

@@ -1,0 +1,71 @@
+"""The flight logic's settings: PX4's parameter names and defaults where PX4 has them.
+
+The ``[flight]`` section of a config file and the vehicle's parameter table
+(service/param_table.py) both build a :class:`FlightParams`; every field is checked here once.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+
+from ..core.params import _non_negative, _positive
+from ..errors import ConfigError
+
+
+@dataclass(frozen=True)
+class FlightParams:
+    """Flight-logic settings, PX4's names and defaults where PX4 has them (units in names)."""
+
+    #: COM_OF_LOSS_T: offboard setpoint stream considered lost after this
+    offboard_loss_timeout_s: float = 1.0
+    #: COM_FAIL_ACT_T: hold this long after a failsafe triggers, then act (land)
+    failsafe_action_delay_s: float = 5.0
+    #: COM_DISARM_LAND: auto-disarm this long after landing (0 = never)
+    disarm_after_land_s: float = 2.0
+    #: COM_DISARM_PRFLT: auto-disarm when armed but not taken off for this long (0 = never)
+    disarm_preflight_s: float = 10.0
+    #: MIS_TAKEOFF_ALT: default takeoff altitude above home
+    takeoff_alt_m: float = 2.5
+    #: MPC_TKO_SPEED, MPC_LAND_SPEED
+    takeoff_speed_m_s: float = 1.5
+    land_speed_m_s: float = 0.7
+    #: MPC_XY_CRUISE: horizontal speed of auto modes
+    cruise_speed_m_s: float = 5.0
+    #: MPC_Z_V_AUTO_UP / MPC_Z_V_AUTO_DN: vertical speeds of auto modes
+    auto_up_speed_m_s: float = 3.0
+    auto_down_speed_m_s: float = 1.5
+    #: MPC_ACC_HOR, MPC_ACC_UP_MAX, MPC_ACC_DOWN_MAX: accelerations of auto modes
+    acc_hor_m_s2: float = 3.0
+    acc_up_m_s2: float = 4.0
+    acc_down_m_s2: float = 3.0
+    #: setpoint limits: MPC_XY_VEL_MAX, MPC_Z_VEL_MAX_UP, MPC_Z_VEL_MAX_DN, MPC_ACC_HOR_MAX, MC_YAWRATE_MAX
+    xy_vel_max_m_s: float = 12.0
+    z_vel_max_up_m_s: float = 3.0
+    z_vel_max_down_m_s: float = 1.5
+    acc_max_m_s2: float = 5.0
+    yaw_rate_max_rad_s: float = math.radians(200.0)
+    #: MPC_YAWRAUTO_MAX: yaw rate of auto-mode heading changes
+    auto_yaw_rate_rad_s: float = math.radians(45.0)
+    #: NAV_ACC_RAD: waypoint acceptance radius
+    acceptance_radius_m: float = 2.0
+    #: RTL_RETURN_ALT: RTL climbs to at least this altitude above home
+    rtl_return_alt_m: float = 10.0
+    #: GF_MAX_HOR_DIST, GF_MAX_VER_DIST: targets beyond these are refused
+    max_horizontal_m: float = 500.0
+    max_altitude_m: float = 120.0
+    #: TR_DET_WARN: warn when |det Delta| / |det Delta_hover| falls below this
+    det_warn_ratio: float = 0.1
+
+    def __post_init__(self) -> None:
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)
+            if f.name in ("disarm_after_land_s", "disarm_preflight_s"):
+                _non_negative(f"flight.{f.name}", v)
+            else:
+                _positive(f"flight.{f.name}", v)
+        if self.det_warn_ratio >= 1.0:
+            raise ConfigError("flight.det_warn_ratio", f"must be < 1, got {self.det_warn_ratio}")
+        if self.takeoff_alt_m > self.max_altitude_m:
+            raise ConfigError("flight.takeoff_alt_m", f"must not exceed max_altitude_m ({self.max_altitude_m})")
