@@ -27,8 +27,8 @@ from pymavlink.dialects.v20 import common as M
 
 from support.flight_driver import Driver
 from support.missions import item, upload
-from tiltrotor_sitl.flight.logic import (ACCEPTED, DO_CHANGE_SPEED, FAILED, MissionItem, NAV_LAND, NAV_LOITER_TIME,
-                                   NAV_RETURN_TO_LAUNCH, NAV_TAKEOFF, NAV_WAYPOINT)
+from tiltrotor_sitl.flight.types import (ACCEPTED, DO_CHANGE_SPEED, FAILED, MissionItem, NAV_LAND, NAV_LOITER_TIME,
+                                         NAV_RETURN_TO_LAUNCH, NAV_TAKEOFF, NAV_WAYPOINT)
 from tiltrotor_sitl.mavlink.missions import MAX_MISSION_ITEMS
 
 NAN3 = (math.nan,) * 3

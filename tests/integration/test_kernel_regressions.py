@@ -13,7 +13,7 @@ import pytest
 from pymavlink.dialects.v20 import common as mav
 
 from tiltrotor_sitl.core import frames
-from tiltrotor_sitl.flight.logic import ACCEPTED
+from tiltrotor_sitl.flight.types import ACCEPTED
 from tiltrotor_sitl.mavlink import codec
 from tiltrotor_sitl.core.config import config_from_mapping
 from tiltrotor_sitl.core.sim import CircleReference, ExitReason, Simulation

@@ -6,7 +6,8 @@ from __future__ import annotations
 
 import dataclasses
 
-from tiltrotor_sitl.flight.logic import GROUND_PUSH_M, FlightLogic, FlightParams
+from tiltrotor_sitl.flight.logic import GROUND_PUSH_M, FlightLogic
+from tiltrotor_sitl.flight.params import FlightParams
 from tiltrotor_sitl.core.gait import check_gait, resolve_gait
 from tiltrotor_sitl.core.params import SimConfig
 from tiltrotor_sitl.core.sim import SegmentReference, Simulation

@@ -7,8 +7,8 @@ import math
 
 import pytest
 
-from tiltrotor_sitl.flight.logic import (ACCEPTED, DENIED, FlightParams, MissionItem,
-                                   NAV_LAND, NAV_TAKEOFF, NAV_WAYPOINT, Setpoint)
+from tiltrotor_sitl.flight.params import FlightParams
+from tiltrotor_sitl.flight.types import ACCEPTED, DENIED, NAV_LAND, NAV_TAKEOFF, NAV_WAYPOINT, MissionItem, Setpoint
 from support.flight_driver import Driver
 
 NAN3 = (math.nan,) * 3

@@ -14,7 +14,7 @@ from pymavlink.dialects.v20 import common as mav
 
 from tiltrotor_sitl.core import frames
 from tiltrotor_sitl.service import param_table as vehicle_params
-from tiltrotor_sitl.flight.logic import FlightParams
+from tiltrotor_sitl.flight.params import FlightParams
 from tiltrotor_sitl.core.geodesy import Home, LocalGeodetic
 from tiltrotor_sitl.mavlink import codec, px4
 from tiltrotor_sitl.mavlink.links import FrameSplitter, LinkError, parse_link

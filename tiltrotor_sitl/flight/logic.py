@@ -44,13 +44,11 @@ from ..core.sim import Arm, Disarm, Event, SegmentReference, SetReference, Snaps
 from . import missions as seq
 from .limits import Limits
 from .missions import Mission
-from .offboard import VELOCITY_REBASE_M, reference_from_setpoint, setpoint_anchor_us  # noqa: F401 (re-export)
+from .offboard import reference_from_setpoint
 from .params import FlightParams
 from .profiles import Piece, Plan, brake_profile, line_profile
-from .types import (ACCEPTED, CRITICAL, DENIED, DO_CHANGE_SPEED, ERROR, FAILED, FORCE_MAGIC, INFO,  # noqa: F401
-                    MISSION_COMMANDS, MODES, NAV_LAND, NAV_LOITER_TIME, NAV_LOITER_UNLIM, NAV_RETURN_TO_LAUNCH,
-                    NAV_TAKEOFF, NAV_WAYPOINT, TEMPORARILY_REJECTED, UNSUPPORTED, WARNING, Activity,
-                    CommandResult, FlightMode, LandedState, MissionItem, MissionState, RtlStage, Setpoint)
+from .types import (ACCEPTED, CRITICAL, DENIED, FAILED, INFO, MODES, WARNING, Activity, CommandResult, FlightMode,
+                    LandedState, MissionItem, MissionState, RtlStage, Setpoint)
 
 #: armed on the ground, the reference sits this far below the ground (see module doc)
 GROUND_PUSH_M = 0.25

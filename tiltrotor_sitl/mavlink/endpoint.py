@@ -22,27 +22,24 @@ admits its sender to the link (``Link.admit``); nothing else is ever answered (l
 
 from __future__ import annotations
 
-import math
 import selectors
 import time
 from typing import Callable
 
 from pymavlink.dialects.v20 import common as mav
 
-from ..flight.severity import Severity
-from ..core import frames
-from .signing import MSG_ID_SETUP_SIGNING, SigningPolicy, Verdict, redact_setup_signing
-from ..service.param_table import decode_wire, encode_wire
-from ..flight.logic import ACCEPTED, DENIED, FORCE_MAGIC, UNSUPPORTED, CommandResult, Setpoint
+from ..flight.types import FlightMode, Setpoint, Severity
 from . import codec, px4
 from .codec import P, SetpointError, Telemetry
+from .commands import CommandProtocol
 from .links import MAX_DATAGRAM, FrameSplitter, Link
 from .missions import MissionProtocol
+from .params import ParamProtocol
+from .signing import MSG_ID_SETUP_SIGNING, SigningPolicy, Verdict, redact_setup_signing
 from .rates import StreamRequests
 from .streams import DEFAULT_BUDGET_B_S, StreamSchedule
 from .wire import Framer
 
-GLOBAL_REL = (mav.MAV_FRAME_GLOBAL_RELATIVE_ALT, mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)
 #: refused signing frames are reported at most this often (simulation time)
 SIGNING_REPORT_US = 5_000_000
 
@@ -106,22 +103,28 @@ class MavlinkEndpoint(StreamRequests):
         self.unknown_messages = 0
         self._text_id = 0
         self._published = False
-        self.handlers = {
-            "COMMAND_LONG": lambda ls, m: self._command(ls, m, False),
-            "COMMAND_INT": lambda ls, m: self._command(ls, m, True),
-            "SET_MODE": self._set_mode_msg,
-            "PARAM_REQUEST_LIST": self._param_list,
-            "PARAM_REQUEST_READ": self._param_read,
-            "PARAM_SET": self._param_set,
-            "SET_POSITION_TARGET_LOCAL_NED": self._setpoint_local,
-            "SET_POSITION_TARGET_GLOBAL_INT": self._setpoint_global,
-            "REQUEST_DATA_STREAM": self._request_data_stream,
-            "TIMESYNC": self._timesync,
-            "SETUP_SIGNING": self._setup_signing,
+        self.commands = CommandProtocol(self)
+        self.param_protocol = ParamProtocol(self)
+        #: message id -> handler (the command table is commands.py's, the mission one missions.py's)
+        self.handlers: dict[int, Callable[[LinkState, object], None]] = {
+            mav.MAVLINK_MSG_ID_COMMAND_LONG: lambda ls, m: self.commands.handle(ls, m, False),
+            mav.MAVLINK_MSG_ID_COMMAND_INT: lambda ls, m: self.commands.handle(ls, m, True),
+            mav.MAVLINK_MSG_ID_SET_MODE: self._set_mode_msg,
+            mav.MAVLINK_MSG_ID_PARAM_REQUEST_LIST: self.param_protocol.request_list,
+            mav.MAVLINK_MSG_ID_PARAM_REQUEST_READ: self.param_protocol.request_read,
+            mav.MAVLINK_MSG_ID_PARAM_SET: self.param_protocol.set,
+            mav.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED: self._setpoint_local,
+            mav.MAVLINK_MSG_ID_SET_POSITION_TARGET_GLOBAL_INT: self._setpoint_global,
+            mav.MAVLINK_MSG_ID_REQUEST_DATA_STREAM: self._request_data_stream,
+            mav.MAVLINK_MSG_ID_TIMESYNC: self._timesync,
+            mav.MAVLINK_MSG_ID_SETUP_SIGNING: self._setup_signing,
         }
-        for name in ("MISSION_REQUEST_LIST", "MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_COUNT",
-                     "MISSION_ITEM_INT", "MISSION_ITEM", "MISSION_CLEAR_ALL", "MISSION_ACK", "MISSION_SET_CURRENT"):
-            self.handlers[name] = lambda ls, m: self.missions.handle(ls, m, self.wall_s)
+        for mid in (mav.MAVLINK_MSG_ID_MISSION_REQUEST_LIST, mav.MAVLINK_MSG_ID_MISSION_REQUEST_INT,
+                    mav.MAVLINK_MSG_ID_MISSION_REQUEST, mav.MAVLINK_MSG_ID_MISSION_COUNT,
+                    mav.MAVLINK_MSG_ID_MISSION_ITEM_INT, mav.MAVLINK_MSG_ID_MISSION_ITEM,
+                    mav.MAVLINK_MSG_ID_MISSION_CLEAR_ALL, mav.MAVLINK_MSG_ID_MISSION_ACK,
+                    mav.MAVLINK_MSG_ID_MISSION_SET_CURRENT):
+            self.handlers[mid] = lambda ls, m: self.missions.handle(ls, m, self.wall_s)
 
     # ================================================================ sockets
     def _link_of(self, sock) -> LinkState | None:
@@ -225,7 +228,7 @@ class MavlinkEndpoint(StreamRequests):
         self._text_id = (self._text_id % 65535) + 1
         for payload in codec.statustext_payloads(int(severity), text, self._text_id):
             for ls in self.links:
-                self._queue(ls, 253, payload)
+                self._queue(ls, mav.MAVLINK_MSG_ID_STATUSTEXT, payload)
 
     def close(self) -> None:
         try:
@@ -236,22 +239,17 @@ class MavlinkEndpoint(StreamRequests):
             self.selector.close()
 
     def mission_item_reached(self, seq: int) -> None:
-        self.broadcast(46, seq)
+        self.broadcast(mav.MAVLINK_MSG_ID_MISSION_ITEM_REACHED, seq)
 
     def mission_current_changed(self) -> None:
         if self.telemetry.status is None:
             return
         v = self.vehicle
-        self.broadcast(42, v.mission_seq, v.mission_total, v.mission_state,
-                       1 if self.telemetry.status.mode == "AUTO.MISSION" else 0)
+        self.broadcast(mav.MAVLINK_MSG_ID_MISSION_CURRENT, v.mission_seq, v.mission_total, v.mission_state,
+                       1 if self.telemetry.status.mode == FlightMode.AUTO_MISSION else 0)
 
     def param_value_broadcast(self, name: str) -> None:
-        store = self.vehicle.params
-        d = store.definition(name)
-        payload = codec.param_value_payload(name, _encode(d, store.value(name)), d.mav_type, len(store),
-                                            store.index(name))
-        for ls in self.links:
-            self._queue(ls, 22, payload)
+        self.param_protocol.broadcast(name)
 
     # ================================================================ input
     def poll(self, readable, t_us: int, wall_s: float) -> None:
@@ -299,8 +297,8 @@ class MavlinkEndpoint(StreamRequests):
             self.handle(ls, msg)
 
     def handle(self, ls: LinkState, msg) -> None:
-        name = msg.get_type()
-        h = self.handlers.get(name)
+        mid = msg.get_msgId()
+        h = self.handlers.get(mid)
         if h is None:
             self.unknown_messages += 1
             return
@@ -308,7 +306,7 @@ class MavlinkEndpoint(StreamRequests):
         tc = getattr(msg, "target_component", 0)
         if ts not in (0, self.system_id) or tc not in (0, mav.MAV_COMP_ID_AUTOPILOT1):
             return
-        if name == "TIMESYNC" and ts == 0 and msg.tc1 != 0:
+        if mid == mav.MAVLINK_MSG_ID_TIMESYNC and ts == 0 and msg.tc1 != 0:
             return
         h(ls, msg)
 
@@ -316,187 +314,12 @@ class MavlinkEndpoint(StreamRequests):
     def errors_comm(self) -> int:
         return self.bad_frames
 
-    # ================================================================ commands
-    def _ack(self, ls: LinkState, msg, command: int, res: CommandResult) -> None:
-        if res.text:  # the reason first, then the result
-            self.vehicle.say(res.severity, res.text)
-        self.reply(ls, 77, command, res.result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent())
-
-    def _command(self, ls: LinkState, msg, is_int: bool) -> None:
-        cmd = msg.command
-        p = (msg.param1, msg.param2, msg.param3, msg.param4)
-        if is_int:
-            frame = msg.frame
-            lat, lon, alt = (msg.x * 1e-7 if msg.x != 0 else math.nan), (msg.y * 1e-7 if msg.y != 0 else math.nan), \
-                msg.z
-        else:
-            frame = mav.MAV_FRAME_GLOBAL
-            lat, lon, alt = msg.param5, msg.param6, msg.param7
-        v = self.vehicle
-        t, snap, fl = v.t_us, v.snapshot, v.flight
-        try:
-            if cmd == mav.MAV_CMD_COMPONENT_ARM_DISARM:
-                force = abs(p[1] - FORCE_MAGIC) < 0.5
-                if p[0] == 1.0:
-                    res = fl.arm(t, snap, force)
-                elif p[0] == 0.0:
-                    res = fl.disarm(t, snap, force)
-                else:
-                    res = CommandResult(DENIED, f"ARM_DISARM: param1 must be 0 or 1, got {p[0]}", 4)
-            elif cmd == mav.MAV_CMD_NAV_TAKEOFF:
-                res = self._takeoff(alt, frame)
-            elif cmd == mav.MAV_CMD_NAV_LAND:
-                res = fl.land(t, snap)
-            elif cmd == mav.MAV_CMD_NAV_RETURN_TO_LAUNCH:
-                res = fl.rtl(t, snap)
-            elif cmd == mav.MAV_CMD_DO_SET_MODE:
-                nums = [_small_int(x) for x in p[:3]]
-                res = (CommandResult(DENIED, f"DO_SET_MODE: invalid mode numbers {p[:3]}", 4) if None in nums
-                       else self._set_mode(*nums))
-            elif cmd == mav.MAV_CMD_DO_REPOSITION:
-                res = self._reposition(p, lat, lon, alt, frame)
-            elif cmd == mav.MAV_CMD_DO_CHANGE_SPEED:
-                res = fl.change_speed(p[1])
-            elif cmd == mav.MAV_CMD_MISSION_START:
-                first = _small_int(p[0], 65535)
-                if not fl.mission.items:
-                    res = CommandResult(DENIED, "Mission start denied: no mission loaded", 4)
-                elif first is None:
-                    res = CommandResult(DENIED, f"Mission start denied: first item {p[0]} is not valid", 4)
-                else:
-                    res = fl.set_mission_current(first)
-                if res.ok:
-                    res = fl.set_mode(t, snap, "AUTO.MISSION")
-            elif cmd == mav.MAV_CMD_DO_SET_MISSION_CURRENT:
-                seq = _small_int(p[0], 65535)
-                res = (CommandResult(DENIED, f"Mission item {p[0]} is not valid", 4) if seq is None
-                       else fl.set_mission_current(seq))
-            elif cmd == mav.MAV_CMD_SET_MESSAGE_INTERVAL:
-                res = self._set_interval(ls, p[0], p[1])
-            elif cmd == mav.MAV_CMD_GET_MESSAGE_INTERVAL:
-                mid = _small_int(p[0], 1 << 24)
-                if mid is None:
-                    self._ack(ls, msg, cmd, CommandResult(DENIED, f"GET_MESSAGE_INTERVAL: bad message id {p[0]}", 4))
-                    return
-                self._ack(ls, msg, cmd, CommandResult(ACCEPTED))
-                self.reply(ls, 244, mid, ls.schedule.interval(mid) if mid in self.telemetry.streamable else 0)
-                return
-            elif cmd in (mav.MAV_CMD_REQUEST_MESSAGE, mav.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES,
-                         mav.MAV_CMD_GET_HOME_POSITION):
-                mid = {mav.MAV_CMD_REQUEST_MESSAGE: int(p[0]) if math.isfinite(p[0]) else -1,
-                       mav.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION,
-                       mav.MAV_CMD_GET_HOME_POSITION: mav.MAVLINK_MSG_ID_HOME_POSITION}[cmd]
-                if mid not in self.telemetry.builders or self.telemetry.snap is None:
-                    self._ack(ls, msg, cmd, CommandResult(UNSUPPORTED))
-                    return
-                self._ack(ls, msg, cmd, CommandResult(ACCEPTED))
-                for payload in self.telemetry.payloads(mid):
-                    self._queue(ls, mid, payload)
-                return
-            elif cmd == mav.MAV_CMD_DO_SET_HOME:
-                res = CommandResult(DENIED, "Home is fixed for the run (set it with --home)", 4)
-            else:
-                res = CommandResult(UNSUPPORTED, "")
-        except Exception as exc:  # never let a handler take the loop down; the client gets FAILED
-            res = CommandResult(mav.MAV_RESULT_FAILED, f"Command {cmd} failed: {type(exc).__name__}: {exc}", 3)
-        self._ack(ls, msg, cmd, res)
-
-    def _takeoff(self, alt: float, frame: int) -> CommandResult:
-        v = self.vehicle
-        if math.isinf(alt):  # NaN means "the default altitude" (MAVLink); infinity means nothing
-            return CommandResult(DENIED, f"Takeoff denied: altitude {alt} is not a number of metres", 4)
-        if math.isnan(alt):
-            rel = None
-        else:
-            rel = alt if frame in GLOBAL_REL else alt - v.home.alt_m
-            if rel < 0.5:
-                return CommandResult(DENIED, f"Takeoff denied: altitude {alt:g} m {'above home' if frame in GLOBAL_REL else 'AMSL'} "
-                                             f"is {rel:.1f} m relative to home (param7 is AMSL as in PX4; "
-                                             f"home is at {v.home.alt_m:g} m)", 4)
-        return v.flight.takeoff(v.t_us, v.snapshot, rel)
-
-    def _set_mode(self, base: int, main: int, sub: int) -> CommandResult:
-        v = self.vehicle
-        if not base & mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
-            return CommandResult(DENIED, "Mode change denied: only PX4 custom modes are supported "
-                                         "(base_mode needs MAV_MODE_FLAG_CUSTOM_MODE_ENABLED)", 4)
-        name = px4.decode(main, sub)
-        if name is None:
-            return CommandResult(DENIED, f"Mode {px4.describe(main, sub)} is not supported by this vehicle "
-                                         f"(it flies {', '.join(px4.MODES)})", 4)
-        return v.flight.set_mode(v.t_us, v.snapshot, name)
-
+    # ================================================================ modes
     def _set_mode_msg(self, ls: LinkState, msg) -> None:
         main, sub = px4.decode_custom_mode(msg.custom_mode)
-        res = self._set_mode(msg.base_mode, main, sub)
+        res = self.commands.set_mode(msg.base_mode, main, sub)
         if res.text:
             self.vehicle.say(res.severity, res.text)
-
-    def _reposition(self, p, lat, lon, alt, frame) -> CommandResult:
-        v = self.vehicle
-        if frame not in (mav.MAV_FRAME_GLOBAL, mav.MAV_FRAME_GLOBAL_INT, *GLOBAL_REL):
-            return CommandResult(DENIED, f"Reposition denied: frame {frame} is not supported", 4)
-        if any(math.isinf(x) for x in (lat, lon, alt)):  # NaN: "keep the current value"; inf: nonsense
-            return CommandResult(DENIED, f"Reposition denied: latitude/longitude/altitude {lat}, {lon}, {alt} "
-                                         f"(NaN keeps the current value; infinity is not a position)", 4)
-        if any(math.isinf(x) for x in (p[0], p[3])):
-            return CommandResult(DENIED, f"Reposition denied: speed {p[0]} / yaw {p[3]} is infinite", 4)
-        if not (math.isnan(lat) or -90.0 <= lat <= 90.0) or not (math.isnan(lon) or -180.0 <= lon <= 180.0):
-            return CommandResult(DENIED, f"Reposition denied: latitude/longitude ({lat}, {lon}) out of range", 4)
-        here = v.snapshot.position_enu_m
-        if math.isfinite(alt):
-            alt_amsl = alt + v.home.alt_m if frame in GLOBAL_REL else alt
-        else:
-            alt_amsl = v.home.alt_m + here[2]
-        if math.isfinite(lat) and math.isfinite(lon):
-            target = v.geo.geodetic_to_enu(lat, lon, alt_amsl)
-        else:
-            target = (math.nan, math.nan, alt_amsl - v.home.alt_m)
-        speed = p[0] if math.isfinite(p[0]) and p[0] > 0 else None
-        yaw = frames.yaw_ned_to_enu(math.radians(p[3])) if math.isfinite(p[3]) else None
-        return v.flight.reposition(v.t_us, v.snapshot, target, speed, yaw)
-
-    # ================================================================ parameters
-    def _send_param(self, ls: LinkState, name: str) -> None:
-        store = self.vehicle.params
-        d = store.definition(name)
-        self._queue(ls, 22, codec.param_value_payload(name, _encode(d, store.value(name)), d.mav_type, len(store),
-                                                      store.index(name)))
-
-    def _param_list(self, ls: LinkState, msg) -> None:
-        for name in self.vehicle.params.names:
-            self._send_param(ls, name)
-            if len(ls.out) >= 32:
-                self.flush()
-
-    def _param_read(self, ls: LinkState, msg) -> None:
-        store = self.vehicle.params
-        if msg.param_index >= 0:
-            d = store.by_index(msg.param_index)
-            if d is None:
-                self.vehicle.say(Severity.WARNING, f"PARAM_REQUEST_READ: no parameter at index {msg.param_index}")
-                return
-            name = d.name
-        else:
-            name = _param_name(msg.param_id)
-            if store.definition(name) is None:
-                self.vehicle.say(Severity.WARNING, f"PARAM_REQUEST_READ: unknown parameter {name!r}")
-                return
-        self._send_param(ls, name)
-
-    def _param_set(self, ls: LinkState, msg) -> None:
-        store = self.vehicle.params
-        name = _param_name(msg.param_id)
-        d = store.definition(name)
-        if d is None:
-            self.vehicle.say(Severity.WARNING, f"PARAM_SET refused: unknown parameter {name!r}")
-            return
-        value = decode_wire(d, msg.param_value, msg.param_type)
-        ok = self.vehicle.set_param(name, value)
-        if ok:
-            self.param_value_broadcast(name)  # PX4 announces a change on every link
-        else:
-            self._send_param(ls, name)  # the unchanged value
 
     # ================================================================ setpoints
     def _setpoint_local(self, ls: LinkState, msg) -> None:
@@ -544,21 +367,5 @@ class MavlinkEndpoint(StreamRequests):
 
     def _timesync(self, ls: LinkState, msg) -> None:
         if msg.tc1 == 0:  # a request: answer with our clock (simulation time, ns)
-            self.reply(ls, 111, self.t_us * 1000, msg.ts1)
+            self.reply(ls, mav.MAVLINK_MSG_ID_TIMESYNC, self.t_us * 1000, msg.ts1)
 
-
-def _small_int(x: float, hi: int = 255) -> int | None:
-    """A command parameter that must be an integer in [0, hi]; None when it is not."""
-    if not math.isfinite(x) or x != int(x) or not 0 <= x <= hi:
-        return None
-    return int(x)
-
-
-def _encode(defn, value: float) -> float:
-    return encode_wire(defn, value)
-
-
-def _param_name(raw) -> str:
-    if isinstance(raw, bytes):
-        raw = raw.decode("ascii", "replace")
-    return raw.split("\x00", 1)[0].strip()

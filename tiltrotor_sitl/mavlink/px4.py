@@ -10,6 +10,8 @@ from __future__ import annotations
 
 from pymavlink.dialects.v20 import common as mav
 
+from ..flight.types import FlightMode
+
 MAIN_MANUAL, MAIN_ALTCTL, MAIN_POSCTL, MAIN_AUTO, MAIN_ACRO, MAIN_OFFBOARD, MAIN_STABILIZED = 1, 2, 3, 4, 5, 6, 7
 SUB_READY, SUB_TAKEOFF, SUB_LOITER, SUB_MISSION, SUB_RTL, SUB_LAND = 1, 2, 3, 4, 5, 6
 SUB_RTGS, SUB_FOLLOW_TARGET, SUB_PRECLAND = 7, 8, 9
@@ -25,7 +27,7 @@ PX4_MODES: dict[str, tuple[int, int]] = {
     "ACRO": (MAIN_ACRO, 0), "OFFBOARD": (MAIN_OFFBOARD, 0), "STABILIZED": (MAIN_STABILIZED, 0),
 }
 #: the modes this vehicle flies (no RC sticks, no attitude-only modes)
-FLOWN = ("POSCTL", "OFFBOARD", "AUTO.TAKEOFF", "AUTO.LOITER", "AUTO.MISSION", "AUTO.RTL", "AUTO.LAND")
+FLOWN = tuple(m.value for m in FlightMode)  # the flight logic's one list of its modes
 MODES: dict[str, tuple[int, int]] = {name: PX4_MODES[name] for name in FLOWN}
 _BY_NUMBERS = {v: k for k, v in MODES.items()}
 #: PX4 modes that exist but that this vehicle does not fly

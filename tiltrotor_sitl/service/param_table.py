@@ -27,7 +27,7 @@ from dataclasses import dataclass
 from typing import Any, Callable
 
 from ..core import frames
-from ..flight.logic import FlightParams
+from ..flight.params import FlightParams
 from ..core.gait import BUILTIN_GAITS, check_gait, get_gait
 from ..core.params import SimConfig
 from ..errors import ConfigError, GaitError
