@@ -109,7 +109,7 @@ SEQUENCES = {"position-ned-body": LEGS, "ned-body": LEGS[1:], "body": LEGS[9:]}
 def test_mavsdk_offboard_velocity_legs_fly_through_the_core_without_a_crash(start, sequence):
     """The legs that killed the service (the 2 m/s west leg with the 180 deg turn to face east,
     then the body-frame legs), as the service turns them into references: each message resolved
-    by the codec with the vehicle's heading now (endpoint._setpoint_local), handed to the flight
+    by the codec with the vehicle's heading now (codec.setpoint_from_local, in ENU), handed to the flight
     logic, flown at the next control step.  Before the guard, 4 of these 6 flights raised
     ZeroDivisionError (e.g. takeoff + ned-body in the south leg at 17.2 s)."""
     d = Driver()
