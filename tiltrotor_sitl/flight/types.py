@@ -12,7 +12,7 @@ import enum
 import math
 from dataclasses import dataclass
 
-from .severity import SEVERITY_NAMES, Severity  # noqa: F401 (the vocabulary: severities too)
+from .severity import Severity
 
 
 class MavResult(enum.IntEnum):

@@ -42,7 +42,6 @@ from ..flight.severity import severity_name
 from ..service.sinks import VehicleStatus
 from ..core import kernel
 from ..core.sim import Snapshot
-from ..flight.types import SEVERITY_NAMES
 from .zenoh_config import DEFAULT_PREFIX, endpoints_of, open_session
 
 SCHEMA_VERSION = 1
