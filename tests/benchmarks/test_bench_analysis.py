@@ -1,4 +1,4 @@
-"""Analysis speed (issue 2): the two colour map on 1000 x 1000 in < 1 s, the unacceptable set
+"""Analysis speed: the two colour map on 1000 x 1000 in < 1 s, the unacceptable set
 of a gait (200 instants x 1441 roll values) in < 0.5 s.  Medians of 5 runs, printed.
 
 Run: .venv/bin/python -m pytest -s tests/benchmarks/test_bench_analysis.py"""

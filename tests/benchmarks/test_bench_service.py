@@ -1,4 +1,4 @@
-"""Benchmarks of the MAVLink vehicle service (issue 3).  Not part of the default run:
+"""Benchmarks of the MAVLink vehicle service.  Not part of the default run:
 
     .venv/bin/python -m pytest -s tests/benchmarks/test_bench_service.py
 

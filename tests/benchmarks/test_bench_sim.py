@@ -1,4 +1,4 @@
-"""Speed of the headless 1 kHz plant + gait + controller (issue 2).
+"""Speed of the headless 1 kHz plant + gait + controller.
 
 Run: .venv/bin/python -m pytest -s tests/benchmarks/test_bench_sim.py
 (`make bench` runs every benchmark; it installs the [bench] extra, i.e. RotorPy.)

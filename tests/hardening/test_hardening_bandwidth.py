@@ -32,7 +32,7 @@ from support.hostile import M
 REPORT: list[str] = []
 #: every message the vehicle can stream (its builders), so the property covers each profile's ids
 STREAMABLE = tuple(sorted(Telemetry(None, None, 0).streamable))
-#: the streamable ids when the 31 requests were found (issue 11): the regression replays those
+#: the streamable ids when the 31 requests were found (README "Hardening report" class 8): the regression replays those
 FOUND_IDS = (0, 1, 24, 30, 31, 32, 33, 36, 42, 74, 85, 105, 111, 147, 242, 245, 251, 252, 331, 2, 375)
 
 
@@ -208,4 +208,4 @@ def test_a_flood_of_random_requests_under_a_small_budget(tmp_path):
 @pytest.fixture(scope="module", autouse=True)
 def _report():
     yield
-    print("\n".join(["", "bandwidth budget (issue 11, class 8):", *REPORT]))
+    print("\n".join(["", "bandwidth budget (README Hardening report, class 8):", *REPORT]))

@@ -319,4 +319,4 @@ def test_a_dropped_client_leaves_the_selector_before_its_socket_closes(how):
 @pytest.fixture(scope="module", autouse=True)
 def _report():
     yield
-    print("\n".join(["", "TCP links (issue 11, class 1):", *REPORT]))
+    print("\n".join(["", "TCP links (README Hardening report, class 1):", *REPORT]))

@@ -2,7 +2,7 @@
 
 The service (subprocess, --speedup 5) sends its API link to the proxy, the proxy to the
 client; everything the client sends goes back through the proxy.  The documented behaviour
-under loss (mavlink-surface.md, PX4's offboard rules):
+under loss (docs/mavlink.md "Offboard setpoints", PX4's offboard rules):
 
 * loss, duplication and reordering that leave the setpoint stream alive: OFFBOARD keeps
   tracking, no failsafe;

@@ -236,4 +236,4 @@ def test_the_peer_table_never_evicts_a_live_peer(events):
 @pytest.fixture(scope="module", autouse=True)
 def _report():
     yield
-    print("\n".join(["", "udpin peers (issue 11, class 2):", *REPORT]))
+    print("\n".join(["", "udpin peers (README Hardening report, class 2):", *REPORT]))

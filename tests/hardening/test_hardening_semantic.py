@@ -1,7 +1,7 @@
 """Issue 5, semantic abuse: well-formed messages that mean something wrong.
 
 One service process (subprocess, --speedup 20), a pymavlink client on a real UDP socket.
-Each case checks the documented answer (mavlink-surface.md, the service's module docs):
+Each case checks the documented answer (docs/mavlink.md, the service's module docs):
 
 * REQUEST_MESSAGE for every message id of the dialect (and ids that do not exist): a
   COMMAND_ACK for each; ACCEPTED ones are followed by that message, the rest UNSUPPORTED;

@@ -2,10 +2,10 @@
 
 * SIGINT, SIGTERM, SIGHUP (the terminal closed) and SIGQUIT of a flying service: the .tlog
   and the state table are complete up to the signal (no gap, nothing torn at the end) and
-  parse (issue 11, class 12); each of them also at random moments from start-up on.
+  parse (README "Hardening report", class 12); each of them also at random moments from start-up on.
 * A disk that fills mid-run (a small tmpfs: ENOSPC; a file size limit: EFBIG): each file is
   cut back to its last whole record, so the state table parses and the tlog parses to its
-  last whole frame (issue 11, class 7).
+  last whole frame (README "Hardening report", class 7).
 * SIGKILL of the logger mid-run: its file is readable up to its last flush, and its sidecar
   says how much it may have missed.
 * A full disk (the run folder's files on /dev/full, which fails every write with ENOSPC) or an
@@ -191,7 +191,7 @@ def test_an_unwritable_run_folder_is_refused_at_start(tmp_path):
     REPORT.append(f"  unwritable run folder at start: exit 2, one line: {lines[0][:90]}")
 
 
-# ------------------------------------------------------------------ issue 11: signals at random moments, a disk that fills
+# ------------------------------------------------------------------ README "Hardening report" class 12: signals at random moments, a disk that fills
 def _state_whole(path) -> int:
     """Rows of a state table whose every line is complete (the header's column count, a newline)."""
     data = path.read_bytes()

@@ -1,4 +1,4 @@
-"""`tiltrotor-sitl simulate` as a user runs it (issue 2, what must hold #6 and the table)."""
+"""`tiltrotor-sitl simulate` as a user runs it (README "The paper's simulation")."""
 
 import json
 

@@ -1,4 +1,4 @@
-"""Fixed regression cases of issue 8: configurations and stock-client flights that made the
+"""Fixed regression cases: configurations and stock-client flights that made the
 compiled kernel raise (ZeroDivisionError at the decoupler's h_x / mu) now fly or end with a
 named exit reason, with every output finite."""
 

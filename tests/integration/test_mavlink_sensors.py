@@ -1,4 +1,4 @@
-"""Noisy telemetry is a function of simulated time only (issue 8, item 6).
+"""Noisy telemetry is a function of simulated time only.
 
 The real service runs twice, at --speedup 1 and at --speedup max, with the same seed, the
 same sensor noise and the same scripted client: a GCS that, every 20 ms of its own (wall)

@@ -1,4 +1,4 @@
-"""The stock MAVSDK-Python offboard velocity examples, flown against the real service (issue 8).
+"""The stock MAVSDK-Python offboard velocity examples, flown against the real service.
 
 ``examples/offboard_velocity_ned.py`` ("Go West 2 m/s, turn to face East" killed the service:
 ZeroDivisionError at kernel.py ``hx / mu``) and ``examples/offboard_velocity_body.py``, one

@@ -1,4 +1,4 @@
-"""Shipped presets (issue 8, item 4): listed, loaded, overridden, and the `paper` preset flies the
+"""Shipped presets: listed, loaded, overridden, and the `paper` preset flies the
 paper's scenario as the paper describes it (it tracks, the altitude dips and recovers, every input is
 continuous from t = 0)."""
 

@@ -1,4 +1,4 @@
-"""Every link streams exactly PX4's table (issue 9 item 4): message by message, rate by rate.
+"""Every link streams exactly PX4's table : message by message, rate by rate.
 
 The table is ``tiltrotor_sitl/mavlink/px4_streams.py`` (PX4's ``streams_mode_normal`` /
 ``streams_mode_onboard`` and SITL's GCS overrides, minus what the vehicle declines, each with a
@@ -47,7 +47,7 @@ def test_table_is_one_definition_and_every_message_is_built_or_declined():
     every_px4 = set(px4_streams.PX4_NORMAL) | set(px4_streams.PX4_ONBOARD) | set(px4_streams.PX4_SITL_GCS_OVERRIDES)
     assert set(px4_streams.DECLINED) <= every_px4  # no stale reasons
     assert all(len(r.splitlines()) == 1 and r for r in px4_streams.DECLINED.values())
-    api = _expected("api")  # what MAVSDK's telemetry needs on the API link (issue 9)
+    api = _expected("api")  # what MAVSDK's telemetry needs on the API link (docs/mavlink.md "Streams")
     for name in ("GPS_RAW_INT", "BATTERY_STATUS", "VFR_HUD", "ALTITUDE", "POSITION_TARGET_LOCAL_NED",
                  "ESTIMATOR_STATUS", "HOME_POSITION", "SYS_STATUS", "EXTENDED_SYS_STATE"):
         assert name in api, name

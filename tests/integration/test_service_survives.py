@@ -1,4 +1,4 @@
-"""The service survives whatever the core does (issue 8, item 2).
+"""The service survives whatever the core does.
 
 The core must never raise; this is the defence behind that promise.  The service runs in
 this process (``cli.main(["run", ...])`` in a thread, real MAVLink sockets and a real Zenoh

@@ -1,1 +1,1 @@
-"""Test helpers shared by the hardening tests (issue 5): a lossy UDP proxy and MAVLink fuzz generators."""
+"""Test helpers shared by the hardening tests: a lossy UDP proxy and MAVLink fuzz generators."""

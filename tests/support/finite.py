@@ -1,4 +1,4 @@
-"""Every number a Snapshot reports is finite (issue 8: never NaN or Inf, the sensors' too)."""
+"""Every number a Snapshot reports is finite (never NaN or Inf, the sensors' too)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Inputs for the fuzz campaigns against the vehicle's MAVLink ports (issue 5).
+"""Inputs for the fuzz campaigns against the vehicle's MAVLink ports.
 
 Two families, for two jobs:
 

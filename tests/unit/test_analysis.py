@@ -139,7 +139,7 @@ def test_biased_gait_curves_are_where_det_delta_vanishes():
 
 def test_line_case_when_only_d_x_vanishes():
     # alpha = (0.3, 0, 0.24, 0): alpha2 = alpha4 makes D_x = 0 while alpha1 != alpha3 keeps D_y != 0,
-    # so the singular set is the line D_y sin(phi) + D_z cos(phi) = 0 (model-notes §5)
+    # so the singular set is the line D_y sin(phi) + D_z cos(phi) = 0 (docs/model.md §5)
     spec = gait.GaitSpec("line", gait.ConstantPath((0.3, 0.0)), 1.0, "blue", 1, bias=0.8)
     u = analysis.unacceptable_attitudes(spec, V, n_instants=4, n_roll=11)
     assert np.all(np.isnan(u.theta_rad)) and np.all(np.isfinite(u.line_phi_rad))

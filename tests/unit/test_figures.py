@@ -1,5 +1,5 @@
 """The paper's figures and summary.json, checked as a reader would: the files are there and are
-real pictures; the numbers behind them say what the paper says (issue 2 must-hold #3-#5)."""
+real pictures; the numbers behind them say what the paper says (README "The paper's figures")."""
 
 from __future__ import annotations
 
@@ -68,7 +68,7 @@ def test_summary_json_is_written_and_matches_the_returned_summary(made):
 
 
 def test_on_surface_gaits_are_fully_acceptable_and_biased_ones_are_not(made):
-    # issue 2 must-hold #3; issue 8: the fraction for the +-80 deg square and for every attitude
+    # docs/model.md §5: the fraction for the +-80 deg square and for every attitude
     g = made[1]["gaits"]
     full = analysis.WINDOW_FULL
     for name in ("gait1", "gait2", "gait3"):
@@ -123,7 +123,7 @@ def test_figs_5_to_7_draw_red_and_blue_sets_over_the_full_window(made, name):
 
 
 def test_gait1_tracks_the_circle_with_both_presets(made):
-    # issue 2 must-hold #4; issue 8: the paper preset tracks too, and its README number
+    # docs/model.md §6: Gait 1 tracks; the paper preset tracks too, and its README number
     tr = made[1]["tracking"]
     assert list(tr) == ["paper", "tuned"]
     for set_name, bound, ff_bound in (("paper", 0.11, 0.02), ("tuned", 0.03, 0.002)):
@@ -138,7 +138,7 @@ def test_gait1_tracks_the_circle_with_both_presets(made):
 
 
 def test_fig9_paper_run_dips_and_its_inputs_are_continuous(made):
-    # issue 8: the paper preset's rotors spin up through a lag (no jump at t = 0) and the altitude dips;
+    # the paper preset's rotors spin up through a lag (no jump at t = 0) and the altitude dips;
     # the tuned defaults' instantaneous rotors jump at the first command
     tr = made[1]["tracking"]
     paper, tuned = tr["paper"]["gait1"], tr["tuned"]["gait1"]
@@ -155,10 +155,10 @@ def test_fig9_paper_run_dips_and_its_inputs_are_continuous(made):
 @pytest.mark.parametrize("set_name", ["paper", "tuned"])
 @pytest.mark.parametrize("gait_name", ["gait2", "gait3"])
 def test_red_gaits_fail_with_sign_fixed_rotors_and_track_with_reversible_ones(made, gait_name, set_name):
-    # issue 2 must-hold #5
+    # docs/model.md §4: red gaits need reversible rotors
     tr = made[1]["tracking"][set_name]
     fixed, rev = tr[f"{gait_name}_sign_fixed"], tr[f"{gait_name}_reversible"]
-    # issue 8: named when it happens, for the paper's reason: saturated from t = 0, control lost within 0.5 s
+    # named when it happens, for the paper's reason: saturated from t = 0, control lost within 0.5 s
     assert fixed["failed"] and fixed["exit_reason"] == "LOST_CONTROL"
     assert "saturation" in fixed["exit_message"]
     assert fixed["saturated_steps"] > 0
@@ -199,7 +199,7 @@ def test_tracking_plots_skip_what_the_columns_lack(tmp_path):
 
 
 def test_fig12_marks_first_saturation_and_loss_of_control():
-    # issue 8: the red-gait failure figure shows when the rotors saturated and when control was lost
+    # the red-gait failure figure shows when the rotors saturated and when control was lost
     c = presets.load_preset("tuned").config
     runs = {"gait2_sign_fixed": paper_figures._run(c.replace(gait="gait2"))}
     s = runs["gait2_sign_fixed"][1]

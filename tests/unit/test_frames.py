@@ -1,4 +1,4 @@
-"""Frame conversions (model-notes §7): both directions pinned."""
+"""Frame conversions (docs/model.md §7): both directions pinned."""
 
 import math
 

@@ -1,4 +1,4 @@
-"""Gait surfaces, colours and the checks a gait passes before it flies (model-notes §4)."""
+"""Gait surfaces, colours and the checks a gait passes before it flies (docs/model.md §4)."""
 
 import dataclasses
 import math

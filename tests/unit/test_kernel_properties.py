@@ -1,4 +1,4 @@
-"""Property: the core is total (issue 8).  No configuration (gains including unstable ones,
+"""Property: the core is total (README "The kernel cannot raise").  No configuration (gains including unstable ones,
 every built-in gait, random rectangle and circle gaits of both colours, off-surface biases,
 limits, plant options), no initial state (any attitude including upside down, high rates,
 rotors stopped) and no setpoint sequence (position steps up to 1 km, velocity reversals, yaw

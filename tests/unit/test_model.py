@@ -1,4 +1,4 @@
-"""Paper eqs. (2) and (4) and the determinant decomposition of model-notes §4."""
+"""Paper eqs. (2) and (4) and the determinant decomposition of docs/model.md §4."""
 
 import math
 

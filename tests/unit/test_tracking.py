@@ -1,4 +1,4 @@
-"""The paper's scenario (issue 2, what must hold #4 and #5): circle of eqs. 5-7, start at the
+"""The paper's scenario (docs/model.md §6): circle of eqs. 5-7, start at the
 origin at rest with |varpi| = 300 rad/s, no ground, two laps."""
 
 import dataclasses

@@ -7,7 +7,7 @@ the ``simulate`` / ``analyze`` commands are built on these functions.
   named as ``kernel.LOG_COLUMNS`` (any subset that carries time and error).
 * :func:`colour_map_grid`: the data of paper Figs. 2-3.
 * :func:`unacceptable_attitudes`: the singular set of a gait in the (phi, theta) plane,
-  model-notes §5 (paper Figs. 5-7).
+  docs/model.md §5 (paper Figs. 5-7).
 * :func:`acceptable_fraction`: the share of the (phi, theta) square where det Delta
   keeps one sign and stays away from zero over a whole gait period.
 """
@@ -236,7 +236,7 @@ D_ZERO_RTOL = 1e-9
 
 @dataclass(frozen=True)
 class UnacceptableSet:
-    """The singular attitudes of a gait over one period (model-notes §5), roll over
+    """The singular attitudes of a gait over one period (docs/model.md §5), roll over
     [-roll_limit, roll_limit] and pitch over the Euler chart's (-pi/2, pi/2).
 
     ``phi_rad``/``theta_rad`` (n_instants, n_roll): the curve theta_s(phi) of each instant,
@@ -279,12 +279,12 @@ def _gait_d(spec: GaitSpec, vehicle: VehicleParams, n_instants: int):
 def unacceptable_attitudes(spec: GaitSpec, vehicle: VehicleParams, n_instants: int = 200,
                            n_roll: int = 1441, roll_limit_rad: float = math.pi) -> UnacceptableSet:
     """det Delta = 0 in the (phi, theta) plane at each of ``n_instants`` instants of a gait
-    period (model-notes §5; paper Figs. 5-7), for |phi| <= ``roll_limit_rad`` (default pi: the
+    period (docs/model.md §5; paper Figs. 5-7), for |phi| <= ``roll_limit_rad`` (default pi: the
     full roll range, upside down included) and |theta| < pi/2 (the ZYX Euler chart):
 
     * D_x != 0: theta_s(phi) = atan((D_y sin phi + D_z cos phi) / D_x) over ``n_roll`` values
       of phi, kept where |theta_s| < pi/2;
-    * only D_x = 0: the lines phi = atan(-D_z / D_y) and that +- pi (model-notes' atan2(-D_z, D_y)
+    * only D_x = 0: the lines phi = atan(-D_z / D_y) and that +- pi (docs/model.md's atan2(-D_z, D_y)
       is one of them), the roots of D_y sin phi + D_z cos phi = 0;
     * D_x = D_y = 0 (on the gait surface): the lines phi = +-pi/2, as long as D_z != 0.
 

@@ -19,7 +19,7 @@ What each figure shows
   its alpha3 and alpha4 over one period.
 * ``fig05/06/07_unacceptable_gaitN.png`` (paper Figs. 5-7): the unacceptable attitudes over
   every attitude, roll -180..180 deg and pitch -90..90 deg: the union over one period of the
-  sets det Delta = 0 (model-notes §5), red for the gait, blue for its biased version (alpha3,
+  sets det Delta = 0 (docs/model.md §5), red for the gait, blue for its biased version (alpha3,
   alpha4 scaled to 0.8).  On the gait surface det Delta = cos phi D_z / m, so the red set is the
   two lines roll = +-90 deg; the biased gaits' blue curves cross the whole window.  The dashed
   square is |phi|, |theta| <= 80 deg; the legend gives the acceptable fraction of that square and
@@ -44,7 +44,7 @@ What each figure shows
 
 Definitions
 -----------
-* **Colours** [model-notes §4]: for a chosen residual sign every (alpha1, alpha2) has two robust
+* **Colours** [docs/model.md §4]: for a chosen residual sign every (alpha1, alpha2) has two robust
   (alpha3, alpha4); blue is the one with alpha3 = alpha1, red the one with alpha3 = alpha1 + pi.
 * **Acceptable fraction** (analysis.acceptable_fraction): the share of a 1-deg grid of an
   attitude window whose attitudes keep det Delta of one sign with |det Delta| / |det Delta_hover|

@@ -199,7 +199,7 @@ RUN_FILES = ("flight.tlog", "state.csv")
 
 
 def check_run_folder(out: Path, overwrite: bool) -> None:
-    """Refuse an --out that is not a folder, or that holds an earlier run (issue 11: its tlog
+    """Refuse an --out that is not a folder, or that holds an earlier run (README "Hardening report": its tlog
     was silently overwritten), unless ``--overwrite``."""
     if out.exists() and not out.is_dir():
         raise CliError(f"--out {out}: exists and is not a folder")

@@ -1,6 +1,6 @@
 """``simulate``, ``figures`` and ``warmup``: the headless core on the command line.
 
-``simulate`` runs the paper's scenario by default (model-notes §6): Gait 1, the circle
+``simulate`` runs the paper's scenario by default (docs/model.md §6): Gait 1, the circle
 of eqs. (5)-(7), start at the origin at rest with |varpi| = 300 rad/s, no ground,
 zero reference acceleration, for two laps (4 pi / 0.1 s).  It writes the state table
 (CSV, and Parquet through pyarrow) with one row per logged step and ends with a

@@ -2,5 +2,5 @@
 
 numpy/numba only: no sockets, no clocks, no printing; one integer-microsecond clock.
 Everything above (flight, service, MAVLink, telemetry, CLI) imports down into this layer,
-never the other way (``tests/test_architecture.py``; ``docs/architecture.md``).
+never the other way (``tests/unit/test_architecture.py``; ``docs/architecture.md``).
 """

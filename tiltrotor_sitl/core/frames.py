@@ -1,4 +1,4 @@
-"""The one place for frame conversions (model-notes §2, §7).
+"""The one place for frame conversions (docs/model.md §2, §7).
 
 Core frames (the paper's):
   * world: ENU, Z up, gravity along -Z (paper eq. 1);
@@ -123,7 +123,7 @@ def matrix_to_quat(r: np.ndarray) -> np.ndarray:
 
 def euler_zyx_from_matrix(r: np.ndarray) -> tuple[float, float, float]:
     """(roll phi, pitch theta, yaw psi) with R = R_z(psi) R_y(theta) R_x(phi).
-    Third row of R is [-s_theta, c_theta s_phi, c_theta c_phi] (model-notes §2)."""
+    Third row of R is [-s_theta, c_theta s_phi, c_theta c_phi] (docs/model.md §2)."""
     m = np.asarray(r, dtype=float)
     theta = math.asin(max(-1.0, min(1.0, -m[2, 0])))
     phi = math.atan2(m[2, 1], m[2, 2])

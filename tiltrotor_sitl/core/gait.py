@@ -1,4 +1,4 @@
-"""Gait planning with the Two Color Map Theorem (paper §3, model-notes §4).
+"""Gait planning with the Two Color Map Theorem (paper §3, docs/model.md §4).
 
 A gait is data: a closed, directed path of (alpha1, alpha2), a period, a colour
 branch (blue or red), a residual sign and an optional bias factor on alpha3 and
@@ -9,7 +9,7 @@ alpha4.  alpha3 and alpha4 are then the colour's robust partners:
 
 with l in {0, 1} chosen so that the residual D_z has the gait's sign.  On these
 planes (plane A and its pi-shifted copies) D_x = D_y = 0, so det Delta =
-cos(phi) D_z / m is non-zero at every |phi| < pi/2 and every theta.  [model-notes §4;
+cos(phi) D_z / m is non-zero at every |phi| < pi/2 and every theta.  [docs/model.md §4;
 "blue is alpha3 = alpha1" is our naming, the paper's figures being unavailable.]
 
 A gait is checked before it flies (:func:`check_gait`): crossing the residual-sign
@@ -121,7 +121,7 @@ class GaitSpec:
 #:  * Gait 3: a circle of radius 0.3 rad about the same centre, red, 10 s per lap: a second
 #:    red path of a different shape.
 #: All are continuous in time and attitude-robust; only Gait 1 can hover with the fixed
-#: spin directions (model-notes §4 worked example).
+#: spin directions (docs/model.md §4 worked example).
 GAIT_CENTER_RAD = (-0.3, 0.3)
 GAIT_HALF_WIDTH_RAD = 0.3
 BUILTIN_GAITS: dict[str, GaitSpec] = {}
@@ -210,7 +210,7 @@ def get_gait(name: str) -> GaitSpec:
 # --------------------------------------------------------------------- the surfaces
 def residual_sign_factor(alpha1, alpha2, vehicle: VehicleParams):
     """2 b c1 c2 - a sin(a1 - a2), with a = K_f L, b = K_m: the factor of plane A's residual
-    that changes sign on the curve tan a1 - tan a2 = 2 K_m / (K_f L) (model-notes §4)."""
+    that changes sign on the curve tan a1 - tan a2 = 2 K_m / (K_f L) (docs/model.md §4)."""
     a = vehicle.k_f_N_s2_rad2 * vehicle.arm_length_m
     b = vehicle.k_m_N_m_s2_rad2
     a1, a2 = np.asarray(alpha1, float), np.asarray(alpha2, float)
@@ -254,7 +254,7 @@ def robust_tilts(alpha1: float, alpha2: float, vehicle: VehicleParams) -> list[R
 
 @dataclass(frozen=True)
 class RobustFamily:
-    """A one-parameter family of robust (alpha3, alpha4) on plane B or C (model-notes §4).
+    """A one-parameter family of robust (alpha3, alpha4) on plane B or C (docs/model.md §4).
 
     Plane B (alpha2 = alpha4 = -gamma) leaves alpha3 free; plane C (alpha1 = alpha3 = +gamma)
     leaves alpha4 free.  The residual is proportional to sin(a1 + a3 - 2 gamma), resp.
@@ -277,7 +277,7 @@ class RobustFamily:
 
 def robust_families(alpha1: float, alpha2: float, vehicle: VehicleParams, tol_rad: float = 1e-9) -> list[RobustFamily]:
     """The plane-B/C families through (alpha1, alpha2): B when alpha2 = -gamma, C when
-    alpha1 = +gamma (each modulo nothing: the planes are as model-notes §4 states them).
+    alpha1 = +gamma (each modulo nothing: the planes are as docs/model.md §4 states them).
     Plane D is never returned: its residual is identically zero (see surface_tilts)."""
     g = vehicle.gamma_rad
     out = []
@@ -320,7 +320,7 @@ def plane_a_residual(alpha1, alpha2, vehicle: VehicleParams):
 
 def surface_tilts(plane: str, alpha1: float, alpha2: float, vehicle: VehicleParams,
                   free_rad: float = 0.0) -> tuple[float, float]:
-    """(alpha3, alpha4) on a named gait surface (model-notes §4).
+    """(alpha3, alpha4) on a named gait surface (docs/model.md §4).
 
     * "A": alpha3 = alpha1, alpha4 = alpha2.
     * "B": alpha2 = alpha4 = -gamma; alpha3 is free (``free_rad``).  Needs alpha2 = -gamma.
@@ -418,7 +418,7 @@ def check_gait(spec: GaitSpec, config: SimConfig, samples: int = 2000) -> GaitCh
         raise GaitError(spec.name, "tilts are not finite", float(t[i]))
 
     # 1. the residual-sign boundaries: the (alpha1, alpha2) path may cross none of them.
-    # Plane A's residual is (a c2 - b s2)(a c1 + b s1)(2 b c1 c2 - a sin(a1 - a2)) (model-notes §4):
+    # Plane A's residual is (a c2 - b s2)(a c1 + b s1)(2 b c1 c2 - a sin(a1 - a2)) (docs/model.md §4):
     # besides the curve tan a1 - tan a2 = 2 K_m / (K_f L), its first two factors vanish on the
     # lines tan a2 = K_f L / K_m and tan a1 = -K_f L / K_m.  Across any of them a colour's alpha4
     # would have to jump by pi.

@@ -1,6 +1,6 @@
 """Local ENU/NED <-> geodetic (WGS-84) around the vehicle's home, with pymap3d.
 
-The core's world frame is ENU with its origin at home (model-notes §7): X = east,
+The core's world frame is ENU with its origin at home (docs/model.md §7): X = east,
 Y = north, Z = up, exactly pymap3d's (e, n, u).  Home altitude is AMSL; we have no
 geoid model, so AMSL is taken as the WGS-84 ellipsoidal height (a constant offset
 for a simulator, and what PX4 SITL's simulated GNSS does too).
@@ -12,8 +12,9 @@ pymap3d exactly at an *anchor* point and uses the first-order expansion around i
 (its Jacobian also computed by pymap3d, by central differences), re-anchoring when
 the vehicle moves more than ``ANCHOR_RADIUS_M`` away.  The neglected second-order
 term is ~d^2 / (2 R_earth): 3e-5 m at 20 m, far below the 1e-7 deg (~1 cm)
-resolution of MAVLink's integer coordinates.  tests/test_mavlink_geodesy.py pins
-the fast path against pymap3d to < 1 mm over kilometres.
+resolution of MAVLink's integer coordinates.  ``tests/unit/test_mavlink_codec.py``
+(``test_fast_geodetic_path_agrees_with_pymap3d_to_a_millimetre``) pins the fast path
+against pymap3d to < 1 mm over kilometres.
 """
 
 from __future__ import annotations

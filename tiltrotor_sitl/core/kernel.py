@@ -7,7 +7,7 @@ layer (sim.py) packs the frozen parameter dataclasses into these arrays through
 :func:`pack_params`, so the index constants below are the whole contract.
 
 Frames: world ENU (Z up), body FLU, R = R_z(psi) R_y(theta) R_x(phi), quaternion
-(w, x, y, z) world <- body (model-notes §2).
+(w, x, y, z) world <- body (docs/model.md §2).
 
 Why numba: the loop is ~60 small 4x4/3x4 operations per RK4 stage; in NumPy each
 costs a microsecond of dispatch, which caps a Python simulator near 10x real time.
@@ -174,7 +174,7 @@ SCRATCH_ROWS, SCRATCH_COLS = 55, 24
 # A clip within this window before a singular Delta names the failure SATURATED_SINGULAR, and
 # makes an attitude crossing Delta's singular set a loss of control (LOST_CONTROL, see advance).
 SATURATION_BLAME_WINDOW_US = 1_000_000
-# On the gait surface det Delta = cos(phi) D_z / m (model-notes section 4): zero at roll +-90 deg.
+# On the gait surface det Delta = cos(phi) D_z / m (docs/model.md §4): zero at roll +-90 deg.
 ROLL_LIMIT_RAD = 0.5 * math.pi
 # Beyond this pitch the Euler-rate map T(eta) (1/cos theta) is unusable.
 PITCH_LIMIT_RAD = math.radians(85.0)
@@ -193,7 +193,7 @@ def gait_alpha(t_s, G, alpha_out):
 
     (alpha1, alpha2) walk a closed, directed path once per period; alpha3 and alpha4
     are the chosen colour's robust partners on plane A or its pi-shifted copies
-    (model-notes §4): alpha3 = bias (alpha1 + k pi), alpha4 = bias (alpha2 + l pi)."""
+    (docs/model.md §4): alpha3 = bias (alpha1 + k pi), alpha4 = bias (alpha2 + l pi)."""
     period = G[G_PERIOD]
     s = 0.0
     if period > 0.0:
@@ -447,7 +447,7 @@ def control(X, t_s, P, G, Rf, rotor_cmd, D, S):
     tt = st / ct
     p_, q_, r_ = X[X_W], X[X_W + 1], X[X_W + 2]
 
-    # Euler rates: eta_dot = T omega (model-notes §2)
+    # Euler rates: eta_dot = T omega (docs/model.md §2)
     phid = p_ + sf * tt * q_ + cf * tt * r_
     thed = cf * q_ - sf * r_
     psid = (sf * q_ + cf * r_) / ct
@@ -459,7 +459,7 @@ def control(X, t_s, P, G, Rf, rotor_cmd, D, S):
         D[D_REF_VX + i] = ref[3 + i]
     D[D_REF_YAW] = ref[9]
 
-    # ---- outer loop: a_d = a_ff + K_dp (v_r - v) + K_pp (p_r - p)   (model-notes §6)
+    # ---- outer loop: a_d = a_ff + K_dp (v_r - v) + K_pp (p_r - p)   (docs/model.md §6)
     ff_v = P[P_FF_VEL]
     ff_a = P[P_FF_ACC]
     ad = S[1, :3]
@@ -468,7 +468,7 @@ def control(X, t_s, P, G, Rf, rotor_cmd, D, S):
         kd = P[P_KD_XY] if i < 2 else P[P_KD_Z]
         ad[i] = ff_a * ref[6 + i] + kd * (ff_v * ref[3 + i] - X[X_V + i]) + kp * (ref[i] - X[X_P + i])
 
-    # ---- modified attitude-position decoupler (model-notes §6).
+    # ---- modified attitude-position decoupler (docs/model.md §6).
     # f_B = F(alpha) w with the rotor speeds now applied: it includes the lateral force of
     # the tilted rotors, which a plain quadrotor decoupler would ignore.
     fB = S[3, :3]
@@ -569,7 +569,7 @@ def control(X, t_s, P, G, Rf, rotor_cmd, D, S):
     D[D_DET_RATIO] = abs(det) / P[P_DET_HOVER] if P[P_DET_HOVER] > 0.0 else 0.0
 
     # ---- rotor speeds varpi_i = sign(w_i) sqrt|w_i|, then the non-zero saturation:
-    # each rotor keeps its spin sign and min <= |varpi| <= max (model-notes §3).
+    # each rotor keeps its spin sign and min <= |varpi| <= max (docs/model.md §3).
     wmin, wmax = P[P_WMIN], P[P_WMAX]
     clipped = 0.0
     for i in range(4):

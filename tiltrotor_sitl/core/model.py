@@ -1,7 +1,7 @@
 """The plant's matrices, vectorised with NumPy: F(alpha), tau(alpha), D_x, D_y, D_z, det Delta.
 
 These are the readable, array-valued statements of paper eqs. (2) and (4) and of
-model-notes §4.  The compiled per-step kernel (kernel.py) has its own scalar copy
+docs/model.md §4.  The compiled per-step kernel (kernel.py) has its own scalar copy
 for speed; tests hold the two equal.
 
 Pure: no I/O, no clocks.
@@ -52,7 +52,7 @@ def inverse_inertia(vehicle: VehicleParams) -> np.ndarray:
 
 
 def d_components(alpha: np.ndarray, vehicle: VehicleParams) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """D_j(alpha) = det[ I_B^-1 tau(alpha) ; F_j(alpha) ] for j = x, y, z (model-notes §4).
+    """D_j(alpha) = det[ I_B^-1 tau(alpha) ; F_j(alpha) ] for j = x, y, z (docs/model.md §4).
 
     Computed as determinants, not from the closed forms, so the closed forms can be
     checked against them.  Shape (...,) each."""
@@ -67,7 +67,7 @@ def d_components(alpha: np.ndarray, vehicle: VehicleParams) -> tuple[np.ndarray,
 
 
 def det_delta(alpha: np.ndarray, phi: np.ndarray, theta: np.ndarray, vehicle: VehicleParams) -> np.ndarray:
-    """det Delta = (1/m)(-tan(theta) D_x + sin(phi) D_y + cos(phi) D_z) (model-notes §4).
+    """det Delta = (1/m)(-tan(theta) D_x + sin(phi) D_y + cos(phi) D_z) (docs/model.md §4).
 
     Broadcasts ``alpha`` (...,4) against ``phi`` and ``theta``.  Yaw never enters."""
     dx, dy, dz = d_components(alpha, vehicle)
@@ -75,14 +75,14 @@ def det_delta(alpha: np.ndarray, phi: np.ndarray, theta: np.ndarray, vehicle: Ve
 
 
 def euler_rate_matrix(phi: float, theta: float) -> np.ndarray:
-    """T(eta): eta_dot = T omega_B (model-notes §2)."""
+    """T(eta): eta_dot = T omega_B (docs/model.md §2)."""
     sf, cf, tt, ct = np.sin(phi), np.cos(phi), np.tan(theta), np.cos(theta)
     return np.array([[1.0, sf * tt, cf * tt], [0.0, cf, -sf], [0.0, sf / ct, cf / ct]])
 
 
 def decoupling_matrix(alpha: np.ndarray, phi: float, theta: float, vehicle: VehicleParams) -> np.ndarray:
     """Delta = [ T I_B^-1 tau(alpha) ; (1/m) [-s_theta, c_theta s_phi, c_theta c_phi] F(alpha) ]
-    (model-notes §3), computed directly (4x4) for one attitude."""
+    (docs/model.md §3), computed directly (4x4) for one attitude."""
     t = euler_rate_matrix(phi, theta)
     top = t @ inverse_inertia(vehicle) @ torque_matrix(alpha, vehicle)
     r3 = np.array([-np.sin(theta), np.cos(theta) * np.sin(phi), np.cos(theta) * np.cos(phi)])

@@ -1,8 +1,8 @@
 """Parameters: frozen dataclasses that carry their units in their field names.
 
-Defaults reproduce the paper's vehicle (model-notes §1, from the first author's
+Defaults reproduce the paper's vehicle (docs/model.md §1, from the first author's
 Simulink model) and leave every effect the paper does not model switched off
-(model-notes §2), so that a default run *is* the paper's simulation.
+(docs/model.md §2), so that a default run *is* the paper's simulation.
 
 Every dataclass validates itself in ``__post_init__`` and raises
 :class:`~tiltrotor_sitl.errors.ConfigError`, naming the key and the reason.  TOML files
@@ -67,7 +67,7 @@ class VehicleParams:
     k_f_N_s2_rad2: float = 8.048e-6
     #: drag-torque coefficient: |torque| = K_m * varpi^2
     k_m_N_m_s2_rad2: float = 2.423e-7
-    #: spin sign that gives upward thrust with alpha = 0 (model-notes §2):
+    #: spin sign that gives upward thrust with alpha = 0 (docs/model.md §2):
     #: varpi1, varpi3 < 0 and varpi2, varpi4 > 0.
     spin_signs: tuple[int, int, int, int] = (-1, 1, -1, 1)
 
@@ -93,7 +93,7 @@ class VehicleParams:
 
     @property
     def gamma_rad(self) -> float:
-        """gamma = atan(K_m / (K_f L)) [model-notes §4]: 0.16709 rad for the defaults."""
+        """gamma = atan(K_m / (K_f L)) [docs/model.md §4]: 0.16709 rad for the defaults."""
         return math.atan(self.k_m_N_m_s2_rad2 / (self.k_f_N_s2_rad2 * self.arm_length_m))
 
 
@@ -130,7 +130,7 @@ class PlantOptions:
 
 @dataclass(frozen=True)
 class LimitParams:
-    """Input limits: the paper's "non-zero saturation" [paper §4.1; numbers ours, model-notes §3]."""
+    """Input limits: the paper's "non-zero saturation" [paper §4.1; numbers ours, docs/model.md §3]."""
 
     rotor_speed_min_rad_s: float = 100.0
     rotor_speed_max_rad_s: float = 600.0
@@ -155,7 +155,7 @@ class LimitParams:
 
 @dataclass(frozen=True)
 class ControllerGains:
-    """Feedback-linearization and outer-loop gains [ours, tuned; model-notes §3, §6].
+    """Feedback-linearization and outer-loop gains [ours, tuned; docs/model.md §3, §6].
 
     The author's quadrotor paper used K_p = K_d = 10 on every FL channel.  That
     inner loop has a slow pole at -1.1 rad/s, which leaves no room for an outer
@@ -164,7 +164,7 @@ class ControllerGains:
     channels at omega_n = 10 rad/s, zeta = 1 (K_p = 100, K_d = 20) and the
     position loop at omega_n = 2 rad/s, zeta = 1 (K_p = 4, K_d = 4): the outer
     loop is five times slower than the inner one.  Z is driven by the outer
-    loop's a_d,z (model-notes §6) and has its own K_p, K_d.
+    loop's a_d,z (docs/model.md §6) and has its own K_p, K_d.
     """
 
     kp_attitude_1_s2: tuple[float, float, float] = (100.0, 100.0, 25.0)

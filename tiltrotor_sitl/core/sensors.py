@@ -19,7 +19,7 @@ magnetometer   50 Hz       a constant earth field (MAG_NED_GAUSS) seen in the bo
 =============  ==========  ===================================================================
 
 A period is rounded to a whole number of physics steps; sample k of a sensor is at
-t = k * period.  Determinism (issue 8): every sensor has its own generator, PCG64 seeded by
+t = k * period.  Determinism (README "The vehicle core"): every sensor has its own generator, PCG64 seeded by
 ``SeedSequence([seed, sensor code])``, and sample k always uses the k-th block of ``dim``
 standard normals of that stream (samples nobody looked at are drawn and dropped in bulk).
 So a sample depends only on the seed, the sensor, its index and the true state at its

@@ -464,7 +464,7 @@ class FlightLogic:
         """Start (or resume) the mission; "" when it started, else why not.
 
         A mission that cannot start must not leave the vehicle armed in a mission it does
-        not fly (issue 11: it was left in AUTO.MISSION, stuck at item 328).  Uploads are
+        not fly (README "Hardening report" class 9: it was left in AUTO.MISSION, stuck at item 328).  Uploads are
         validated (missions.resolve) and items are passed in a bounded loop, so nothing is
         known to raise here; the guard is what keeps the state sane if something does.  The
         callers decide the state: arming disarms again (the mode stays), a mode switch holds."""

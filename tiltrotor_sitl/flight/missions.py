@@ -167,7 +167,7 @@ class Mission:
     def _start_items(self, on_ground: bool, here_enu_m, takeoff_alt_m: float) -> list[Step]:
         """Start the current item.  Items that are done at once (DO_CHANGE_SPEED; LAND or RTL
         on the ground) are passed in a loop, never by recursion: 600 DO_CHANGE_SPEED items in
-        a row used to overflow Python's stack (issue 11).  Each pass moves to a later item,
+        a row used to overflow Python's stack (README "Hardening report" class 9).  Each pass moves to a later item,
         so the loop ends within len(items) passes."""
         out: list[Step] = []
         for _ in range(len(self.items)):

@@ -1,7 +1,7 @@
-"""MAVLink edge of the vehicle service (issue 3).
+"""MAVLink edge of the vehicle service (docs/mavlink.md).
 
 * :mod:`.wire`      - fast framing of MAVLink 2 messages (per-link sequence numbers; the
-                      place where signing, issue 5, will hook in);
+                      place where signing hooks in);
 * :mod:`.px4`       - PX4's custom-mode encoding and HEARTBEAT base_mode flags;
 * :mod:`.links`     - pymavlink-style endpoints: ``udpout:``, ``udpin:``, ``tcpin:``;
 * :mod:`.streams`   - per-link telemetry schedules in simulation time (PX4 SITL's defaults);

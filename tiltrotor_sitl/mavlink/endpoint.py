@@ -9,14 +9,14 @@ message that cannot be understood is answered or counted, never raised.
 Incoming messages addressed to another system (target_system not 0 and not ours) or to
 another component (not 0 and not 1) are ignored, as PX4 does.
 
-MAVLink 2 signing (:mod:`tiltrotor_sitl.mavlink.signing`, issue 5): with a key, every frame that
+MAVLink 2 signing (:mod:`tiltrotor_sitl.mavlink.signing`; docs/mavlink.md "Signing"): with a key, every frame that
 passed its CRC goes through the policy before it is logged or handled; refused frames are
 counted and reported (STATUSTEXT at most every 5 s of simulation time), and everything sent
 is signed, each link with its own link id.  SETUP_SIGNING is honoured while disarmed (and,
 with no key set, only after ``run --allow-setup-signing``: see signing.py).  The policy is
 told the wall clock before each batch of input, which bounds incoming timestamps.
 
-Peers (issue 11): a frame that passed its CRC (and, with a key, was *signed* and verified)
+Peers (README "Hardening report" class 2): a frame that passed its CRC (and, with a key, was *signed* and verified)
 admits its sender to the link (``Link.admit``); nothing else is ever answered (links.py).
 """
 

@@ -18,7 +18,7 @@ PX4 sends them); a datagram is split into frames by :class:`FrameSplitter`, whic
 resynchronises on garbage, so a datagram of random bytes costs nothing but a counter.
 TCP is a byte stream; its splitter keeps the incomplete tail.
 
-Resource bounds (issue 11; README "Resource bounds"), each a module constant:
+Resource bounds (README "Resource bounds"), each a module constant:
 
 * every socket lives in one ``selectors`` selector (epoll on Linux: no fd ceiling, unlike
   ``select()`` at fd 1024); a link registers a socket when it opens or accepts it and

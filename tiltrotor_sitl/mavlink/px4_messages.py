@@ -5,7 +5,7 @@ shared values (``pos()``, ``geo_fix()``, ``snap``, ``vehicle``) they use.
 Honesty rules (the README's "Streams" section):
 
 * There is no estimator: the position, velocity and attitude streams are the true state
-  (mavlink-surface.md).  ESTIMATOR_STATUS therefore says what PX4 SITL's EKF says on a
+  (docs/mavlink.md).  ESTIMATOR_STATUS therefore says what PX4 SITL's EKF says on a
   healthy vehicle, because for this vehicle it is true: every solution flag set (attitude,
   horizontal and vertical velocity, relative and absolute horizontal position, absolute
   vertical position, and their predictions), every test ratio 0 and the accuracies 0 m
@@ -16,7 +16,7 @@ Honesty rules (the README's "Streams" section):
 * SCALED_PRESSURE is the barometer sample (sensors.py), stamped with its own time.
 * PING: PX4's ping requests (target 0/0), one sequence number per emission.
 
-Identity (issue 9 item 6, decided here): MAVSDK and QGC judge features by the PX4 version,
+Identity (decided here): MAVSDK and QGC judge features by the PX4 version,
 so ``flight_sw_version`` is a current PX4 release (:data:`PX4_VERSION`, FIRMWARE_VERSION_TYPE_
 OFFICIAL, packed ``(major << 24) | (minor << 16) | (patch << 8) | type`` as PX4 packs it), and
 ``middleware_sw_version`` repeats it, as PX4 does.  The product's own version (pyproject's, via

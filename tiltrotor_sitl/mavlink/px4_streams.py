@@ -17,8 +17,8 @@ reason (the README's "Streams" table is this dictionary).  PX4 itself sends most
 when their source topic is published (no camera, no gimbal, no ESC telemetry: absent), so
 leaving them out is also what a PX4 SITL airframe without that hardware does.  :data:`EXTRAS`
 are this product's own streams and PX4 messages PX4 sends outside the stream lists.
-:mod:`.streams` turns these into the per-link schedules; tests/test_px4_streams.py holds every
-running link to them, message by message and rate by rate.
+:mod:`.streams` turns these into the per-link schedules; tests/integration/test_px4_streams.py
+holds every running link to them, message by message and rate by rate.
 """
 
 from __future__ import annotations
@@ -119,8 +119,7 @@ DECLINED: dict[str, str] = {
     "OPEN_DRONE_ID_ARM_STATUS": _NO_SOURCE + "Remote ID module", "OPEN_DRONE_ID_LOCATION": _NO_SOURCE + "Remote ID module",
     "OPEN_DRONE_ID_SYSTEM": _NO_SOURCE + "Remote ID module",
     "OPTICAL_FLOW_RAD": _NO_SOURCE + "optical-flow sensor",
-    "ORBIT_EXECUTION_STATUS": "sent by PX4 only while an orbit runs; MAV_CMD_DO_ORBIT is not supported yet "
-                              "(issue 9 item 3)",
+    "ORBIT_EXECUTION_STATUS": "sent by PX4 only while an orbit runs; MAV_CMD_DO_ORBIT is not supported yet",
     "RAW_RPM": _NO_SOURCE + "RPM sensor",
     "RC_CHANNELS": _NO_SOURCE + "RC receiver (PX4 SITL without a joystick sends none either)",
     "TIME_ESTIMATE_TO_TARGET": _NOT_IN_DIALECT,

@@ -1,4 +1,4 @@
-"""Stream-rate requests within the link's bandwidth budget (issue 11; the budget's rules are
+"""Stream-rate requests within the link's bandwidth budget (README "Resource bounds"; the budget's rules are
 in :mod:`.streams`): SET_MESSAGE_INTERVAL and REQUEST_DATA_STREAM for
 :class:`~.endpoint.MavlinkEndpoint`, which this mixin is part of.
 
@@ -8,7 +8,7 @@ with a STATUSTEXT WARNING naming the granted rate and the budget (GET_MESSAGE_IN
 reports it too); when not even one message per 10 s fits it is DENIED with the reason.
 REQUEST_DATA_STREAM has no ACK: its clamps go out in one STATUSTEXT per request.
 
-How long a client's rate change lasts (issue 9 item 4, decided here): PX4 keeps it for the
+How long a client's rate change lasts (decided here): PX4 keeps it for the
 life of the mavlink instance, which on a flight controller is until reboot.  Here a link
 outlives its clients (a SITL vehicle is left running between scripts), and a REQUEST_DATA_STREAM
 from dronekit or MAVProxy (4 Hz for every group) otherwise leaves the next client -- QGC, which

@@ -1,4 +1,4 @@
-"""MAVLink 2 message signing: the vehicle's policy, as pure code (issue 5).
+"""MAVLink 2 message signing: the vehicle's policy, as pure code (docs/mavlink.md "Signing").
 
 What the MAVLink signing spec (mavlink.io, "Message Signing") fixes, and this module does:
 
@@ -13,7 +13,7 @@ What the MAVLink signing spec (mavlink.io, "Message Signing") fixes, and this mo
 * The local timestamp starts at the wall clock (or later), goes up by one for every signed
   frame sent, and follows the newest accepted incoming timestamp.
 
-What bounds the clock (issue 11; the spec is silent, and one validly signed frame with a
+What bounds the clock (README "Hardening report" class 3; the spec is silent, and one validly signed frame with a
 timestamp of 2^48-1, or from a key holder whose clock is a year fast, used to move the local
 timestamp without bound: every later GCS was then "more than a minute behind" and locked out,
 and every frame the vehicle sent looked like a replay to clients that know the real time):
@@ -34,7 +34,7 @@ and every frame the vehicle sent looked like a replay to clients that know the r
 The local timestamp reaches 2^48-1 only when the wall clock passes the year 2104; there it
 stays (and outgoing frames repeat it), since the format has no room beyond.
 
-What is policy (PX4's, which mavlink-surface.md records):
+What is policy (PX4's, which docs/mavlink.md "Signing" records):
 
 * With a key set, only signed frames pass, except HEARTBEAT and RADIO_STATUS, which may come
   unsigned (a ground station without the key still sees and is seen by the vehicle).

@@ -11,7 +11,7 @@ rate is exact however the loop's chunks fall: 1800 LOCAL_POSITION_NED in 60 s at
 The service advances the simulation to the next due time, rounded up to the grid of the
 fastest stream (see MavlinkEndpoint.next_due_us).
 
-Bandwidth budget (issue 11), as PX4 has one per mavlink instance (its ``-r`` data rate;
+Bandwidth budget (README "Resource bounds"), as PX4 has one per mavlink instance (its ``-r`` data rate;
 ``Mavlink::update_rate_mult`` scales streams whose theoretical bandwidth exceeds it): a link
 declares ``budget_B_s``, bytes per *simulated* second, and the streams' theoretical bandwidth
 (sum of frame bytes x rate, the frame counted at its full, signed size) never exceeds it.  A

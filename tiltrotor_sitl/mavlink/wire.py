@@ -9,11 +9,12 @@ default links and must run >= 100x real time, so telemetry is built here instead
   from the generated dialect, nothing is re-declared);
 * a payload is packed once per loop iteration and shared by every link;
 * a :class:`Framer` per link adds the header with that link's sequence number and the
-  CRC (fastcrc).  MAVLink 2 signing (issue 5) belongs in :meth:`Framer.frame`:
+  CRC (fastcrc).  MAVLink 2 signing (docs/mavlink.md "Signing") belongs in :meth:`Framer.frame`:
   set ``sign`` to a callable that takes the unsigned frame (with INCOMPAT_FLAG_SIGNED
   set) and returns the 13-byte signature.
 
-tests/test_mavlink_wire.py checks every packer against pymavlink's own encoder, byte for byte.
+tests/unit/test_mavlink_codec.py (``test_every_packer_matches_pymavlink_byte_for_byte``) checks
+every packer against pymavlink's own encoder, byte for byte.
 """
 
 from __future__ import annotations
@@ -98,7 +99,7 @@ class Framer:
         self.system_id = system_id
         self.component_id = component_id
         self.seq = 0
-        #: signing hook (issue 5): frame-with-signed-flag -> 13-byte signature, or None
+        #: signing hook (docs/mavlink.md "Signing"): frame-with-signed-flag -> 13-byte signature, or None
         self.sign: Callable[[bytes], bytes] | None = None
 
     def frame(self, msgid: int, crc_extra: int, payload: bytes) -> bytes:

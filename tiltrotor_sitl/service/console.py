@@ -1,4 +1,4 @@
-"""The service's console: lines that can never block the vehicle's loop (issue 11, class 6).
+"""The service's console: lines that can never block the vehicle's loop (README "Hardening report", class 6).
 
 Every line the service prints (start-up, the operator messages it also sends as STATUSTEXT,
 tracebacks, the stop line) goes through Python ``logging`` into a bounded queue

@@ -13,14 +13,14 @@
 
 Every input handler, sink and the flight logic run under a guard: an exception is
 reported (STATUSTEXT ERROR, and the traceback on stderr) and the loop carries on with the
-vehicle's last good state.  The core must never raise (issue 8), but if a simulation step
+vehicle's last good state.  The core must never raise (the kernel is total: README "Totality"), but if a simulation step
 ever does, that flight ends as a crash exactly like a failed run (ExitReason): STATUSTEXT
 CRITICAL naming the exception, respawn landed and disarmed at home (``Vehicle.respawn``,
 the one crash path).  Whatever else raises inside an iteration is reported and the next
 iteration runs: only a signal (or --duration) ends the loop.  SIGINT, SIGTERM, SIGHUP (the
 terminal closed) and SIGQUIT (Ctrl-\\) stop the loop at once (a wake-up socket in the
 endpoint's selector, see mavlink/links.py) and close everything: links, sinks, the .tlog
-and the state table (issue 11, class 12).
+and the state table (README "Hardening report", class 12).
 
 Operator messages pass a :class:`~tiltrotor_sitl.service.textlimit.TextLimiter` (repeats collapsed,
 a rate limit per severity class) before they become STATUSTEXT and console lines, and the

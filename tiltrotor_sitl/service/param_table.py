@@ -157,7 +157,7 @@ def _gait() -> ParamDef:
 def _build_table() -> list[ParamDef]:
     v, pl, lim, c, sim = "vehicle", "plant", "limits", "controller", "simulation"
     t = [
-        # ---- vehicle [model-notes §1]
+        # ---- vehicle [docs/model.md §1]
         _sim_field("TR_MASS", v, "mass_kg", "vehicle mass", "kg"),
         _sim_field("TR_ARM_LEN", v, "arm_length_m", "arm length L (centre to rotor)", "m"),
         _sim_field("TR_GRAVITY", v, "gravity_m_s2", "gravity", "m/s^2"),
@@ -181,7 +181,7 @@ def _build_table() -> list[ParamDef]:
         _sim_field("TR_REVERSIBLE", lim, "reversible_motors", "rotors may reverse their spin (0/1)", "", kind=bool),
         _sim_field("TR_TILT_MIN", lim, "tilt_min_rad", "lowest tilt a gait may ask for", "rad"),
         _sim_field("TR_TILT_MAX", lim, "tilt_max_rad", "highest tilt a gait may ask for", "rad"),
-        # ---- controller gains [model-notes §3, §6]
+        # ---- controller gains [docs/model.md §3, §6]
         _sim_field("TR_KP_ROLL", c, "kp_attitude_1_s2", "FL roll K_p", "1/s^2", 0),
         _sim_field("TR_KP_PITCH", c, "kp_attitude_1_s2", "FL pitch K_p", "1/s^2", 1),
         _sim_field("TR_KP_YAW", c, "kp_attitude_1_s2", "FL yaw K_p", "1/s^2", 2),

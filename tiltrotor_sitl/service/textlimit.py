@@ -1,4 +1,4 @@
-"""Operator messages (STATUSTEXT and their console echo) collapsed and rate-limited (issue 11, class 6).
+"""Operator messages (STATUSTEXT and their console echo) collapsed and rate-limited (README "Hardening report", class 6).
 
 A client can make the vehicle talk: every refused PARAM_SET, unknown command or bad
 setpoint is answered with a STATUSTEXT.  Unlimited, 3000 refused PARAM_SETs were 2000

@@ -5,7 +5,7 @@
   (start-of-run wall epoch + t_sim), so spacing in the log is the vehicle's time at any
   ``--speedup`` and mavlogdump.py / MAVExplorer show real dates.  Every frame sent appears
   once per link it went out on (with that link's sequence number); received frames appear
-  as received.  **Rate floor** (issue 11, class 8): a streamed telemetry message is
+  as received.  **Rate floor** (README "Hardening report", class 8): a streamed telemetry message is
   recorded at most :data:`TLOG_MAX_HZ` per link (a token bucket, bursts of
   :data:`TLOG_BURST`, on a link while any of its streams runs faster than that), whatever
   rate a client requested; PX4's fastest default stream
@@ -27,9 +27,9 @@ SIGHUP and SIGQUIT, so both files are complete after any of them.
 **Whole records or nothing.**  A block is written with ``os.write`` on the raw descriptor;
 if a write fails (disk full, a file size limit, the folder gone, an I/O error), the file is
 cut back (``ftruncate``) to the end of the last block written whole, so the tlog ends on a
-whole frame and the state table on a whole line (issue 11, class 7).  The writer then
+whole frame and the state table on a whole line (README "Hardening report", class 7).  The writer then
 reports it once through ``on_error`` (the service turns it into a STATUSTEXT), keeps what
-is on disk, drops what it cannot write and counts it; the vehicle flies on (issue 5).
+is on disk, drops what it cannot write and counts it; the vehicle flies on.
 
 **Size cap** (``run --max-log-mb``, default :data:`DEFAULT_MAX_LOG_MB`): the tlog and the
 state table together never exceed it.  The first block that would cross it stops both
