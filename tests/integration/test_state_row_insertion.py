@@ -1,4 +1,4 @@
-"""One definition of the state row (issue 10 item 2): inserting a column shifts no other field.
+"""One definition of the state row: inserting a column shifts no other field.
 
 An edited copy of the package, with a column group inserted near the front of kernel.STATE_ROW
 (in the state table, the Zenoh sample and so the logger) and a snapshot-only extra, gives every

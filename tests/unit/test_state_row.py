@@ -1,4 +1,4 @@
-"""One definition of the state row (issue 10 item 2): kernel.STATE_ROW names every column once;
+"""One definition of the state row: kernel.STATE_ROW names every column once;
 the state-table row, the Snapshot, the Zenoh state sample, the logger's row, the run folder's
 state.csv and the logger's MAVLink rows all find their numbers in it by name.
 

@@ -88,7 +88,7 @@ EXIT_RUNNING, EXIT_SINGULAR, EXIT_SATURATED_SINGULAR, EXIT_DIVERGED, EXIT_NONFIN
 # and so the logger's columns (telemetry/zenoh_sink.py, log_schema.py), and the rows the
 # logger builds from MAVLink (telemetry/log_sources.py).  A group's columns are contiguous
 # by construction.  It lives in this file, not a module of its own, because numba freezes the
-# offsets below into its cache, and that cache is keyed on this file only (issue 10 item 1).
+# offsets below into its cache, and that cache is keyed on this file only (docs/architecture.md).
 #   where TABLE:  in the state table (and so in every snapshot), in this order;
 #   where SAMPLE: in the Zenoh state sample (and the logger's table), in this order;
 #   a group in neither is a snapshot extra (after the table columns in snapshot_values);
