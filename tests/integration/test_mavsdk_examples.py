@@ -1,5 +1,5 @@
 """The stock MAVSDK-Python examples, flown with the real ``mavsdk`` package (3.x, its bundled
-mavsdk_server) against the real service (issue 9).
+mavsdk_server) against the real service.
 
 Each test is one example's flow and values, read from mavlink/MAVSDK-Python ``examples/``:
 takeoff_and_land, telemetry (GPS info included), firmware_version, goto, all_params,
@@ -183,7 +183,7 @@ def test_offboard_velocity_ned_then_body(tmp_path):
 
 
 def test_offboard_position_ned_flies_and_the_service_survives(tmp_path):
-    """The 5 m steps (issue 9 item 1's speed limits are another part: not asserted here)."""
+    """The 5 m steps (the speed limits are another part: not asserted here)."""
     async def flow(s):
         await _start_offboard(s, s.drone.offboard.set_position_ned(PositionNedYaw(0.0, 0.0, 0.0, 0.0)))
         track = Track(s)
