@@ -13,7 +13,7 @@ import pytest
 from tiltrotor_sitl.cli.config_file import SECTIONS, load_cli_config
 from tiltrotor_sitl.core.config import Section, load
 from tiltrotor_sitl.errors import CliError, ConfigError, ConfigFileError
-from tiltrotor_sitl.flight.logic import FlightParams
+from tiltrotor_sitl.flight.params import FlightParams
 
 ROOT = Path(__file__).resolve().parents[2]
 EXE = [sys.executable, "-m", "tiltrotor_sitl.cli"]

@@ -64,6 +64,7 @@ def test_tracking_summary_derives_the_error_from_positions_when_err_is_missing()
 
 
 # --------------------------------------------------------------------- the Two Color Map
+from tiltrotor_sitl.core import colour_map
 from tiltrotor_sitl.core import gait
 from tiltrotor_sitl.core import model  # noqa: E402
 from tiltrotor_sitl.core.params import VehicleParams  # noqa: E402
@@ -100,12 +101,12 @@ def test_residual_sign_curve_is_where_the_plane_a_residual_vanishes():
     x, y = cm.curve_alpha1_rad, cm.curve_alpha2_rad
     ok = np.isfinite(y)
     assert ok.sum() > 1000
-    f = gait.residual_sign_factor(x[ok], y[ok], V)
+    f = colour_map.residual_sign_factor(x[ok], y[ok], V)
     assert np.max(np.abs(f)) < 1e-12 * V.k_f_N_s2_rad2 * V.arm_length_m * 1e3
     far = np.abs(np.cos(x[ok])) > 0.1  # away from tan -> inf, where the difference loses digits
-    assert np.allclose(np.tan(x[ok][far]) - np.tan(y[ok][far]), gait.residual_curve_slope(V), atol=1e-9)
+    assert np.allclose(np.tan(x[ok][far]) - np.tan(y[ok][far]), colour_map.residual_curve_slope(V), atol=1e-9)
     # the residual's sign flips across the curve: hover is positive, past the curve negative
-    assert gait.plane_a_residual(0.0, 0.0, V) > 0 > gait.plane_a_residual(0.4, 0.0, V)
+    assert colour_map.plane_a_residual(0.0, 0.0, V) > 0 > colour_map.plane_a_residual(0.4, 0.0, V)
 
 
 # --------------------------------------------------------------------- unacceptable attitudes

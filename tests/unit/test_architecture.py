@@ -218,3 +218,20 @@ def test_mission_scripts_speak_mavlink_only():
             if imp.target not in MISSION_ALLOWED:
                 bad.append(f"mission/{path.name}:{imp.line} imports {imp.target}")
     assert not bad, "mission scripts import the simulator:\n" + "\n".join(bad)
+
+
+def test_what_mission_scripts_import_pulls_in_no_simulator():
+    """The PX4 table's own imports, followed to the end, stay out of the core and the service
+    (no numba, no kernel): a mission script starts as fast as pymavlink does."""
+    edges: dict[str, set[str]] = {}
+    for imp in graph():
+        if not imp.annotation_only:
+            edges.setdefault(imp.module, set()).add(imp.target)
+    seen, todo = set(), list(MISSION_ALLOWED)
+    while todo:
+        m = todo.pop()
+        if m not in seen:
+            seen.add(m)
+            todo += sorted(edges.get(m, ()))
+    heavy = sorted(m for m in seen if layer_of(m) in {"core", "service", "telemetry", "analysis", "cli"})
+    assert not heavy, f"mission scripts would import {heavy}"

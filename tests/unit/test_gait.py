@@ -8,8 +8,9 @@ import pytest
 
 from tiltrotor_sitl.core import gait
 from tiltrotor_sitl.core import model
-from tiltrotor_sitl.core.gait import (BUILTIN_GAITS, GaitError, GaitSpec, RectanglePath, CirclePath, check_gait,
-                                 robust_tilts, surface_tilts)
+from tiltrotor_sitl.core import colour_map
+from tiltrotor_sitl.core.colour_map import robust_tilts, surface_tilts
+from tiltrotor_sitl.core.gait import BUILTIN_GAITS, GaitError, GaitSpec, RectanglePath, CirclePath, check_gait
 from tiltrotor_sitl.core.params import SimConfig, VehicleParams
 
 V = VehicleParams()
@@ -42,18 +43,18 @@ def test_plane_A_residual_closed_form_has_the_determinants_sign():
     a1, a2 = _grid()
     alpha = np.stack([a1, a2, a1, a2], axis=-1)
     _, _, dz = model.d_components(alpha, V)
-    closed = gait.plane_a_residual(a1, a2, V)
+    closed = colour_map.plane_a_residual(a1, a2, V)
     keep = np.abs(dz) > 1e-6 * np.abs(dz).max()
     ratio = dz[keep] / closed[keep]
     assert np.all(ratio > 0) and np.ptp(ratio) < 1e-9 * ratio.mean()
 
 
 def test_residual_changes_sign_on_the_curve_and_hover_is_positive():
-    assert gait.residual_curve_slope(V) == pytest.approx(0.3373, abs=1e-4)
-    assert gait.plane_a_residual(0.0, 0.0, V) > 0
+    assert colour_map.residual_curve_slope(V) == pytest.approx(0.3373, abs=1e-4)
+    assert colour_map.plane_a_residual(0.0, 0.0, V) > 0
     # walk across tan a1 - tan a2 = 0.3373 along a2 = 0
-    a_cross = math.atan(gait.residual_curve_slope(V))
-    assert gait.plane_a_residual(a_cross - 0.01, 0.0, V) > 0 > gait.plane_a_residual(a_cross + 0.01, 0.0, V)
+    a_cross = math.atan(colour_map.residual_curve_slope(V))
+    assert colour_map.plane_a_residual(a_cross - 0.01, 0.0, V) > 0 > colour_map.plane_a_residual(a_cross + 0.01, 0.0, V)
 
 
 def test_plane_D_has_zero_residual_and_is_refused():
@@ -134,7 +135,7 @@ def test_path_crossing_the_residual_sign_curve_is_refused_with_its_instant():
     assert "residual-sign curve" in str(exc.value)
     assert exc.value.t_s is not None and 0 < exc.value.t_s < 8.0
     a, _ = gait.alpha_at(wide, [exc.value.t_s], V)
-    assert math.tan(a[0, 0]) - math.tan(a[0, 1]) == pytest.approx(gait.residual_curve_slope(V), abs=0.01)
+    assert math.tan(a[0, 0]) - math.tan(a[0, 1]) == pytest.approx(colour_map.residual_curve_slope(V), abs=0.01)
 
 
 def test_tilts_beyond_the_limits_are_refused():
@@ -156,8 +157,8 @@ def test_path_crossing_a_residual_zero_line_is_refused_too():
 
 def test_plane_B_and_C_families_appear_where_they_pass_and_are_robust():
     g = V.gamma_rad
-    assert gait.robust_families(0.2, 0.3, V) == []
-    fams = gait.robust_families(g, -g, V)
+    assert colour_map.robust_families(0.2, 0.3, V) == []
+    fams = colour_map.robust_families(g, -g, V)
     assert [f.plane for f in fams] == ["B", "C"]
     for fam in fams:
         for free in (-1.0, 0.3, 2.0):

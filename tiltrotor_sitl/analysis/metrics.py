@@ -20,7 +20,8 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from ..core.gait import GaitSpec, alpha_at, colour_map, plane_a_residual, residual_curve_slope
+from ..core.colour_map import colour_map, plane_a_residual, residual_curve_slope
+from ..core.gait import GaitSpec, alpha_at
 from ..core.model import d_components, hover_det
 from ..core.params import VehicleParams
 
@@ -205,7 +206,7 @@ def residual_sign_curve(vehicle: VehicleParams, lim_rad: float = math.pi, n: int
 
 def colour_map_grid(vehicle: VehicleParams, n: int = 1000, lim_rad: float = math.pi) -> ColourMapGrid:
     """alpha3 and alpha4 of both colours for both residual signs over an n x n grid of
-    (alpha1, alpha2) in [-lim, lim]^2 (gait.colour_map), plus the residual-sign curve.
+    (alpha1, alpha2) in [-lim, lim]^2 (core.colour_map.colour_map), plus the residual-sign curve.
 
     Vectorised by broadcasting alpha1 as a row and alpha2 as a column: the trigonometry is
     done on n values, only the products on n^2."""

@@ -14,7 +14,7 @@ from pathlib import Path
 from ..core.config import LoadedConfig, Section, load
 from ..core.presets import preset_config
 from ..errors import CliError, ConfigError, ConfigFileError
-from ..flight.logic import FlightParams
+from ..flight.params import FlightParams
 
 #: the tables above the core a config file may hold
 SECTIONS = (Section("flight", FlightParams),)
