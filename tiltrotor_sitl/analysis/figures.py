@@ -14,7 +14,7 @@ from typing import Any, Mapping
 import numpy as np
 from matplotlib.figure import Figure
 
-from . import metrics as analysis
+from . import metrics
 
 #: the plots of plot_tracking_figures: key -> (default file stem, columns it needs)
 TRACKING_PLOTS: dict[str, tuple[str, tuple[str, ...]]] = {
@@ -62,7 +62,7 @@ def missing_tracking_plots(columns: Mapping[str, Any], lap_s: float | None = Non
         absent = [c for c in need if c not in columns]
         if absent:
             missing[key] = "missing column(s) " + ", ".join(absent)
-    err = analysis._error_column(columns)
+    err = metrics._error_column(columns)
     if "error" not in missing and err is None and _error_axes(columns) is None:
         missing["error"] = "no error column (err_m, err_x/y/z_m, or positions with references)"
     if "lap_rms" not in missing:
@@ -134,7 +134,7 @@ def plot_tracking_figures(columns: Mapping[str, Any], out_dir, prefix: str = "",
 
     if "error" not in missing:
         per_axis = _error_axes(columns)
-        norm = analysis._error_column(columns)
+        norm = metrics._error_column(columns)
         fig = Figure(figsize=(9, 6.5), layout="constrained")
         ax = fig.add_subplot(2, 1, 1)
         if per_axis:
@@ -201,7 +201,7 @@ def plot_tracking_figures(columns: Mapping[str, Any], out_dir, prefix: str = "",
             sat = _col(columns, "saturated") > 0.5
             if np.any(sat):
                 ax.semilogy(t[sat], r[sat], "|", color="tab:orange", ms=8, label="a rotor clipped")
-        ax.axhline(analysis.DEFAULT_DET_TOL, color="tab:red", ls="--", lw=1.0, label="singular threshold (1e-3)")
+        ax.axhline(metrics.DEFAULT_DET_TOL, color="tab:red", ls="--", lw=1.0, label="singular threshold (1e-3)")
         ax.set_xlabel("time [s]")
         ax.set_ylabel("decoupling margin (log)")
         ax.set_title("Decoupling margin" + suffix)
@@ -210,7 +210,7 @@ def plot_tracking_figures(columns: Mapping[str, Any], out_dir, prefix: str = "",
         paths.append(_save(fig, path_of("decoupling_margin")))
 
     if "lap_rms" not in missing:
-        laps = analysis.lap_rms(t, analysis._error_column(columns), lap_s)
+        laps = metrics.lap_rms(t, metrics._error_column(columns), lap_s)
         fig = Figure(figsize=(6, 4), layout="constrained")
         ax = fig.add_subplot(1, 1, 1)
         if laps:

@@ -8,7 +8,7 @@ last line (a write cut by a kill or a full disk) is skipped with a note, as is a
 the wrong number of fields, rather than refusing the whole table.  The plots are the
 core's own (``figures.plot_tracking_figures``: trajectory against reference, error over
 time, rotor speeds, tilts, decoupling margin, per-lap RMS) and the numbers come from
-``analysis.tracking_summary``, so a logged SITL flight compares directly with the headless
+``metrics.tracking_summary``, so a logged SITL flight compares directly with the headless
 simulation's paper figures.
 
 Which stretch is analysed (``--window``):
@@ -207,7 +207,7 @@ def infer_lap_s(cols: Mapping[str, np.ndarray]) -> float | None:
 def analyze(log: Path, out_dir: Path, *, lap_s: float | None = None, window: str = "auto",
             prefix: str = "") -> dict[str, Any]:
     """Plots into ``out_dir`` and the summary (also written as ``out_dir/summary.json``)."""
-    from . import metrics as analysis
+    from . import metrics
     from . import figures
     notes: list[str] = []
     cols = read_log(log, notes)
@@ -224,7 +224,7 @@ def analyze(log: Path, out_dir: Path, *, lap_s: float | None = None, window: str
         "log": str(log), "table": str(find_table(log)), "read_notes": notes,
         "rows_in_log": int(np.asarray(cols["t_s"]).size), "window": info,
         "lap_s": lap_s, "lap_source": lap_source,
-        "tracking": analysis.tracking_summary(numeric, lap_s),
+        "tracking": metrics.tracking_summary(numeric, lap_s),
         "plots": [p.name for p in paths], "skipped_plots": skipped,
         "log_meta": read_sidecar(log) or read_sidecar(find_table(log)),
     }

@@ -1,6 +1,6 @@
 """The paper's drawings of the gait and attitude analysis: the Two Color Map (Figs. 2-3), the gaits
 (Fig. 4) and the unacceptable attitudes (Figs. 5-7).  Each function returns a Figure built from
-analysis.py's numbers; paper_figures.make_figures saves them (its docstring says what each shows).
+metrics.py's numbers; paper_figures.make_figures saves them (its docstring says what each shows).
 """
 
 from __future__ import annotations
@@ -11,13 +11,13 @@ from typing import Mapping
 import numpy as np
 from matplotlib.figure import Figure
 
-from . import metrics as analysis
+from . import metrics
 
 GAIT_TITLES = {"gait1": "Gait 1", "gait2": "Gait 2", "gait3": "Gait 3"}
 PLOT_COLOUR = {"blue": "tab:blue", "red": "tab:red"}
 
 
-def colour_map_figure(cm: analysis.ColourMapGrid, sign: int) -> Figure:
+def colour_map_figure(cm: metrics.ColourMapGrid, sign: int) -> Figure:
     n = cm.alpha1_rad.size
     step = max(1, n // 22)
     a1 = cm.alpha1_rad[::step]
@@ -29,7 +29,7 @@ def colour_map_figure(cm: analysis.ColourMapGrid, sign: int) -> Figure:
                  f"the two robust $(\\alpha_3, \\alpha_4)$ of every $(\\alpha_1, \\alpha_2)$", fontsize=13)
     for j, (which, data) in enumerate((("3", cm.alpha3_rad), ("4", cm.alpha4_rad))):
         ax = fig.add_subplot(2, 2, j + 1, projection="3d")
-        for colour in analysis.COLOURS:
+        for colour in metrics.COLOURS:
             z = data[(sign, colour)][::step, ::step]
             ax.scatter(A1.ravel(), A2.ravel(), z.ravel(), s=4, color=PLOT_COLOUR[colour], depthshade=False,
                        label=f"{colour} $\\alpha_{which}$")
@@ -42,7 +42,7 @@ def colour_map_figure(cm: analysis.ColourMapGrid, sign: int) -> Figure:
         ax.view_init(elev=14, azim=-75 if which == "3" else -12)
         ax.legend(loc="upper left", markerscale=3)
     ext = [cm.alpha1_rad[0], cm.alpha1_rad[-1], cm.alpha2_rad[0], cm.alpha2_rad[-1]]
-    for j, colour in enumerate(analysis.COLOURS):
+    for j, colour in enumerate(metrics.COLOURS):
         ax = fig.add_subplot(2, 2, 3 + j)
         im = ax.imshow(cm.alpha4_rad[(sign, colour)], origin="lower", extent=ext, cmap="twilight",
                        vmin=-math.pi, vmax=math.pi, interpolation="nearest", aspect="equal")
@@ -75,7 +75,7 @@ def gaits_figure(specs, vehicle) -> Figure:
     # a square view around every path, with room for the residual-sign curve nearby
     paths = [alpha_at(spec, np.linspace(0.0, spec.period_s, 801), vehicle)[0] for spec in specs]
     lim = max(0.3, max(float(np.abs(a[:, :2]).max()) for a in paths) + 0.15)
-    cx, cy = analysis.residual_sign_curve(vehicle, lim_rad=lim + 0.2)
+    cx, cy = metrics.residual_sign_curve(vehicle, lim_rad=lim + 0.2)
     fig = Figure(figsize=(13, 8), layout="constrained")
     fig.suptitle("The three gaits: $(\\alpha_1, \\alpha_2)$ paths (top) and their $(\\alpha_3, \\alpha_4)$ "
                  "over one period (bottom)", fontsize=13)
@@ -124,10 +124,10 @@ def unacceptable_figure(spec, biased, vehicle, fractions: Mapping[str, Mapping[s
     the set's colour, so the figure's artists carry the data (tests read them)."""
     fig = Figure(figsize=(11, 7.2), layout="constrained")
     ax = fig.add_subplot(1, 1, 1)
-    full, inner = analysis.WINDOW_FULL, analysis.WINDOW_80
+    full, inner = metrics.WINDOW_FULL, metrics.WINDOW_80
     # blue below, red on top: on the gait surface the red set is the two lines phi = +-90 deg
     for s, colour, width in ((biased, PLOT_COLOUR["blue"], 0.6), (spec, PLOT_COLOUR["red"], 2.2)):
-        u = analysis.unacceptable_attitudes(s, vehicle, roll_limit_rad=math.radians(full.roll_limit_deg))
+        u = metrics.unacceptable_attitudes(s, vehicle, roll_limit_rad=math.radians(full.roll_limit_deg))
         f = fractions[s.name]
         label = (f"{_gait_title(s.name)}: acceptable {100 * f[inner.name]:.1f} % of the ±80° square, "
                  f"{100 * f[full.name]:.1f} % of all attitudes")

@@ -46,11 +46,11 @@ Definitions
 -----------
 * **Colours** [docs/model.md §4]: for a chosen residual sign every (alpha1, alpha2) has two robust
   (alpha3, alpha4); blue is the one with alpha3 = alpha1, red the one with alpha3 = alpha1 + pi.
-* **Acceptable fraction** (analysis.acceptable_fraction): the share of a 1-deg grid of an
+* **Acceptable fraction** (metrics.acceptable_fraction): the share of a 1-deg grid of an
   attitude window whose attitudes keep det Delta of one sign with |det Delta| / |det Delta_hover|
   > 1e-3 (the controller's singular threshold) at every one of 200 instants of the gait period.
   An attitude where det Delta crosses or touches zero at some instant is unacceptable.  Two
-  windows (analysis.WINDOWS): |phi|, |theta| <= 80 deg, and all attitudes (roll +-180 deg, pitch
+  windows (metrics.WINDOWS): |phi|, |theta| <= 80 deg, and all attitudes (roll +-180 deg, pitch
   +-89 deg: pitch +-90 deg is the Euler angles' own singularity, where det Delta is undefined).
 """
 
@@ -65,7 +65,7 @@ from typing import Any, Callable, Mapping
 import numpy as np
 from matplotlib.figure import Figure
 
-from . import metrics as analysis
+from . import metrics
 from .figures import _save, _tilts_figure, plot_tracking_figures
 from .map_figures import GAIT_TITLES, colour_map_figure, gaits_figure, unacceptable_figure
 
@@ -78,7 +78,7 @@ LOG_INTERVAL_US = 10_000  # 100 Hz
 #: Fig. 9's lower row: the first seconds, where the rotors spin up and the altitude dips and recovers
 START_TRANSIENT_S = 5.0
 COLOUR_MAP_N = 1000
-ACCEPT_LIMIT_DEG = analysis.WINDOW_80.roll_limit_deg
+ACCEPT_LIMIT_DEG = metrics.WINDOW_80.roll_limit_deg
 GAIT_NAMES = ("gait1", "gait2", "gait3")
 
 
@@ -106,8 +106,8 @@ def _run(config):
 
     sim = Simulation(config, reference=CircleReference(PAPER_RADIUS_M, PAPER_OMEGA_RAD_S))
     result = sim.run(PAPER_DURATION_US, LOG_INTERVAL_US)
-    cols = analysis.columns_of(result.table, kernel.LOG_COLUMNS)
-    s = analysis.tracking_summary(cols, PAPER_LAP_S)
+    cols = metrics.columns_of(result.table, kernel.LOG_COLUMNS)
+    s = metrics.tracking_summary(cols, PAPER_LAP_S)
     s.update({"gait": sim.gait.name,
               "feedforward_acceleration": config.controller.feedforward_acceleration,
               "reversible_motors": config.limits.reversible_motors,
@@ -135,7 +135,7 @@ def _outcomes_figure(runs: dict[str, tuple[dict, dict]], set_name: str) -> Figur
                "gait2_reversible": "tab:orange", "gait3_sign_fixed": "darkred", "gait3_reversible": "tab:pink"}
     failed = []
     for name, (cols, s) in runs.items():
-        t, e = cols["t_s"], np.maximum(analysis._error_column(cols), 1e-6)
+        t, e = cols["t_s"], np.maximum(metrics._error_column(cols), 1e-6)
         rms = s["last_lap_rms_m"]
         tail = f"last-lap RMS {100 * rms:.3g} cm" if rms is not None else f"{s['exit_reason']} at {s['t_end_s']:.3f} s"
         ls = "--" if "reversible" in name or "feedforward" in name else "-"
@@ -225,7 +225,7 @@ def make_figures(out_dir, sets: Mapping[str, Any] | None = None, *, titles: Mapp
 
     # Figs. 2-3: the colour maps
     say("colour maps (Figs. 2-3)")
-    cm = analysis.colour_map_grid(vehicle, COLOUR_MAP_N)
+    cm = metrics.colour_map_grid(vehicle, COLOUR_MAP_N)
     for sign, fname in ((1, "fig02_colour_map_positive.png"), (-1, "fig03_colour_map_negative.png")):
         _save(colour_map_figure(cm, sign), out / fname)
         files[fname] = f"Two Color Map with {'positive' if sign > 0 else 'negative'} residual (paper Fig. {2 if sign > 0 else 3})"
@@ -252,8 +252,8 @@ def make_figures(out_dir, sets: Mapping[str, Any] | None = None, *, titles: Mapp
     fractions: dict[str, dict[str, float]] = {}
     for spec in specs:
         for s in (spec, spec.biased(0.8)):
-            u = analysis.unacceptable_attitudes(s, vehicle)
-            fractions[s.name] = {w.name: analysis.acceptable_fraction(s, vehicle, window=w) for w in analysis.WINDOWS}
+            u = metrics.unacceptable_attitudes(s, vehicle)
+            fractions[s.name] = {w.name: metrics.acceptable_fraction(s, vehicle, window=w) for w in metrics.WINDOWS}
             pts = u.points()
             inside = int(np.count_nonzero((np.abs(pts[0]) <= math.radians(ACCEPT_LIMIT_DEG))
                                           & (np.abs(pts[1]) <= math.radians(ACCEPT_LIMIT_DEG))))
@@ -316,7 +316,7 @@ def make_figures(out_dir, sets: Mapping[str, Any] | None = None, *, titles: Mapp
             "share of a 1-deg grid of an attitude window whose attitudes keep det Delta of one sign with "
             "|det Delta| / |det Delta_hover| > 1e-3 at every one of 200 instants of the gait period"),
         "acceptable_fraction_windows": {w.name: {"roll_limit_deg": w.roll_limit_deg, "pitch_limit_deg": w.pitch_limit_deg,
-                                                 "grid": [w.n_roll, w.n_pitch]} for w in analysis.WINDOWS},
+                                                 "grid": [w.n_roll, w.n_pitch]} for w in metrics.WINDOWS},
         "colour_map": colour_summary,
         "gaits": gaits_summary,
         "tracking_scenario": {"reference": "x = 5 cos(0.1 t), y = 5 sin(0.1 t), z = 0 (ENU)",

@@ -54,7 +54,7 @@ def read_small_regular_file(path: str | os.PathLike, cap_bytes: int, what: str) 
     try:
         st = os.stat(p)
     except FileNotFoundError:
-        raise UnsafeFileError(what, shown, "no such file") from None
+        raise UnsafeFileError(what, shown, "cannot read it: no such file") from None
     except OSError as exc:  # ELOOP (a symlink loop), ENOTDIR, ENAMETOOLONG, EACCES ...
         raise UnsafeFileError(what, shown, f"cannot read it: {exc.strerror or exc}") from None
     except ValueError as exc:  # a NUL byte in the path
