@@ -46,7 +46,7 @@ from .limits import Limits
 from .missions import Mission
 from .offboard import reference_from_setpoint
 from .params import FlightParams
-from .profiles import Piece, Plan, brake_profile, line_profile
+from .profiles import Plan, brake_plan, goto_plan, land_plan, rest_point
 from .types import (ACCEPTED, CRITICAL, DENIED, FAILED, INFO, MODES, WARNING, Activity, CommandResult, FlightMode,
                     LandedState, MissionItem, MissionState, RtlStage, Setpoint)
 
@@ -140,18 +140,8 @@ class FlightLogic:
         if piece is not None:
             self._set_ref(piece.reference(plan.yaw_enu_rad))
 
-    def _rest_point(self, t_us: int, snap: Snapshot, within_m: float = 2.0):
-        """The reference position if the reference is at rest near the vehicle (a reached target),
-        else None.  Plans then start from it, so legs chain without re-capturing the lag."""
-        r = self._ref
-        if any(c != 0.0 for c in (*r.velocity_enu_m_s, *r.acceleration_enu_m_s2)) or r.yaw_rate_rad_s != 0.0:
-            return None
-        if self._plan is not None and t_us < self._plan.t_end_us:
-            return None
-        p = r.position_enu_m
-        if sum((p[k] - snap.position_enu_m[k]) ** 2 for k in range(3)) > within_m * within_m:
-            return None
-        return p
+    def _rest_point(self, t_us: int, snap: Snapshot):
+        return rest_point(self._ref, self._plan, t_us, snap.position_enu_m)
 
     def _ground_idle(self, snap: Snapshot) -> None:
         x, y, _ = snap.position_enu_m
@@ -162,24 +152,8 @@ class FlightLogic:
     def _goto(self, t_us: int, snap: Snapshot, target, activity: Activity, speed: float | None = None,
               yaw: float | None = None, vertical_speed: tuple[float, float] | None = None) -> Plan:
         """Brake if moving, then a straight line to ``target`` (ENU)."""
-        prm = self.params
-        pos = snap.position_enu_m
-        vel = snap.velocity_enu_m_s
-        pieces: list[Piece] = []
-        t0 = t_us
-        start = pos
-        rest = self._rest_point(t_us, snap)
-        if rest is not None:
-            start = rest
-        elif math.sqrt(sum(v * v for v in vel)) > 0.3:
-            pieces, t0 = brake_profile(t_us, pos, vel, prm.acc_hor_m_s2, prm.acc_down_m_s2)
-            start = pieces[-1].p
-            pieces = pieces[:-1]
-        up, down = vertical_speed or (prm.auto_up_speed_m_s, prm.auto_down_speed_m_s)
-        line, t_end = line_profile(t0, start, target, speed or self.cruise_speed_m_s, up, down,
-                                   prm.acc_hor_m_s2, prm.acc_up_m_s2, prm.acc_down_m_s2)
-        plan = Plan(pieces + line, t_end, snap.euler_rad[2] if yaw is None else yaw,
-                    tuple(float(x) for x in target))
+        plan = goto_plan(t_us, snap, self._rest_point(t_us, snap), target, self.params, speed or self.cruise_speed_m_s,
+                         yaw, vertical_speed)
         self._start_plan(t_us, plan, activity)
         return plan
 
@@ -188,32 +162,18 @@ class FlightLogic:
         brake from the vehicle's state and hold where it stops (PX4's Hold)."""
         if not self.armed or self._on_ground:
             self._ground_idle(snap)
-            return
-        if self._rest_point(t_us, snap) is not None:
+        elif self._rest_point(t_us, snap) is not None:
             self._plan = None
             self._activity = Activity.HOLD
-            return
-        pieces, t_end = brake_profile(t_us, snap.position_enu_m, snap.velocity_enu_m_s,
-                                      self.params.acc_hor_m_s2, self.params.acc_down_m_s2)
-        self._start_plan(t_us, Plan(pieces, t_end, snap.euler_rad[2], pieces[-1].p), Activity.HOLD)
+        else:
+            self._start_plan(t_us, brake_plan(t_us, snap, self.params), Activity.HOLD)
 
     def _land(self, t_us: int, snap: Snapshot) -> None:
         """Descend at MPC_LAND_SPEED from where the vehicle is (after braking)."""
         if self._on_ground:
             self._ground_idle(snap)
-            return
-        prm = self.params
-        rest = self._rest_point(t_us, snap)
-        if rest is not None:  # descend from the reached target, not from where the lag left the vehicle
-            pieces, t0 = [Piece(t_us, rest, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))], t_us
         else:
-            pieces, t0 = brake_profile(t_us, snap.position_enu_m, snap.velocity_enu_m_s, prm.acc_hor_m_s2,
-                                       prm.acc_down_m_s2)
-        p = pieces[-1].p
-        # a constant descent rate that continues below the ground: touchdown ends it
-        pieces[-1] = Piece(t0, p, (0.0, 0.0, -prm.land_speed_m_s), (0.0, 0.0, 0.0))
-        self._start_plan(t_us, Plan(pieces, t0 + int(1e6 * (p[2] + 1.0) / prm.land_speed_m_s), snap.euler_rad[2],
-                                    (p[0], p[1], 0.0)), Activity.LAND)
+            self._start_plan(t_us, land_plan(t_us, snap, self._rest_point(t_us, snap), self.params), Activity.LAND)
 
     # ---------------------------------------------------------------- checks
     def preflight_failures(self, mode: str | None = None, t_us: int | None = None) -> list[str]:

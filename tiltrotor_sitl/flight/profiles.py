@@ -13,7 +13,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..core.sim import SegmentReference
+from ..core.sim import SegmentReference, Snapshot
+from .params import FlightParams
 
 ZERO3 = (0.0, 0.0, 0.0)
 
@@ -108,3 +109,58 @@ class Plan:
             latest = self.pieces[self.next_index]
             self.next_index += 1
         return latest
+
+
+# ---------------------------------------------------------------- the plans the modes fly
+def rest_point(ref: SegmentReference, plan: Plan | None, t_us: int, here_enu_m, within_m: float = 2.0):
+    """The reference position if the reference is at rest near the vehicle (a reached target),
+    else None.  Plans then start from it, so legs chain without re-capturing the lag."""
+    if any(c != 0.0 for c in (*ref.velocity_enu_m_s, *ref.acceleration_enu_m_s2)) or ref.yaw_rate_rad_s != 0.0:
+        return None
+    if plan is not None and t_us < plan.t_end_us:
+        return None
+    p = ref.position_enu_m
+    if sum((p[k] - here_enu_m[k]) ** 2 for k in range(3)) > within_m * within_m:
+        return None
+    return p
+
+
+def goto_plan(t_us: int, snap: Snapshot, rest, target, prm: FlightParams, speed_m_s: float,
+              yaw_enu_rad: float | None = None, vertical_speed: tuple[float, float] | None = None) -> Plan:
+    """Brake if moving (unless starting from a ``rest`` point), then a straight line to ``target``."""
+    pos = snap.position_enu_m
+    vel = snap.velocity_enu_m_s
+    pieces: list[Piece] = []
+    t0 = t_us
+    start = pos
+    if rest is not None:
+        start = rest
+    elif math.sqrt(sum(v * v for v in vel)) > 0.3:
+        pieces, t0 = brake_profile(t_us, pos, vel, prm.acc_hor_m_s2, prm.acc_down_m_s2)
+        start = pieces[-1].p
+        pieces = pieces[:-1]
+    up, down = vertical_speed or (prm.auto_up_speed_m_s, prm.auto_down_speed_m_s)
+    line, t_end = line_profile(t0, start, target, speed_m_s, up, down, prm.acc_hor_m_s2, prm.acc_up_m_s2,
+                               prm.acc_down_m_s2)
+    return Plan(pieces + line, t_end, snap.euler_rad[2] if yaw_enu_rad is None else yaw_enu_rad,
+                tuple(float(x) for x in target))
+
+
+def brake_plan(t_us: int, snap: Snapshot, prm: FlightParams) -> Plan:
+    """PX4's Hold: brake from the vehicle's state and stay where it stops."""
+    pieces, t_end = brake_profile(t_us, snap.position_enu_m, snap.velocity_enu_m_s, prm.acc_hor_m_s2,
+                                  prm.acc_down_m_s2)
+    return Plan(pieces, t_end, snap.euler_rad[2], pieces[-1].p)
+
+
+def land_plan(t_us: int, snap: Snapshot, rest, prm: FlightParams) -> Plan:
+    """Descend at MPC_LAND_SPEED from the reached target (``rest``) or, braking first, from
+    where the vehicle is; the descent continues below the ground: touchdown ends it."""
+    if rest is not None:  # descend from the reached target, not from where the lag left the vehicle
+        pieces, t0 = [Piece(t_us, rest, ZERO3, ZERO3)], t_us
+    else:
+        pieces, t0 = brake_profile(t_us, snap.position_enu_m, snap.velocity_enu_m_s, prm.acc_hor_m_s2,
+                                   prm.acc_down_m_s2)
+    p = pieces[-1].p
+    pieces[-1] = Piece(t0, p, (0.0, 0.0, -prm.land_speed_m_s), ZERO3)
+    return Plan(pieces, t0 + int(1e6 * (p[2] + 1.0) / prm.land_speed_m_s), snap.euler_rad[2], (p[0], p[1], 0.0))
