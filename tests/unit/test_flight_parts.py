@@ -230,3 +230,23 @@ def test_set_current_and_the_acceptance_radius():
     assert m.set_current(1).ok and m.current == 1 and m.acceptance_radius_m(2.0) == 2.0
     assert not m.set_current(2).ok and m.current == 1
     assert Mission().mavlink_state(False) == 1 and Mission([MissionItem(0, NAV_LAND, NAN3)]).mavlink_state(False) == 2
+
+
+# ====================================================================== the land detector
+def test_the_land_detector_reports_a_touchdown_and_the_auto_disarm_due():
+    from tiltrotor_sitl.flight.land_detector import LandDetector
+    prm = FlightParams(disarm_after_land_s=2.0, disarm_preflight_s=10.0)
+    ld = LandDetector()
+    ld.armed(0)
+    assert ld.disarm_deadline_us(prm) == 10_000_000 and "COM_DISARM_PRFLT = 10 s" in ld.disarm_due(10_000_000, prm)
+    assert not ld.update(1_000_000, False, True) and ld.airborne and ld.disarm_deadline_us(prm) is None
+    assert ld.update(5_000_000, True, True)  # touchdown
+    assert not ld.update(5_001_000, True, True)  # still down: not a second touchdown
+    assert ld.disarm_due(6_999_999, prm) == "" and ld.disarm_due(7_000_000, prm) == "auto disarm: landed"
+    assert _disarm_is_off(ld)
+
+
+def _disarm_is_off(ld) -> bool:
+    """COM_DISARM_LAND = 0 never disarms."""
+    off = FlightParams(disarm_after_land_s=0.0)
+    return ld.disarm_deadline_us(off) is None and ld.disarm_due(10 ** 12, off) == ""

@@ -42,6 +42,7 @@ import math
 
 from ..core.sim import Arm, Disarm, Event, SegmentReference, SetReference, Snapshot
 from . import missions as seq
+from .land_detector import LandDetector
 from .limits import Limits
 from .missions import Mission
 from .offboard import reference_from_setpoint
@@ -76,9 +77,7 @@ class FlightLogic:
         self._reached: list[int] = []
         self._plan: Plan | None = None
         self._activity = Activity.IDLE
-        self._airborne = False
-        self._armed_at_us = 0
-        self._landed_since_us: int | None = None
+        self.land_detector = LandDetector()
         self._last_setpoint_us: int | None = None
         self._setpoint: Setpoint | None = None
         self._ref: SegmentReference = SegmentReference((0.0, 0.0, -GROUND_PUSH_M), yaw_rad=home_yaw_enu_rad)
@@ -86,7 +85,6 @@ class FlightLogic:
         self._failsafe_action_at_us: int | None = None
         self._takeoff_target_m: float | None = None
         self._det_warned = False
-        self._on_ground = True
         self._rtl_stage = RtlStage.CLIMB
 
     # ---------------------------------------------------------------- outputs
@@ -121,6 +119,10 @@ class FlightLogic:
     @property
     def reference(self) -> SegmentReference:
         return self._ref
+
+    @property
+    def _on_ground(self) -> bool:
+        return self.land_detector.on_ground
 
     # ---------------------------------------------------------------- reference plumbing
     def _set_ref(self, ref: SegmentReference) -> None:
@@ -207,9 +209,7 @@ class FlightLogic:
                 text = "Arming denied: " + "; ".join(fails)
                 return CommandResult(DENIED, text[:200], CRITICAL)
         self.armed = True
-        self._armed_at_us = t_us
-        self._airborne = False
-        self._landed_since_us = t_us if self._on_ground else None
+        self.land_detector.armed(t_us)
         self._events.append(Arm())
         self._say(INFO, "Armed" + (" (forced)" if force else "") + f" in {self.mode}")
         # the mode decides what arming means
@@ -489,8 +489,7 @@ class FlightLogic:
         self.failsafe = ""
         self._plan = None
         self._activity = Activity.IDLE
-        self._on_ground = True
-        self._airborne = False
+        self.land_detector.reset()
         self._offboard_loss_at_us = None
         self._failsafe_action_at_us = None
         if self.mission.state is not MissionState.DONE:
@@ -513,10 +512,9 @@ class FlightLogic:
             cands.append(self._failsafe_action_at_us)
         if self.mission.state is MissionState.WAIT and self.mode is M.AUTO_MISSION:
             cands.append(self.mission.wait_until_us)
-        if self.armed and self._landed_since_us is not None:
-            delay = self.params.disarm_after_land_s if self._airborne else self.params.disarm_preflight_s
-            if delay > 0:
-                cands.append(self._landed_since_us + int(delay * 1e6))
+        disarm_us = self.land_detector.disarm_deadline_us(self.params)
+        if self.armed and disarm_us is not None:
+            cands.append(disarm_us)
         cands = [c for c in cands if c > t_us]
         return min(cands) if cands else None
 
@@ -530,32 +528,23 @@ class FlightLogic:
         self._det_watch(snap)
 
     def _land_detector(self, t_us: int, snap: Snapshot) -> bool:
-        """The ground plane reports contact (snapshot.on_ground); True when it auto-disarmed."""
-        prm = self.params
-        was_on_ground = self._on_ground
-        self._on_ground = snap.on_ground
+        """React to a touchdown and to a due auto-disarm (land_detector.py); True when disarmed."""
+        touched_down = self.land_detector.update(t_us, snap.on_ground, self.armed)
         if not self.armed:
             return False
-        if not snap.on_ground:
-            if was_on_ground and not self._airborne:
-                self._airborne = True
-            self._landed_since_us = None
-        elif not was_on_ground:
-            self._landed_since_us = t_us
+        if touched_down:
             self._say(INFO, "Landing detected")
             # a landing that was meant: keep the vehicle down (OFFBOARD keeps its own target)
             if self._activity is Activity.LAND or self.mode in (M.AUTO_LAND, M.AUTO_RTL) or self.failsafe:
                 self._ground_idle(snap)
             if self.mode is M.AUTO_MISSION and self.mission.state in (MissionState.LAND, MissionState.RTL):
                 self._ground_idle(snap)
-                self._fly_steps(t_us, snap, self.mission.reached(t_us, self._on_ground, snap.position_enu_m,
-                                                                 prm.takeoff_alt_m))
-        if self._landed_since_us is not None:
-            delay = prm.disarm_after_land_s if self._airborne else prm.disarm_preflight_s
-            if delay > 0 and t_us - self._landed_since_us >= int(delay * 1e6):
-                self.disarm(t_us, snap, reason="auto disarm: landed" if self._airborne
-                            else f"auto disarm: no takeoff within COM_DISARM_PRFLT = {delay:g} s")
-                return True
+                self._fly_steps(t_us, snap, self.mission.reached(t_us, True, snap.position_enu_m,
+                                                                 self.params.takeoff_alt_m))
+        why = self.land_detector.disarm_due(t_us, self.params)
+        if why:
+            self.disarm(t_us, snap, reason=why)
+            return True
         return False
 
     def _mode_tick(self, t_us: int, snap: Snapshot) -> None:
