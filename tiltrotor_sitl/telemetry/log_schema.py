@@ -1,7 +1,7 @@
 """The logger's table schema and the check every received state sample must pass.
 
 The columns come from the publisher's own definition of the state payload
-(``zenoh_sink.STATE_FIELDS``, ``STATE_INT_FIELDS``, ``STATE_META_TYPES``; the numeric fields
+(``schema.STATE_FIELDS``, ``STATE_INT_FIELDS``, ``STATE_META_TYPES``; the numeric fields
 are the SAMPLE columns of the core's one state-row definition, ``kernel.STATE_ROW``): t_us,
 seq, sysid, the numeric state fields, then mode, armed, landed_state and failsafe.  Nothing
 here keeps a second list of field names.
@@ -24,7 +24,7 @@ import math
 import sys
 from typing import Any
 
-from .zenoh_sink import STATE_FIELDS, STATE_INT_FIELDS, STATE_META_TYPES, STATE_SCHEMA
+from .schema import STATE_FIELDS, STATE_INT_FIELDS, STATE_META_TYPES, STATE_SCHEMA
 
 LOG_SCHEMA = "tiltrotor.log/1"
 #: a real state sample is about 1.4 kB; room for fields added within the version

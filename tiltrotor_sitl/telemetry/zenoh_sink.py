@@ -18,8 +18,9 @@ Every payload is one JSON object (encoding ``application/json;<schema>``, e.g.
 per-topic counter from 0, so a subscriber can count gaps) and ``t_us`` (simulation time).
 Field names carry frame and unit; the state's numeric fields are the SAMPLE columns of the
 core's one state-row definition (``kernel.STATE_ROW``: world ENU, body FLU), taken from the
-Snapshot by name, so a log of the stream is analysed like a headless run.  The schema is documented in the README
-(section zenoh-missions-logs); :data:`STATE_FIELDS` is its machine-readable form.
+Snapshot by name, so a log of the stream is analysed like a headless run.  The payloads and
+their machine-readable schema are in :mod:`tiltrotor_sitl.telemetry.schema`; the README
+(section zenoh-missions-logs) documents them.
 
 Session defaults follow the project rule "loopback unless told otherwise": peer mode,
 listening on ``tcp/127.0.0.1:(7447 + instance)``, multicast scouting off.
@@ -30,77 +31,22 @@ Zenoh's own JSON5 configuration as given.
 
 from __future__ import annotations
 
-import operator
 import threading
 from typing import Any, Mapping
 
-import orjson
 import zenoh
 
 from ..service import console as con
 from ..flight.severity import severity_name
 from ..service.sinks import VehicleStatus
-from ..core import kernel
 from ..core.sim import Snapshot
 from .zenoh_config import DEFAULT_PREFIX, endpoints_of, open_session
-
-SCHEMA_VERSION = 1
-STATE_SCHEMA = f"tiltrotor.state/{SCHEMA_VERSION}"
-STATUS_SCHEMA = f"tiltrotor.status/{SCHEMA_VERSION}"
-GAIT_SCHEMA = f"tiltrotor.gait/{SCHEMA_VERSION}"
-PARAM_SCHEMA = f"tiltrotor.param/{SCHEMA_VERSION}"
+from .schema import (  # noqa: F401  (re-exported: the sink's payloads and their schema)
+    GAIT_SCHEMA, PARAM_SCHEMA, SCHEMA_VERSION, STATE_FIELDS, STATE_INT_FIELDS, STATE_META_FIELDS,
+    STATE_META_TYPES, STATE_SCHEMA, STATUS_SCHEMA, encode_json, gait_sample, state_sample)
 
 DEFAULT_STATE_HZ = 50.0
 DEFAULT_GAIT_HZ = 10.0
-
-#: numeric fields of a state sample, in order: the SAMPLE columns of the core's one state-row
-#: definition (kernel.STATE_ROW; world frame ENU, body frame FLU, SI units)
-STATE_FIELDS = kernel.SAMPLE_COLUMNS
-#: the numeric fields above that are integers (the others are floats; null = not finite)
-STATE_INT_FIELDS = frozenset(kernel.INTEGER_COLUMNS & set(STATE_FIELDS))
-#: each state field's value, found by name in a Snapshot's values
-_STATE_VALUES = operator.itemgetter(*(kernel.LOG_INDEX[name] for name in STATE_FIELDS))
-#: non-numeric fields of a state sample and their JSON types (what a subscriber checks)
-STATE_META_TYPES: Mapping[str, type] = {
-    "schema": str, "seq": int, "t_us": int, "sysid": int, "mode": str, "armed": bool,
-    "landed_state": str, "on_ground": bool, "failsafe": str, "exit_reason": str,
-}
-STATE_META_FIELDS = tuple(STATE_META_TYPES)
-
-
-
-# ------------------------------------------------------------------ payloads (pure)
-def state_sample(seq: int, snap: Snapshot, status: VehicleStatus, sysid: int) -> dict[str, Any]:
-    """The ``state`` payload for one snapshot (before JSON encoding); ``sysid`` as in the key.
-    The numbers are the snapshot's own columns, by name (error = reference - position, as in
-    the core's state table)."""
-    out = {
-        "schema": STATE_SCHEMA, "seq": seq, "t_us": snap.t_us, "sysid": sysid,
-        "mode": status.mode, "armed": status.armed, "landed_state": status.landed_state,
-        "on_ground": snap.on_ground, "failsafe": status.failsafe, "exit_reason": snap.exit_reason.name,
-    }
-    out.update(zip(STATE_FIELDS, _STATE_VALUES(snap.values)))
-    for name in STATE_INT_FIELDS:
-        out[name] = int(out[name])
-    return out
-
-
-def gait_sample(seq: int, snap: Snapshot, status: VehicleStatus, colour: str, sysid: int) -> dict[str, Any]:
-    a = snap.tilt_rad
-    return {"schema": GAIT_SCHEMA, "seq": seq, "t_us": snap.t_us, "sysid": sysid,
-            "gait": status.gait, "colour": colour, "gait_phase": snap.gait_phase,
-            "alpha1_rad": a[0], "alpha2_rad": a[1], "alpha3_rad": a[2], "alpha4_rad": a[3],
-            "det_ratio": snap.det_ratio}
-
-
-def encode_json(obj: Mapping[str, Any]) -> bytes:
-    """Strict JSON (RFC 8259 has no NaN/Infinity): orjson writes non-finite numbers as null."""
-    return orjson.dumps(obj, default=_plain)
-
-
-def _plain(value: Any) -> Any:
-    """NumPy scalars (e.g. a parameter value) as plain numbers; anything else as text."""
-    return value.item() if hasattr(value, "item") else str(value)
 
 
 def encoding_for(schema: str) -> zenoh.Encoding:
