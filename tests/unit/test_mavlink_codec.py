@@ -230,3 +230,5 @@ def test_severities_and_mode_table_are_mavlinks_and_px4s():
     assert px4.custom_mode("AUTO.LOITER") == (4 << 16) | (3 << 24)
     assert px4.mode_name(px4.custom_mode("OFFBOARD")) == "OFFBOARD"
     assert set(px4.MODES) | set(px4.KNOWN_UNSUPPORTED.values()) == set(px4.PX4_MODES)
+    st = mav.MAVLink_statustext_message
+    assert codec.STATUSTEXT_CHUNK_BYTES == st.array_lengths[st.ordered_fieldnames.index("text")]

@@ -479,13 +479,18 @@ def setpoint_from_global(msg, geo: LocalGeodetic, home_alt_m: float) -> Setpoint
     return _enu_setpoint(msg, pos_enu, vel, acc, yaw, rate)
 
 
+#: STATUSTEXT's text field (char[50])
+STATUSTEXT_CHUNK_BYTES = 50
+
+
 def statustext_payloads(severity: int, text: str, text_id: int) -> list[bytes]:
     """STATUSTEXT, split into 50-byte chunks (MAVLink 2 id/chunk_seq) when longer."""
     raw = text.encode("utf-8", "replace")
-    if len(raw) <= 50:
+    n = STATUSTEXT_CHUNK_BYTES
+    if len(raw) <= n:
         return [P[mav.MAVLINK_MSG_ID_STATUSTEXT].payload(severity, raw, 0, 0)]
-    chunks = [raw[i:i + 50] for i in range(0, len(raw), 50)]
-    if len(raw) % 50 == 0:
+    chunks = [raw[i:i + n] for i in range(0, len(raw), n)]
+    if len(raw) % n == 0:
         chunks.append(b"")  # receivers (QGC, MAVSDK) end a chunked text at a chunk shorter than 50
     return [P[mav.MAVLINK_MSG_ID_STATUSTEXT].payload(severity, c, text_id, k) for k, c in enumerate(chunks)]
 

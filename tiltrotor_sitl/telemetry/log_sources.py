@@ -111,7 +111,7 @@ def _mavlink_rows(conn, sysid: int | None, is_file: bool) -> Iterator[dict[str, 
         if sysid is not None and msg.get_srcSystem() != sysid:
             continue
         kind = msg.get_type()
-        if kind == "HEARTBEAT" and msg.get_srcComponent() == 1:
+        if kind == "HEARTBEAT" and msg.get_srcComponent() == mavutil.mavlink.MAV_COMP_ID_AUTOPILOT1:
             if msg.autopilot == mavutil.mavlink.MAV_AUTOPILOT_PX4:  # PX4 names, as the Zenoh state has
                 latest["mode"] = px4.decode(*px4.decode_custom_mode(msg.custom_mode)) or "UNKNOWN"
             else:
