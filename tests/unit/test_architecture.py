@@ -1,8 +1,8 @@
 """The architecture, held by one AST walk over ``tiltrotor_sitl/`` (docs/architecture.md).
 
 * every module belongs to a layer (its folder); imports only point down the layers
-  ``errors < core < flight, analysis < service < mavlink < telemetry < cli``
-  (flight and analysis are siblings: neither imports the other);
+  ``errors < core < flight, analysis < service, sweep < mavlink < telemetry < cli``
+  (flight and analysis are siblings, as are service and sweep: neither imports the other);
 * no import circle between modules (function-level imports count; imports only under
   ``if TYPE_CHECKING:`` are annotations, not imports at run time);
 * the pure layers (core, flight, the parameter table) open no sockets, read no clock, print
@@ -26,7 +26,8 @@ MISSION = PACKAGE.parent / "mission"
 NAME = PACKAGE.name
 
 #: bottom-up; equal ranks are siblings that must not import each other
-RANK = {"errors": 0, "core": 1, "flight": 2, "analysis": 2, "service": 3, "mavlink": 4, "telemetry": 5, "cli": 6}
+RANK = {"errors": 0, "core": 1, "flight": 2, "analysis": 2, "service": 3, "sweep": 3, "mavlink": 4, "telemetry": 5,
+        "cli": 6}
 #: modules that must stay pure (no I/O of any kind)
 PURE_LAYERS = {"core", "flight"}
 PURE_MODULES = {f"{NAME}.service.param_table"}

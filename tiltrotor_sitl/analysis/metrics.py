@@ -84,7 +84,8 @@ def tracking_summary(table_columns: Mapping[str, Any], lap_s: float | None) -> d
     * ``rows``, ``t_start_s``, ``t_end_s``, ``duration_s``
     * ``final_error_m``: err_m of the last row
     * ``lap_s``, ``lap_rms_m`` (list, complete laps from t = 0), ``laps_complete``,
-      ``last_lap_rms_m``: RMS error over the last complete lap
+      ``last_lap_rms_m``: RMS error over the last complete lap, ``last_lap_max_error_m`` its largest
+    * ``rms_error_m``: RMS error over the whole table
     * ``max_error_m``; ``max_error_after_first_lap_m``: the largest error from t = lap_s on
     * ``saturated_rows``: rows in which any rotor was clipped; ``last_saturated_t_s``;
       ``saturated_rows_after_10s``
@@ -100,6 +101,7 @@ def tracking_summary(table_columns: Mapping[str, Any], lap_s: float | None) -> d
                            "final_error_m": None, "lap_s": None if lap_s is None else float(lap_s),
                            "lap_rms_m": [], "laps_complete": 0, "last_lap_rms_m": None,
                            "max_error_m": None, "max_error_after_first_lap_m": None,
+                           "rms_error_m": None, "last_lap_max_error_m": None,
                            "saturated_rows": None, "saturated_rows_after_10s": None,
                            "last_saturated_t_s": None, "min_det_ratio": None,
                            "max_rotor_speed_rad_s": None, "min_rotor_speed_abs_rad_s": None,
@@ -116,11 +118,15 @@ def tracking_summary(table_columns: Mapping[str, Any], lap_s: float | None) -> d
     if err is not None:
         out["final_error_m"] = float(err[-1])
         out["max_error_m"] = float(np.nanmax(err))
+        out["rms_error_m"] = float(np.sqrt(np.nanmean(np.square(err))))
         if t is not None and lap_s is not None:
             laps = lap_rms(t, err, lap_s)
             out["lap_rms_m"] = laps
             out["laps_complete"] = len(laps)
             out["last_lap_rms_m"] = laps[-1] if laps else None
+            if laps:
+                last = (t >= (len(laps) - 1) * lap_s) & (t < len(laps) * lap_s)
+                out["last_lap_max_error_m"] = float(np.nanmax(err[last])) if np.any(last) else None
             late = t >= lap_s
             if np.any(late):
                 out["max_error_after_first_lap_m"] = float(np.nanmax(err[late]))

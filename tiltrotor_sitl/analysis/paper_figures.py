@@ -68,10 +68,8 @@ from matplotlib.figure import Figure
 from . import metrics
 from .figures import _save, _tilts_figure, plot_tracking_figures
 from .map_figures import GAIT_TITLES, colour_map_figure, gaits_figure, unacceptable_figure
+from ..core.scenario import LAP_S as PAPER_LAP_S, PAPER_OMEGA_RAD_S, PAPER_RADIUS_M
 
-PAPER_RADIUS_M = 5.0
-PAPER_OMEGA_RAD_S = 0.1
-PAPER_LAP_S = 2.0 * math.pi / PAPER_OMEGA_RAD_S
 #: two laps of the paper's circle (4 pi / 0.1 s), on the microsecond clock
 PAPER_DURATION_US = int(round(2 * PAPER_LAP_S * 1e6)) // 1000 * 1000
 LOG_INTERVAL_US = 10_000  # 100 Hz

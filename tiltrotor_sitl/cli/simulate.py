@@ -27,12 +27,7 @@ from ..core.params import SimConfig
 from .config_file import load_cli_config
 from ..core.presets import PAPER, describe, load_preset, preset_names
 
-PAPER_OMEGA_RAD_S = 0.1
-PAPER_RADIUS_M = 5.0
-#: two laps of the paper's circle, so that the last lap is a full lap after the transient
-DEFAULT_DURATION_S = 2 * (2 * math.pi / PAPER_OMEGA_RAD_S)
-#: the "last lap" of a non-periodic reference is its last 2 pi / 0.1 s, like the circle's
-LINE_SPEED_M_S = 0.5
+from ..core.scenario import DEFAULT_DURATION_S, LAP_S, ReferenceKind, reference_of
 #: the state table is held in memory (N_LOG float64 per row): 10 million rows is 3.2 GB, a
 #: day at the default 100 Hz.  A longer table is refused up front (exit 2), not run out of memory.
 MAX_TABLE_ROWS = 10_000_000
@@ -44,7 +39,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--gait", default=None, help="built-in gait name (default: the config's, gait1)")
     p.add_argument("--duration", type=_positive_float, default=DEFAULT_DURATION_S,
                    help=f"simulated seconds (default: two laps, {DEFAULT_DURATION_S:.2f})")
-    p.add_argument("--reference", choices=("circle", "hover", "line"), default="circle",
+    p.add_argument("--reference", choices=tuple(k.value for k in ReferenceKind), default="circle",
                    help="circle: paper eqs. 5-7; hover: hold the origin; line: +x at 0.5 m/s from the origin")
     p.add_argument("--feedforward", action="store_true",
                    help="feed the reference acceleration forward (the paper feeds zero)")
@@ -101,8 +96,6 @@ def _prepare_out(path: Path) -> Path:
 
 def build_run(args: argparse.Namespace):
     """(config, reference, lap_s) for a simulate invocation."""
-    from ..core.sim import CircleReference, SegmentReference
-
     config = _load_config(args.config, args.preset)
     if args.gait is not None:
         config = dataclasses.replace(config, gait=args.gait)
@@ -111,14 +104,7 @@ def build_run(args: argparse.Namespace):
             config.controller, feedforward_acceleration=True))
     if args.reversible_motors:
         config = dataclasses.replace(config, limits=dataclasses.replace(config.limits, reversible_motors=True))
-    lap_s = 2 * math.pi / PAPER_OMEGA_RAD_S
-    if args.reference == "circle":
-        reference = CircleReference(PAPER_RADIUS_M, PAPER_OMEGA_RAD_S)
-    elif args.reference == "hover":
-        reference = SegmentReference()
-    else:
-        reference = SegmentReference(velocity_enu_m_s=(LINE_SPEED_M_S, 0.0, 0.0))
-    return config, reference, lap_s
+    return config, reference_of(ReferenceKind(args.reference)), LAP_S
 
 
 def simulate_main(args: argparse.Namespace) -> int:

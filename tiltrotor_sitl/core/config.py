@@ -75,6 +75,12 @@ def _build(section: str, cls: type, table: Any, base: Any) -> Any:
         raise ConfigError(section, str(exc)) from None
 
 
+def section_from_mapping(section: Section, table: Any, base: Any = None) -> Any:
+    """``[section.name]`` -> its frozen dataclass on top of ``base`` (default: its defaults),
+    refusing unknown keys; ConfigError naming the dotted key."""
+    return _build(section.name, section.cls, table, section.cls() if base is None else base)
+
+
 def config_from_mapping(data: Mapping[str, Any], base: SimConfig | None = None) -> SimConfig:
     """Build a SimConfig from nested tables, refusing unknown sections and keys."""
     base = base or SimConfig()

@@ -215,6 +215,12 @@ class SimulationParams:
     initial_position_enu_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
     #: initial yaw, world ENU, about +Z
     initial_yaw_rad: float = 0.0
+    #: initial roll and pitch (ZYX Euler angles of the body FLU in world ENU; the paper starts
+    #: level): the robustness sweeps start a gait from a tilted attitude (docs/model.md §7)
+    initial_roll_rad: float = 0.0
+    initial_pitch_rad: float = 0.0
+    #: initial body rates, FLU
+    initial_omega_flu_rad_s: tuple[float, float, float] = (0.0, 0.0, 0.0)
     #: seed of the sensor-noise generator (the only randomness in the core)
     seed: int = 0
     #: standard deviations of the simulated sensors (0 = noiseless); rates and models: sensors.py
@@ -234,6 +240,12 @@ class SimulationParams:
         object.__setattr__(self, "initial_position_enu_m",
                            _vector("simulation.initial_position_enu_m", self.initial_position_enu_m, 3))
         _finite("simulation.initial_yaw_rad", self.initial_yaw_rad)
+        for name in ("initial_roll_rad", "initial_pitch_rad"):
+            a = _finite(f"simulation.{name}", getattr(self, name))
+            if abs(a) >= math.pi / 2:  # the Euler chart of docs/model.md §7 ends at +-90 deg
+                raise ConfigError(f"simulation.{name}", f"must be within (-pi/2, pi/2), got {a!r}")
+        object.__setattr__(self, "initial_omega_flu_rad_s",
+                           _vector("simulation.initial_omega_flu_rad_s", self.initial_omega_flu_rad_s, 3))
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
             raise ConfigError("simulation.seed", f"must be a non-negative integer, got {self.seed!r}")
         for name in ("accel_noise_m_s2", "gyro_noise_rad_s", "gps_noise_m", "baro_noise_hpa", "mag_noise_gauss"):

@@ -363,7 +363,8 @@ class Simulation:
         self.C = np.zeros(kernel.N_C)
         self._clear_counters()
         sim = self.config.simulation
-        self._reset(sim.initial_position_enu_m, sim.initial_yaw_rad, sim.initial_rotor_speed_rad_s)
+        self._reset(sim.initial_position_enu_m, sim.initial_yaw_rad, sim.initial_rotor_speed_rad_s,
+                    sim.initial_roll_rad, sim.initial_pitch_rad, sim.initial_omega_flu_rad_s)
         self._no_log = np.zeros((0, kernel.N_LOG))
         self._on_ground = False
 
@@ -378,11 +379,16 @@ class Simulation:
         self.C[kernel.C_LAST_CLIP_US] = -1e18
         self.C[kernel.C_FIRST_CLIP_US] = -1.0
 
-    def _reset(self, position, yaw, rotor_speed) -> None:
+    def _reset(self, position, yaw, rotor_speed, roll=0.0, pitch=0.0, omega_flu=(0.0, 0.0, 0.0)) -> None:
         self.X[:] = 0.0
         self.X[kernel.X_P:kernel.X_P + 3] = position
-        self.X[kernel.X_Q] = math.cos(0.5 * yaw)
-        self.X[kernel.X_Q + 3] = math.sin(0.5 * yaw)
+        # q = q_z(yaw) q_y(pitch) q_x(roll): the ZYX Euler angles of docs/model.md §7
+        cr, sr = math.cos(0.5 * roll), math.sin(0.5 * roll)
+        cp, sp = math.cos(0.5 * pitch), math.sin(0.5 * pitch)
+        cy, sy = math.cos(0.5 * yaw), math.sin(0.5 * yaw)
+        self.X[kernel.X_Q:kernel.X_Q + 4] = (cy * cp * cr + sy * sp * sr, cy * cp * sr - sy * sp * cr,
+                                             cy * sp * cr + sy * cp * sr, sy * cp * cr - cy * sp * sr)
+        self.X[kernel.X_W:kernel.X_W + 3] = omega_flu
         signs = np.asarray(self.config.vehicle.spin_signs, float)
         self.X[kernel.X_ROT:kernel.X_ROT + 4] = signs * rotor_speed
         alpha, _ = kernel.gait_alpha_many(np.array([self.t_us * 1e-6]), self._G)

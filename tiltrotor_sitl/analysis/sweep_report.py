@@ -1,0 +1,152 @@
+"""``tiltrotor-sitl analyze SWEEP_DIR``: the report of a parameter sweep (``tiltrotor-sitl sweep``).
+
+* ``success_<y>_vs_<x>.png``: the success rate (the run COMPLETED: neither lost control, nor
+  diverged, nor went singular) over two swept axes, every other axis aggregated;
+* ``rms_<y>_vs_<x>.png``: the median whole-run RMS tracking error of the successful cases;
+* ``success_by_gait.png`` when ``gait`` is swept;
+* ``summary.json``: counts by exit reason, success rate overall, by gait and per heat-map cell.
+
+An axis with at most :data:`MAX_LEVELS` distinct values is shown value by value; a continuous
+one (random samples) is cut into :data:`BINS` quantile bins.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..errors import CliError
+
+#: the sweep folder's layout (sweep/store.py writes it; one definition)
+SWEEP_JSON = "sweep.json"
+RESULTS_DIR = "results"
+TABLES_DIR = "tables"
+SUCCESS = "COMPLETED"
+MAX_LEVELS = 12
+BINS = 8
+
+
+def is_sweep_dir(path: Path) -> bool:
+    return (Path(path) / SWEEP_JSON).is_file()
+
+
+def read_results(root: Path):
+    """The results dataset as one pyarrow table, and the folder's sweep.json."""
+    import pyarrow.dataset as ds
+
+    meta = json.loads((Path(root) / SWEEP_JSON).read_text())
+    results = Path(root) / RESULTS_DIR
+    if not any(results.glob("*.parquet")):
+        raise CliError(f"{root}: no results yet (run the sweep first)")
+    return ds.dataset(results, format="parquet").to_table(), meta
+
+
+def _levels(values: list[Any]) -> tuple[np.ndarray, list[str]]:
+    """(level index per value, level labels)."""
+    shown = [v if isinstance(v, (int, float, str, bool)) or v is None else json.dumps(v) for v in values]
+    distinct = sorted(set(shown), key=lambda v: (isinstance(v, str), v))
+    numeric = all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in distinct)
+    if len(distinct) <= MAX_LEVELS or not numeric:
+        index = {v: i for i, v in enumerate(distinct)}
+        labels = [f"{v:.3g}" if isinstance(v, float) else str(v) for v in distinct]
+        return np.array([index[v] for v in shown]), labels
+    x = np.asarray(shown, float)
+    edges = np.unique(np.quantile(x, np.linspace(0, 1, BINS + 1)))
+    idx = np.clip(np.searchsorted(edges, x, side="right") - 1, 0, len(edges) - 2)
+    return idx, [f"{lo:.3g}..{hi:.3g}" for lo, hi in zip(edges[:-1], edges[1:])]
+
+
+def _cells(table, x: str, y: str) -> dict[str, Any]:
+    xi, xl = _levels(table.column(x).to_pylist())
+    yi, yl = _levels(table.column(y).to_pylist())
+    ok = np.array([r == SUCCESS for r in table.column("exit_reason").to_pylist()])
+    rms = np.array([np.nan if v is None else v for v in table.column("rms_error_m").to_pylist()], float)
+    rate = np.full((len(yl), len(xl)), np.nan)
+    med = np.full((len(yl), len(xl)), np.nan)
+    count = np.zeros((len(yl), len(xl)), int)
+    for j in range(len(yl)):
+        for i in range(len(xl)):
+            sel = (xi == i) & (yi == j)
+            count[j, i] = int(sel.sum())
+            if sel.any():
+                rate[j, i] = float(ok[sel].mean())
+                good = rms[sel & ok]
+                if good.size and np.isfinite(good).any():
+                    med[j, i] = float(np.nanmedian(good))
+    return {"x": x, "y": y, "x_levels": xl, "y_levels": yl, "cases": count, "success_rate": rate,
+            "median_rms_m": med}
+
+
+def _heat(cells: dict, what: str, title: str, path: Path, cmap: str, vmin=None, vmax=None) -> None:
+    from matplotlib.figure import Figure
+
+    data = cells[what]
+    fig = Figure(figsize=(1.2 + 0.7 * len(cells["x_levels"]), 1.2 + 0.5 * len(cells["y_levels"])), dpi=110)
+    ax = fig.add_subplot()
+    im = ax.imshow(data, origin="lower", aspect="auto", cmap=cmap, vmin=vmin, vmax=vmax)
+    for (j, i), v in np.ndenumerate(data):
+        if np.isfinite(v):
+            ax.text(i, j, f"{v:.2g}", ha="center", va="center", fontsize=7)
+    ax.set_xticks(range(len(cells["x_levels"])), cells["x_levels"], rotation=45, ha="right", fontsize=7)
+    ax.set_yticks(range(len(cells["y_levels"])), cells["y_levels"], fontsize=7)
+    ax.set_xlabel(cells["x"])
+    ax.set_ylabel(cells["y"])
+    ax.set_title(title, fontsize=9)
+    fig.colorbar(im, ax=ax)
+    fig.tight_layout()
+    fig.savefig(path)
+
+
+def _by_gait(table, path: Path) -> dict[str, float]:
+    from matplotlib.figure import Figure
+
+    gaits = table.column("gait").to_pylist()
+    ok = [r == SUCCESS for r in table.column("exit_reason").to_pylist()]
+    names = sorted(set(gaits))
+    rates = {g: float(np.mean([o for gg, o in zip(gaits, ok) if gg == g])) for g in names}
+    fig = Figure(figsize=(1.5 + 0.8 * len(names), 3.0), dpi=110)
+    ax = fig.add_subplot()
+    ax.bar(names, [rates[g] for g in names], color="tab:blue")
+    ax.set_ylim(0, 1)
+    ax.set_ylabel("success rate")
+    ax.set_title("success by gait (all other axes aggregated)", fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path)
+    return rates
+
+
+def _safe(name: str) -> str:
+    return "".join(c if c.isalnum() or c in "-_" else "_" for c in name)
+
+
+def report(root: Path, out: Path, x: str | None = None, y: str | None = None) -> dict[str, Any]:
+    table, meta = read_results(root)
+    axes = list(meta.get("axes", []))
+    for flag, name in (("--x", x), ("--y", y)):
+        if name is not None and name not in axes:
+            raise CliError(f"{flag} {name!r} is not a swept axis (axes: {', '.join(axes)})")
+    plain = [a for a in axes if a != "gait"] or axes
+    x = x or (plain[0] if plain else None)
+    y = y or next((a for a in plain + axes if a != x), None)
+    out.mkdir(parents=True, exist_ok=True)
+    reasons = table.column("exit_reason").to_pylist()
+    summary: dict[str, Any] = {
+        "sweep": str(root), "cases": table.num_rows, "cases_in_spec": meta.get("cases"), "axes": axes,
+        "by_exit_reason": {r: reasons.count(r) for r in sorted(set(reasons))},
+        "success_rate": reasons.count(SUCCESS) / len(reasons) if reasons else None, "plots": []}
+    if "gait" in axes:
+        summary["success_by_gait"] = _by_gait(table, out / "success_by_gait.png")
+        summary["plots"].append("success_by_gait.png")
+    if x and y:
+        cells = _cells(table, x, y)
+        stem = f"{_safe(y)}_vs_{_safe(x)}"
+        _heat(cells, "success_rate", "success rate", out / f"success_{stem}.png", "RdYlGn", 0, 1)
+        _heat(cells, "median_rms_m", "median RMS error of the successful cases (m)", out / f"rms_{stem}.png",
+              "viridis")
+        summary["plots"] += [f"success_{stem}.png", f"rms_{stem}.png"]
+        summary["heatmap"] = {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in cells.items()}
+    (out / "summary.json").write_text(json.dumps(summary, indent=2, allow_nan=True, default=str) + "\n")
+    return summary
