@@ -91,7 +91,7 @@ PATHS = [
     ("no suffix (was: silently Parquet)", ["--out", "flight"], "it has none"),
     ("an unknown suffix", ["--out", "flight.txt"], "not '.txt'"),
     ("a backup suffix", ["--out", "flight.parquet.bak"], "not '.bak'"),
-    ("MCAP", ["--out", "flight.mcap"], "MCAP is not supported yet"),
+    ("MCAP against --format", ["--out", "flight.mcap", "--format", "csv"], "ambiguous"),
     ("--format against the suffix", ["--out", "flight.parquet", "--format", "csv"], "ambiguous"),
     ("an existing log without --resume", ["--out", "old.csv"], "--resume appends to it"),
     ("a CSV of another header, --resume", ["--out", "other.csv", "--resume"], "header differs"),

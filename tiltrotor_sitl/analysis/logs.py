@@ -1,6 +1,6 @@
 """``tiltrotor-sitl analyze LOG``: plots and ``summary.json`` of a logged flight.
 
-LOG is a Parquet or CSV table with the core's state-table column names: a log written by
+LOG is a Parquet, CSV or MCAP table with the core's state-table column names: a log written by
 ``tiltrotor-sitl log`` (also while it records, or after a kill or a full disk: then a Parquet
 log is a directory of part files), the state table of ``tiltrotor-sitl simulate``, or a run
 folder of ``run --out``/``simulate`` (its ``state.parquet`` or ``state.csv``).  A CSV's torn
@@ -9,7 +9,9 @@ the wrong number of fields, rather than refusing the whole table.  The plots are
 core's own (``figures.plot_tracking_figures``: trajectory against reference, error over
 time, rotor speeds, tilts, decoupling margin, per-lap RMS) and the numbers come from
 ``metrics.tracking_summary``, so a logged SITL flight compares directly with the headless
-simulation's paper figures.
+simulation's paper figures.  An MCAP log (``log --out X.mcap``) is read from its state
+channels (JSON, schema ``tiltrotor.log/1``: the same columns); one that a kill left without
+its summary is read chunk by chunk up to the last complete one, with a note.
 
 Which stretch is analysed (``--window``):
 
@@ -75,20 +77,53 @@ def _read_csv(path: Path, notes: list[str]):
     return table
 
 
+#: the state channels of an MCAP log carry this schema name (``telemetry.log_schema.LOG_SCHEMA``
+#: is a version of it; analysis sits below telemetry, so a unit test holds the two together)
+MCAP_STATE_SCHEMA_PREFIX = "tiltrotor.log/"
+
+
+def _read_mcap(path: Path, notes: list[str]):
+    """The rows of an MCAP log's state channels, in file order.  Read as a stream, so a file
+    that a kill cut (no summary, a torn last chunk) yields every complete chunk."""
+
+    import pyarrow as pa
+    from mcap.exceptions import McapError
+    from mcap.reader import NonSeekingReader
+    rows: list[dict[str, Any]] = []
+    with open(path, "rb") as f:
+        reader = NonSeekingReader(f, validate_crcs=True)
+        try:
+            for schema, channel, message in reader.iter_messages(log_time_order=False):
+                if (channel.message_encoding == "json" and schema is not None
+                        and schema.name.startswith(MCAP_STATE_SCHEMA_PREFIX)):
+                    rows.append(json.loads(message.data))
+        except (McapError, EOFError, ValueError) as exc:  # EndOfFile is an McapError
+            notes.append(f"read {len(rows)} rows up to the last complete chunk (the file ends without its "
+                         f"summary: {type(exc).__name__})")
+    if not rows:
+        raise CliError(f"{path}: an MCAP file without {MCAP_STATE_SCHEMA_PREFIX}* state messages")
+    return pa.Table.from_pylist(rows)
+
+
 def read_log(path: Path, notes: list[str] | None = None) -> dict[str, np.ndarray]:
     """A log (see :func:`find_table`) as ``{column: array}`` (strings stay object arrays);
     what had to be skipped to read it is appended to ``notes``."""
     notes = [] if notes is None else notes
     table_path = find_table(path)
     is_csv = table_path.is_file() and table_path.suffix.lower() == ".csv"
+    is_mcap = table_path.is_file() and table_path.suffix.lower() == ".mcap"
     try:
         if is_csv:
             table = _read_csv(table_path, notes)
+        elif is_mcap:
+            table = _read_mcap(table_path, notes)
         else:
             import pyarrow.parquet as pq
             table = pq.read_table(str(table_path))
     except Exception as exc:  # pyarrow.ArrowInvalid and friends
-        raise CliError(f"{table_path}: not a readable {'CSV' if is_csv else 'Parquet'} table: "
+        if isinstance(exc, CliError):
+            raise
+        raise CliError(f"{table_path}: not a readable {'CSV' if is_csv else 'MCAP' if is_mcap else 'Parquet'} table: "
                        f"{' '.join(str(exc).split())}") from None
     cols: dict[str, np.ndarray] = {}
     for name in table.column_names:

@@ -13,7 +13,8 @@ ref_x_m ..., err_m, rotor1_rad_s ..., tilt1_rad ..., det_ratio) wherever the qua
 same, plus t_us, seq, sysid, mode and armed, so ``tiltrotor-sitl analyze`` and the paper
 figures apply to a logged flight as to a headless run.
 
-The output: ``--out`` names the log; its suffix is the format (``.parquet`` or ``.csv``;
+The output: ``--out`` names the log; its suffix is the format (``.parquet``, ``.csv`` or
+``.mcap``, the channels of ``tiltrotor-sitl view``: see ``telemetry/foxglove_channels.py``;
 anything else, or a ``--format`` that disagrees, is refused).  An existing path is refused
 unless ``--resume`` is given and it is a log of this schema (then new rows are appended: see
 ``log_writers``); an output that is one of the inputs (``--tlog``, ``--zenoh-config``) is
@@ -51,8 +52,8 @@ from ..telemetry.log_writers import DiskError, check_resumable
 DEFAULT_FLUSH_S = 1.0
 #: how long to wait for a first sample before giving up (wall seconds)
 DEFAULT_WAIT_S = 15.0
-#: the formats a suffix names; .mcap is named so that its refusal says "not yet"
-FORMATS = {".parquet": "parquet", ".csv": "csv"}
+#: the formats a suffix names
+FORMATS = {".parquet": "parquet", ".csv": "csv", ".mcap": "mcap"}
 #: the signals that stop a recording cleanly (SIGHUP: the terminal closed; SIGQUIT: Ctrl-\)
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP, signal.SIGQUIT)
 
@@ -91,9 +92,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--prefix", default="tiltrotor", help="Zenoh key prefix (default: tiltrotor)")
     p.add_argument("--sysid", type=_sysid, default=1, help="system id to record, or '*' for all (default: 1)")
     p.add_argument("--out", type=Path, default=None,
-                   help="log file, .parquet or .csv (default: runs/telemetry-<time>.parquet); must not exist "
+                   help="log file, .parquet, .csv or .mcap (default: runs/telemetry-<time>.parquet); must not exist "
                         "unless --resume")
-    p.add_argument("--format", choices=("parquet", "csv"), default=None,
+    p.add_argument("--format", choices=("parquet", "csv", "mcap"), default=None,
                    help="file format; must agree with the --out suffix, which decides it")
     p.add_argument("--resume", action="store_true",
                    help="append to an existing log of this schema at --out (a CSV with the same header, "
@@ -125,10 +126,8 @@ def check_output(args: argparse.Namespace) -> tuple[Path, str]:
     """The log path and its format, or CliError saying why that path cannot be written."""
     out = args.out if args.out is not None else Path("runs") / time.strftime("telemetry-%Y%m%d-%H%M%S.parquet")
     suffix = out.suffix.lower()
-    if suffix == ".mcap":
-        raise CliError(f"--out {out}: MCAP is not supported yet; use .parquet or .csv")
     if suffix not in FORMATS:
-        raise CliError(f"--out {out}: the suffix names the format: use .parquet or .csv"
+        raise CliError(f"--out {out}: the suffix names the format: use .parquet, .csv or .mcap"
                        + (f" (not {out.suffix!r})" if out.suffix else " (it has none)"))
     fmt = FORMATS[suffix]
     if args.format is not None and args.format != fmt:

@@ -120,6 +120,14 @@ class SequenceTracker:
                 "seq_conflicts": self.conflicts, "late": self.late, "stale": self.stale}
 
 
+def open_writer(out: Path, fmt: str, *, resume: bool = False):
+    """The table writer of a format: Parquet and CSV (log_writers), or MCAP (log_mcap)."""
+    if fmt == "mcap":
+        from .log_mcap import McapWriter
+        return McapWriter(out, resume=resume)
+    return ColumnarWriter(out, fmt, resume=resume)
+
+
 def sidecar_paths(out: Path) -> dict[str, Path]:
     return {kind: out.with_name(f"{out.name}.{kind}") for kind in ("meta.json", "events.jsonl", "conflicts.jsonl")}
 
@@ -132,7 +140,7 @@ class Recorder:
         paths = sidecar_paths(out)
         self.out, self.meta_path, self.conflicts_path = out, paths["meta.json"], paths["conflicts.jsonl"]
         self.previous = _read_json(self.meta_path) if resume else None
-        self.writer = ColumnarWriter(out, fmt, resume=resume)
+        self.writer = open_writer(out, fmt, resume=resume)
         self.events = AppendFile(paths["events.jsonl"], resume=resume)
         self._conflict_file: AppendFile | None = None
         self._resume = resume
@@ -215,6 +223,8 @@ class Recorder:
 
     def add_event(self, event: dict[str, Any]) -> None:
         self._event_lines.append(self._dumps(event) + b"\n")
+        if hasattr(self.writer, "add_event"):  # MCAP: the status channel too
+            self.writer.add_event(event)
 
     def vehicle_alive(self, sysid: int, alive: bool) -> None:
         """Liveliness of a vehicle's token: when it goes away, its next samples are a new epoch."""

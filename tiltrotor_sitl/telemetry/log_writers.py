@@ -107,6 +107,8 @@ def _pyarrow():
 
 def check_resumable(path: Path, fmt: str) -> str:
     """Why ``path`` cannot be resumed as a ``fmt`` log of this schema, or "" if it can."""
+    if fmt == "mcap":
+        return "is an MCAP file, which cannot be appended to after its summary (write a new file)"
     if fmt == "csv":
         if not path.is_file():
             return "is not a regular file"
