@@ -53,6 +53,17 @@ SETPOINT_PERIOD_MS = 50  # 20 Hz of vehicle time
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_CHECK = 0, 1, 2, 3
 
+#: what a setpoint-streaming script reads, in Hz of vehicle time (see :func:`lean_streams`):
+#: LOCAL_POSITION_NED carries the clock the setpoints follow (a tick every 20 ms) and the track
+LEAN_STREAMS_HZ = {mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 50.0, mavlink.MAVLINK_MSG_ID_SYS_STATUS: 2.0,
+                   mavlink.MAVLINK_MSG_ID_EXTENDED_SYS_STATE: 2.0}
+#: the streams of PX4's onboard (API) link above 5 Hz that no script here reads
+UNREAD_STREAMS = (mavlink.MAVLINK_MSG_ID_ATTITUDE, mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION,
+                  mavlink.MAVLINK_MSG_ID_HIGHRES_IMU, mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
+                  mavlink.MAVLINK_MSG_ID_ODOMETRY, mavlink.MAVLINK_MSG_ID_WIND_COV, mavlink.MAVLINK_MSG_ID_VFR_HUD,
+                  mavlink.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW, mavlink.MAVLINK_MSG_ID_POSITION_TARGET_LOCAL_NED,
+                  mavlink.MAVLINK_MSG_ID_POSITION_TARGET_GLOBAL_INT, mavlink.MAVLINK_MSG_ID_ACTUATOR_OUTPUT_STATUS)
+
 # ArduCopter equivalents of the PX4 modes these scripts use
 ARDUPILOT_MODES = {"OFFBOARD": "GUIDED", "AUTO.LOITER": "LOITER", "AUTO.MISSION": "AUTO",
                    "AUTO.LAND": "LAND", "AUTO.RTL": "RTL", "POSCTL": "POSHOLD"}
@@ -286,6 +297,30 @@ def connect(url: str, *, wall_s: float = 10.0) -> Vehicle:
     raise MissionError(f"no vehicle: no HEARTBEAT from an autopilot on {url} within {wall_s:g} s")
 
 
+def lean_streams(v: Vehicle) -> None:
+    """Ask the link for what the script reads and stop the fast streams it does not read.
+
+    Decision: a script that streams setpoints on the vehicle's clock must keep up with
+    everything the link sends.  PX4's onboard link sends about 430 messages per vehicle second;
+    at a 25x simulation speed-up that is ~11 000 a wall second, more than pymavlink parses on a
+    busy core.  The script then falls behind, its clock lags the vehicle's, its setpoints arrive
+    late, and after COM_OF_LOSS_T the vehicle leaves OFFBOARD.  So, as MAVSDK sets the rate of
+    each telemetry it subscribes to, the script sets LEAN_STREAMS_HZ and stops UNREAD_STREAMS
+    (SET_MESSAGE_INTERVAL, -1 = off).  The rates belong to this link only; PX4 keeps them until
+    it reboots, tiltrotor-sitl until the link's clients have been silent for 10 s.  A refusal is
+    not an error (an autopilot may not offer a message): the script reads what arrives."""
+    refused = []
+    for msgid, hz in [*LEAN_STREAMS_HZ.items(), *((m, 0.0) for m in UNREAD_STREAMS)]:
+        interval_us = 1e6 / hz if hz > 0 else -1
+        result = v.command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, msgid, interval_us,
+                           what=f"SET_MESSAGE_INTERVAL {msgid}")
+        if result != mavlink.MAV_RESULT_ACCEPTED:
+            refused.append(f"{mavlink.mavlink_map[msgid].msgname} {result_name(result)}")
+    kept = ", ".join(f"{mavlink.mavlink_map[m].msgname} {hz:g} Hz" for m, hz in LEAN_STREAMS_HZ.items())
+    say(f"streams: {kept}; {len(UNREAD_STREAMS)} unread fast streams off"
+        + (f" (refused: {'; '.join(refused)})" if refused else ""))
+
+
 def wait_for_health(v: Vehicle, *, vehicle_s: float = 30.0) -> None:
     """Wait for what MAVSDK's health_all_ok wants: healthy sensors, a local position, a home."""
     say("waiting for health: sensors, local position, home ...")
@@ -373,6 +408,13 @@ def add_common_arguments(parser: argparse.ArgumentParser) -> None:
                         help=f"pymavlink URL of the vehicle's link (default: {DEFAULT_URL}, the API link)")
     parser.add_argument("--connect-timeout", type=float, default=10.0, metavar="S",
                         help="wall seconds to wait for the vehicle's first HEARTBEAT (default 10)")
+
+
+def add_stream_argument(parser: argparse.ArgumentParser) -> None:
+    """For the scripts that stream setpoints (see :func:`lean_streams`)."""
+    parser.add_argument("--keep-streams", action="store_true",
+                        help="leave the link's stream rates as they are (default: ask for what the script "
+                             "reads and stop the fast streams it does not read, to keep up at any speed-up)")
 
 
 #: an input file (a .plan) is at most this big: a 1000-item QGC plan is ~0.5 MB

@@ -38,6 +38,7 @@ def circle_setpoint(centre_ne: tuple[float, float], radius_m: float, omega_rad_s
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     m.add_common_arguments(p)
+    m.add_stream_argument(p)
     p.add_argument("--radius", type=m.positive, default=5.0, metavar="M", help="circle radius (default 5 m)")
     p.add_argument("--omega", type=float, default=0.1, metavar="RAD_S",
                    help="angular rate, negative for clockwise (default 0.1 rad/s)")
@@ -55,6 +56,8 @@ def main(argv: list[str] | None = None) -> int:
 def fly(args: argparse.Namespace) -> int:
     v = m.connect(args.url, wall_s=args.connect_timeout)
     try:
+        if not args.keep_streams:
+            m.lean_streams(v)  # keep up with the vehicle's clock at any speed-up
         m.wait_for_health(v)
         m.arm(v)
         m.takeoff(v, args.altitude)

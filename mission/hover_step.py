@@ -49,6 +49,7 @@ def step_metrics(t_s: list[float], y: list[float], y0: float, step: float) -> di
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     m.add_common_arguments(p)
+    m.add_stream_argument(p)
     p.add_argument("--altitude", type=m.positive, default=3.0, metavar="M", help="hover height (default 3 m)")
     p.add_argument("--step-m", type=m.positive, default=1.0, metavar="M", help="step size (default 1 m)")
     p.add_argument("--settle-s", type=m.positive, default=10.0, metavar="S",
@@ -64,6 +65,8 @@ def main(argv: list[str] | None = None) -> int:
 def fly(args: argparse.Namespace, axes: list[str]) -> int:
     v = m.connect(args.url, wall_s=args.connect_timeout)
     try:
+        if not args.keep_streams:
+            m.lean_streams(v)  # keep up with the vehicle's clock at any speed-up
         m.wait_for_health(v)
         m.arm(v)
         m.takeoff(v, args.altitude)

@@ -112,7 +112,7 @@ def test_found_31_rate_requests_stay_within_the_budget(tmp_path):
     svc = ServiceProc(tmp_path, "--duration", "40", speedup=4, profile="gcs")
     c = svc.client
     try:
-        c.wait_type("HEARTBEAT", 30)
+        svc.up()
         cap = Capture(c)
         _send_requests(c, [(mid, 1000) for mid in FOUND_IDS] + [(mid, 1000) for mid in FOUND_IDS[:10]])
         c.mav.command_long_send(1, 1, M.MAV_CMD_GET_MESSAGE_INTERVAL, 0, M.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW,
@@ -180,7 +180,7 @@ def test_a_flood_of_random_requests_under_a_small_budget(tmp_path):
     svc = ServiceProc(tmp_path, "--duration", "60", "--mavlink-rate", str(budget), speedup=10, profile="gcs")
     c = svc.client
     try:
-        c.wait_type("HEARTBEAT", 30)
+        svc.up()
         cap = Capture(c)
         for _ in range(30):  # MAVProxy's request, every group at 1 kHz, interleaved
             c.mav.request_data_stream_send(1, 1, rng.choice([0, 1, 2, 3, 6, 10, 11, 12]), 1000, 1)

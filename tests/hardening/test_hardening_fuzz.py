@@ -62,7 +62,7 @@ def flying(tmp_path_factory):
     svc = ServiceProc(tmp_path_factory.mktemp("fuzz"), "--param", "COM_OF_LOSS_T=5", speedup=SPEEDUP,
                       profile="minimal")
     c = svc.client
-    c.wait_type("HEARTBEAT", 10)
+    svc.up()
     c.set_interval(M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 50)
     c.set_interval(M.MAVLINK_MSG_ID_SYS_STATUS, 5)
     arm_and_takeoff(c, 3.0)

@@ -57,7 +57,7 @@ def _service(tmp, *extra, python_args=(), profile="gcs"):
     svc = ServiceProc(tmp, "--mavlink", f"{profile}@tcpin:127.0.0.1:{port}", *extra, speedup=SPEEDUP,
                       profile="minimal", python_args=python_args)
     c = svc.client
-    c.wait_type("HEARTBEAT", 30)
+    svc.up()
     c.set_interval(M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, LPN_HZ)
     svc.tcp_port = port
     return svc

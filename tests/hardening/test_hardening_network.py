@@ -40,7 +40,7 @@ class Lossy:
         self.svc = ServiceProc(tmp, speedup=SPEEDUP, client=self.client, profile="minimal")
         self.client.port = real_port
         c = self.client
-        c.wait_type("HEARTBEAT", 10)
+        self.svc.up()
         for mid, hz in ((M.MAVLINK_MSG_ID_HEARTBEAT, 20), (M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 50),
                         (M.MAVLINK_MSG_ID_SYS_STATUS, 5)):
             for _ in range(5):  # through a proxy that may be lossy: ask until acknowledged
@@ -156,7 +156,7 @@ def test_gcs_disappears_and_comes_back(tmp_path):
     c = svc.client
     port = c.port
     try:
-        c.wait_type("HEARTBEAT", 10)
+        svc.up()
         arm_and_takeoff(c, 3.0)
         z0 = c.last["LOCAL_POSITION_NED"].z
         t_gone = c.t_ms
@@ -197,7 +197,7 @@ def test_two_ground_stations_and_an_api_client_at_once(tmp_path):
     svc = ServiceProc(tmp_path, "--mavlink", f"api@udpout:127.0.0.1:{api.port}", speedup=10, profile="gcs",
                       client=gcs_a)
     try:
-        gcs_a.wait_type("HEARTBEAT", 10)
+        svc.up()
         api.wait_type("HEARTBEAT", 10)
         # a second GCS talks to the GCS link's port and is answered as a peer
         gcs_b = Client(system_id=253)

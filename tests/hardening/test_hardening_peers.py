@@ -45,7 +45,7 @@ def _service(tmp, key: bytes | None):
         kf.write_text(key.hex() + "\n")
         args += ["--signing-key-file", str(kf)]
     svc = ServiceProc(tmp, *args, speedup=SPEEDUP, profile="minimal")
-    svc.client.wait_type("HEARTBEAT", 30)  # up (the observer on the udpout link)
+    svc.up()  # up (the observer on the udpout link)
     svc.addr = ("127.0.0.1", port)
     return svc
 

@@ -69,7 +69,7 @@ def test_the_run_folder_stops_at_its_cap_and_the_vehicle_flies_on(tmp_path, cap_
     svc = ServiceProc(tmp_path, "--max-log-mb", str(cap_mb), *extra, speedup=speedup)
     c = svc.client
     try:
-        c.wait_type("HEARTBEAT", 60)
+        svc.up()
         if raise_rates:
             _raise_streams(c)
         c.wait(lambda m: any(CAP_TEXT in t for _, _, t in c.texts), 180, "the cap's STATUSTEXT")
@@ -113,7 +113,7 @@ def test_rate_requests_do_not_raise_the_tlog_above_its_floor(tmp_path):
     c = svc.client
     got = collections.Counter()
     try:
-        c.wait_type("HEARTBEAT", 60)
+        svc.up()
         asked = _raise_streams(c)
         c.wait_sim(c.t_ms + 1000, 60)  # the requests are in effect
         t1 = c.t_ms

@@ -60,7 +60,7 @@ def test_signals_leave_a_complete_tlog_and_state_table(tmp_path, sig):
     svc = ServiceProc(tmp_path, speedup=20)
     c = svc.client
     try:
-        c.wait_type("HEARTBEAT", 10)
+        svc.up()
         arm_and_takeoff(c, 3.0)
         c.wait_sim(c.t_ms + 5000)
         seen_ms = c.t_ms
@@ -156,7 +156,7 @@ def test_a_full_disk_is_reported_and_the_vehicle_keeps_flying(tmp_path, victim):
     svc = ServiceProc(tmp_path, "--overwrite", speedup=20)  # the folder holds the /dev/full link
     c = svc.client
     try:
-        c.wait_type("HEARTBEAT", 10)
+        svc.up()
         c.wait(lambda m: m.get_type() == "STATUSTEXT" and any("Logging stopped" in t for _, _, t in c.texts), 15,
                "the logging error")
         text = next(t for _, sev, t in c.texts if "Logging stopped" in t and sev <= 3)  # ERROR or worse

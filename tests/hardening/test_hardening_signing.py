@@ -266,7 +266,7 @@ def test_key_from_the_environment_signs_everything_sent(tmp_path):
         else:
             os.environ["TILTROTOR_SIGNING_KEY"] = old
     try:
-        client.wait_type("HEARTBEAT", 10)
+        svc.up()
         _sign(client, KEY)
         signed = [client.wait_type(t, 10)._signed for t in ("HEARTBEAT", "ATTITUDE", "SYS_STATUS")]
         assert all(signed)
@@ -281,7 +281,7 @@ def test_setup_signing_sets_a_key_on_a_vehicle_started_without_one(tmp_path):
     svc = ServiceProc(tmp_path, "--allow-setup-signing", speedup=SPEEDUP)
     c = svc.client
     try:
-        c.wait_type("HEARTBEAT", 10)
+        svc.up()
         assert "MAVLink signing on" not in svc.log()
         c.mav.setup_signing_send(0, 1, list(KEY), 0)  # a broadcast is not taken
         c.mav.setup_signing_send(1, 1, list(KEY), 0)

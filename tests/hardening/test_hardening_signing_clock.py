@@ -262,7 +262,7 @@ def test_setup_signing_without_a_key_is_refused_unless_allowed(tmp_path):
     svc = ServiceProc(tmp_path, speedup=10)
     c = svc.client
     try:
-        c.wait_type("HEARTBEAT", 30)
+        svc.up()
         c.mav.setup_signing_send(1, 1, list(KEY), 0)
         c.wait(lambda m: any("SETUP_SIGNING" in t for _, _, t in c.texts), 10, "the refusal")
         text = next(t for _, _, t in c.texts if "SETUP_SIGNING" in t)

@@ -3,10 +3,12 @@ link (drained by reader threads), a circle flown as an AUTO.MISSION (re-started 
 and a Zenoh logger recording ``state``.  Checked:
 
 * memory: the service's RSS grows by < 5% from the end of the warm-up (first 20%) to the end;
-* real-time factor steady: the median real-time factor (1 s windows) of the last quarter is
-  at least 85% of the first quarter's over the hour.  The 5-minute CI run only lasts seconds
-  of wall time on a shared 2-core machine, where other jobs' load moves it by tens of percent:
-  it asserts 50% and reports both figures;
+* no time-dependent slowdown: the service's CPU time per simulated second (utime + stime from
+  /proc, sampled against the vehicle clock) in the last quarter of the run is at most 1.2x the
+  first quarter's over the hour (2x in the 5-minute CI run, whose quarters are a few seconds).
+  CPU time, not wall time: the work per simulated second is what grows if something leaks
+  into the loop, and other jobs on a shared machine stretch wall time but hardly CPU time.
+  The real-time factors of the first and last quarters are reported, not asserted;
 * zero gaps: the logger found no missing sequence number and got every 50 Hz sample; the
   service's state table has a row every 20 ms; its heartbeat never skipped.
 
@@ -33,7 +35,7 @@ import pytest
 from pymavlink import mavutil
 
 from support.mavlink_client import Client
-from support.service import ROOT
+from support.service import ROOT, STARTUP_TIMEOUT_S
 from support.net import free_port
 
 M = mavutil.mavlink
@@ -76,6 +78,16 @@ class Drain(threading.Thread):
                     if tb:
                         self.clock.append((now, tb / 1000))
                         break
+
+
+TICK_S = 1.0 / os.sysconf("SC_CLK_TCK")
+
+
+def _cpu_s(pid: int) -> float:
+    """utime + stime of a process, s (/proc/PID/stat fields 14 and 15)."""
+    with open(f"/proc/{pid}/stat") as f:
+        fields = f.read().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) * TICK_S
 
 
 def _rss_kb(pid: int) -> int:
@@ -125,15 +137,17 @@ def soak(tmp: Path, sim_s: float) -> dict:
                   str(logpath), "--format", "csv", "--until-gone", "--wait", "60", "--quiet"]
     svc = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=open(log, "w"), stderr=subprocess.STDOUT)
     rss: list[tuple[float, int]] = []
+    cpu: list[tuple[float, float]] = []  # (vehicle s, service CPU s)
     restarts = 0
     logger = None
     try:
-        ctl.wait_type("HEARTBEAT", 20)
+        ctl.wait_type("HEARTBEAT", STARTUP_TIMEOUT_S)
         # the service listens on Zenoh from its start: the logger joins at once (it records from
         # the sample it joins at; the sidecar says which)
         logger = subprocess.Popen(logger_cmd, cwd=ROOT, env=env, stdout=subprocess.PIPE,
                                   stderr=subprocess.STDOUT, text=True)
         ctl.set_interval(M.MAVLINK_MSG_ID_MISSION_CURRENT, 5)
+        ctl.set_interval(M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 5)  # the vehicle clock on this light link
         home = ctl.command(M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_HOME_POSITION) and \
             ctl.wait_type("HOME_POSITION", 10)
         n_items = _circle_mission(ctl, home.latitude * 1e-7, home.longitude * 1e-7)
@@ -147,7 +161,8 @@ def soak(tmp: Path, sim_s: float) -> dict:
                 next_rss = now + 0.5
                 try:
                     rss.append((now, _rss_kb(svc.pid)))
-                except (OSError, RuntimeError):
+                    cpu.append((ctl.t_ms / 1000, _cpu_s(svc.pid)))
+                except (OSError, RuntimeError, ValueError, IndexError):
                     pass
             if m is not None and m.get_type() == "MISSION_CURRENT" and m.seq == n_items - 1 \
                     and getattr(m, "mission_state", 0) in (4, 5):  # finished or paused at the end: again
@@ -167,7 +182,7 @@ def soak(tmp: Path, sim_s: float) -> dict:
         for d in (gcs, api):
             d.stop_flag.set()
         ctl.close()
-    return dict(rc=rc, rss=rss, clock=api.clock, gcs=gcs, api=api, log=log.read_text(), out=out,
+    return dict(rc=rc, rss=rss, cpu=cpu, clock=api.clock, gcs=gcs, api=api, log=log.read_text(), out=out,
                 meta=json.loads(logpath.with_name(logpath.name + ".meta.json").read_text()), restarts=restarts,
                 logger_rc=logger.returncode, logger_out=logger.stdout.read())
 
@@ -186,7 +201,22 @@ def _window_rtfs(clock: list[tuple[float, float]], window_s: float | None = None
     return out
 
 
-def check(res: dict, sim_s: float, rtf_ratio: float) -> str:
+def _cpu_per_sim_s(cpu: list[tuple[float, float]], parts: int = 8) -> list[float]:
+    """Service CPU seconds per simulated second over consecutive eighths of the simulated span."""
+    cpu = [c for c in cpu if c[0] > 0]
+    if len(cpu) < 2:
+        return []
+    t0, t1 = cpu[0][0], cpu[-1][0]
+    step = (t1 - t0) / parts
+    out, i = [], 0
+    for j in range(1, len(cpu)):
+        if cpu[j][0] - cpu[i][0] >= step > 0:
+            out.append((cpu[j][1] - cpu[i][1]) / (cpu[j][0] - cpu[i][0]))
+            i = j
+    return out
+
+
+def check(res: dict, sim_s: float, cpu_ratio: float) -> str:
     assert res["rc"] == 0, res["log"][-2000:]
     assert "Traceback" not in res["log"] and "Internal error" not in res["log"], res["log"][-3000:]
     # memory
@@ -195,11 +225,15 @@ def check(res: dict, sim_s: float, rtf_ratio: float) -> str:
     warm = rss[len(rss) // 5][1]
     peak_end = max(v for _, v in rss[-max(1, len(rss) // 10):])
     growth = (peak_end - warm) / warm
-    # real-time factor, first quarter vs last quarter of the run
-    rtfs = _window_rtfs(res["clock"])
-    assert len(rtfs) >= 4, res["clock"]
-    q = max(1, len(rtfs) // 4)
-    rtf_first, rtf_last = statistics.median(rtfs[:q]), statistics.median(rtfs[-q:])
+    # work per simulated second, first quarter vs last quarter of the run (CPU time: see the module doc)
+    work = _cpu_per_sim_s(res["cpu"])
+    assert len(work) >= 4, res["cpu"]
+    q = max(1, len(work) // 4)
+    cpu_first, cpu_last = statistics.median(work[:q]), statistics.median(work[-q:])
+    # real-time factor, reported only (wall time measures the machine's load as much as the service)
+    rtfs = _window_rtfs(res["clock"]) or [math.nan]
+    qr = max(1, len(rtfs) // 4)
+    rtf_first, rtf_last = statistics.median(rtfs[:qr]), statistics.median(rtfs[-qr:])
     # gaps: the logger's and the state table's
     meta = res["meta"]
     expected = int(sim_s * STATE_HZ)
@@ -207,14 +241,15 @@ def check(res: dict, sim_s: float, rtf_ratio: float) -> str:
     t = table.column("t_s").to_numpy()
     steps = set((abs(t[1:] - t[:-1] - 0.02) < 1e-9).tolist())
     summary = (f"{sim_s:.0f} s sim: RSS {warm / 1024:.1f} -> {peak_end / 1024:.1f} MB ({growth * 100:+.2f}%), "
-               f"real-time factor {rtf_first:.0f}x first quarter, {rtf_last:.0f}x last quarter; logger "
+               f"CPU {cpu_first * 1000:.1f} ms per simulated s first quarter, {cpu_last * 1000:.1f} ms last "
+               f"quarter (real-time factor {rtf_first:.0f}x, {rtf_last:.0f}x); logger "
                f"{meta['samples_written']} samples of {expected} published (joined at seq "
                f"{meta['state']['1']['first_seq']}), {meta['missing_by_sequence']} missing after joining; "
                f"state table {len(t)} rows, gaps: {steps != {True}}; links drained {res['gcs'].datagrams} + "
                f"{res['api'].datagrams} datagrams; circle restarted {res['restarts']}x")
     print("\nsoak:", summary)
     assert growth < 0.05, summary
-    assert rtf_last >= rtf_ratio * rtf_first, summary
+    assert cpu_last <= cpu_ratio * cpu_first, summary
     assert meta["missing_by_sequence"] == 0, (summary, meta)
     # contiguous from the first sample the logger got to the last one the service published;
     # what precedes first_seq went out before the logger's session had joined (not a gap)
@@ -229,7 +264,7 @@ def check(res: dict, sim_s: float, rtf_ratio: float) -> str:
 
 def test_soak_five_minutes(tmp_path):
     sim_s = float(os.environ.get("TILTROTOR_SOAK_S", 300))
-    check(soak(tmp_path, sim_s), sim_s, rtf_ratio=0.5)
+    check(soak(tmp_path, sim_s), sim_s, cpu_ratio=2.0)
 
 
 @pytest.mark.slow
@@ -237,4 +272,4 @@ def test_soak_five_minutes(tmp_path):
 def test_soak_one_hour(tmp_path, request):
     if "slow" not in (request.config.getoption("markexpr") or ""):  # nothing else deselects @slow
         pytest.skip("the hour-long soak runs only when asked: pytest -m slow tests/hardening/test_soak.py")
-    check(soak(tmp_path, 3600.0), 3600.0, rtf_ratio=0.85)
+    check(soak(tmp_path, 3600.0), 3600.0, cpu_ratio=1.2)

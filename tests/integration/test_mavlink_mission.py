@@ -96,7 +96,7 @@ def test_red_gait_crash_is_reported_and_the_vehicle_respawns(tmp_path):
     s = ServiceProc(tmp_path, "--gait", "gait2", speedup=40, profile="minimal")
     try:
         c = s.client
-        c.wait_type("HEARTBEAT", 10)
+        s.up()
         # honest pre-arm check: the red gait cannot hover under the sign-fixed saturation
         ack = c.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
         assert ack.result == M.MAV_RESULT_DENIED

@@ -99,7 +99,7 @@ def vehicle(tmp_path):
     svc = ServiceProc(tmp_path, speedup=SPEEDUP, profile="minimal")
     c = svc.client
     try:
-        c.wait_type("HEARTBEAT", 60)
+        svc.up()
         for msgid, hz in ((M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 20), (M.MAVLINK_MSG_ID_ATTITUDE, 20),
                           (M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE, 2), (M.MAVLINK_MSG_ID_HEARTBEAT, 2)):
             c.set_interval(msgid, hz)

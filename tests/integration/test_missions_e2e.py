@@ -1,4 +1,4 @@
-"""End to end: the real service (``tiltrotor-sitl run`` at --speedup 25), the mission scripts
+"""End to end: the real service (``tiltrotor-sitl run`` at --speedup 10), the mission scripts
 over real UDP with pymavlink, ``tiltrotor-sitl log`` over Zenoh, and ``analyze``.
 
 The service and the logger reach each other through a Zenoh router: a Python session in
@@ -27,10 +27,14 @@ import zenoh
 
 from tiltrotor_sitl.telemetry import zenoh_config as zc
 from support.net import free_port
-from support.service import SITL, run_mission
+from support.service import SITL, STARTUP_TIMEOUT_S, run_mission
 
 BIN = Path(sys.executable).parent
-SPEEDUP = "25"
+#: a speed-up a Python script streaming setpoints sustains on a loaded 2-core machine: COM_OF_LOSS_T
+#: (1 s of vehicle time) is 100 ms of wall time here, at 25x only 40 ms, one scheduler stall
+SPEEDUP = "10"
+#: the scripts' wall-clock wait for the first HEARTBEAT: generous (a loaded machine), still bounded
+CONNECT = ("--connect-timeout", "60")
 LAP_S = 2 * math.pi / 0.1
 
 
@@ -41,7 +45,7 @@ def start_service(tmp: Path, *zenoh_args: str) -> tuple[subprocess.Popen, int]:
         [SITL, "run", "--speedup", SPEEDUP, "--no-default-links", "--mavlink", f"api@udpout:127.0.0.1:{api}",
          "--out", str(tmp / "run"), *zenoh_args],
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=tmp)
-    deadline = time.monotonic() + 60
+    deadline = time.monotonic() + STARTUP_TIMEOUT_S
     while time.monotonic() < deadline:
         line = proc.stdout.readline()
         if not line and proc.poll() is not None:
@@ -83,7 +87,7 @@ def circle_flight(service):
                                "--out", str(log_path), "--quiet"],
                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     time.sleep(1.0)  # the logger's session is up before the flight starts
-    flown = run_mission("circle.py", "--url", service["url"], "--laps", "2", "--max-rms-m", "0.05")
+    flown = run_mission("circle.py", "--url", service["url"], *CONNECT, "--laps", "2", "--max-rms-m", "0.05")
     rc = stop(logger)
     out, err = logger.communicate()
     return {"mission": flown, "log": log_path, "logger_rc": rc, "logger_out": out + err}
@@ -158,14 +162,14 @@ def test_waypoint_mission_reports_each_item(service, tmp_path):
             "geoFence": {"circles": [], "polygons": [], "version": 2}, "rallyPoints": {"points": [], "version": 2}}
     path = tmp_path / "short.plan"
     path.write_text(json.dumps(plan))
-    r = run_mission("waypoints.py", "--url", service["url"], "--plan", str(path))
+    r = run_mission("waypoints.py", "--url", service["url"], *CONNECT, "--plan", str(path))
     assert r.returncode == 0, r.stdout + r.stderr
     assert re.findall(r"reached item (\d)/3", r.stdout) == ["1", "2", "3"]
     assert "landed and disarmed" in r.stdout
 
 
 def test_hover_step_reports_rise_and_overshoot(service):
-    r = run_mission("hover_step.py", "--url", service["url"], "--axes", "z", "--settle-s", "4")
+    r = run_mission("hover_step.py", "--url", service["url"], *CONNECT, "--axes", "z", "--settle-s", "4")
     assert r.returncode == 0, r.stdout + r.stderr
     m = re.search(r"step z: rise ([\d.]+) s \(10-90 %\), overshoot ([\d.]+) %", r.stdout)
     assert m and 0.0 < float(m.group(1)) < 4.0 and float(m.group(2)) < 50.0

@@ -152,7 +152,7 @@ def test_a_client_rate_change_lasts_while_it_talks_and_ends_when_it_is_gone(tmp_
     svc = ServiceProc(tmp_path, speedup=2, profile="api")
     c = svc.client
     try:
-        c.wait_type("HEARTBEAT", 60)
+        svc.up()
         assert _attitude_rate_hz(c, 2000) >= 99  # PX4's onboard default, 100 Hz
         # dronekit's / MAVProxy's request: every group at 4 Hz
         c.mav.request_data_stream_send(1, 1, mav.MAV_DATA_STREAM_ALL, 4, 1)
