@@ -288,7 +288,10 @@ def test_mode_changes_in_every_order(svc):
     # SET_MODE (the message QGC sends, no ACK) changes the mode as well
     base, main, sub = mavutil.px4_map["POSCTL"]
     c.mav.set_mode_send(1, base, main << 16 | sub << 24)
-    hb = _next_heartbeat(c)
+    # SET_MODE has no answer: a command sent behind it on the same socket is handled after it, so
+    # the HEARTBEAT after that command's ACK shows the new mode, however far this client lags
+    assert c.command(M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_AUTOPILOT_VERSION).result == M.MAV_RESULT_ACCEPTED
+    _next_heartbeat(c)
     _next_heartbeat(c)
     assert c.mode() == "POSCTL", c.mode()
     REPORT.append(f"  mode changes: {checked} switches over {len(modes)} modes in every ordered pair, "

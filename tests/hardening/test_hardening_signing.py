@@ -92,14 +92,18 @@ class Raw:
         self.sock.close()
 
 
-def _answers_to(raw: Raw, window_s: float = 0.6) -> list[str]:
-    """Every message the vehicle sent back to this socket except its streams."""
+def _answers_to(raw: Raw, window_s: float = 0.6, expect: str | None = None, timeout_s: float = 30.0) -> list[str]:
+    """Every message the vehicle sent back to this socket except its streams, over ``window_s``
+    of wall time; with ``expect``, first until that answer arrived (bounded by ``timeout_s``: a
+    loaded machine may take seconds), then ``window_s`` more for any answer beside it."""
     raw.sock.settimeout(0.05)
     dec = mavlink2.MAVLink(None)
     dec.robust_parsing = True
     got = []
-    end = time.time() + window_s
+    end = time.time() + (timeout_s if expect is not None else window_s)
     while time.time() < end:
+        if expect is not None and expect in got:
+            end, expect = time.time() + window_s, None  # it came: listen window_s more
         try:
             data = raw.sock.recv(65535)
         except socket.timeout:
@@ -182,9 +186,9 @@ def test_replayed_signed_messages_are_refused(keyed):
     raw = Raw(keyed.addr, key=KEY, link_id=9)
     try:
         set4 = raw.send(raw.mav.param_set_encode(1, 1, b"MPC_XY_CRUISE", 4.0, M.MAV_PARAM_TYPE_REAL32))
-        assert _answers_to(raw, 1.0) == ["PARAM_VALUE"]  # a genuine signed message works
+        assert _answers_to(raw, expect="PARAM_VALUE") == ["PARAM_VALUE"]  # a genuine signed message works
         raw.send(raw.mav.param_set_encode(1, 1, b"MPC_XY_CRUISE", 5.0, M.MAV_PARAM_TYPE_REAL32))
-        assert _answers_to(raw, 1.0) == ["PARAM_VALUE"]
+        assert _answers_to(raw, expect="PARAM_VALUE") == ["PARAM_VALUE"]
         replays = 0
         for _ in range(5):  # an eavesdropper replays the first one
             raw.resend(set4)
@@ -201,13 +205,22 @@ def test_replayed_signed_messages_are_refused(keyed):
 
 def test_key_change_while_armed_is_refused_and_allowed_disarmed(keyed, tmp_path):
     c = keyed.client
-    assert c.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == M.MAV_RESULT_ACCEPTED
+    # SETUP_SIGNING right behind the arming (one socket, handled in order): it meets an armed
+    # vehicle however far this client lags, before COM_DISARM_PRFLT could disarm it on the ground
+    c.mav.command_long_send(1, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
     c.mav.setup_signing_send(1, 1, list(KEY2), 0)
-    c.wait(lambda m: m.get_type() == "STATUSTEXT" and "SETUP_SIGNING refused: armed" in m.text, 5,
-           "the refusal")
+    arm_results = []
+
+    def armed_and_refused(m) -> bool:
+        if m.get_type() == "COMMAND_ACK" and m.command == M.MAV_CMD_COMPONENT_ARM_DISARM:
+            arm_results.append(m.result)
+        return bool(arm_results) and any("SETUP_SIGNING refused: armed" in t for _, _, t in c.texts)
+
+    c.wait(armed_and_refused, 30, "the arming's ACK and the refusal")
+    assert arm_results[0] == M.MAV_RESULT_ACCEPTED, arm_results
     # the old key still works
     assert c.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 0).result == M.MAV_RESULT_ACCEPTED
-    c.wait(lambda m: m.get_type() == "HEARTBEAT" and not c.armed(), 5, "disarmed")
+    c.wait(lambda m: m.get_type() == "HEARTBEAT" and not c.armed(), 30, "disarmed")
     c.mav.setup_signing_send(1, 1, list(KEY2), 0)
     # the vehicle now signs with KEY2 (its answer too): a client still on KEY would refuse it
     _sign(c, KEY2, link_id=2)

@@ -86,9 +86,9 @@ def test_first_heartbeat_params_and_autopilot_version(svc):
 
 # ------------------------------------------------------------------ 2 + 4. the circle, with bad input
 def _arm_and_takeoff(c, alt=3.0):
-    assert c.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == M.MAV_RESULT_ACCEPTED
-    ack = c.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, HOME_ALT + alt)
-    assert ack.result == M.MAV_RESULT_ACCEPTED
+    arm, takeoff = c.commands((M.MAV_CMD_COMPONENT_ARM_DISARM, 1),
+                              (M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, HOME_ALT + alt))
+    assert arm.result == M.MAV_RESULT_ACCEPTED and takeoff.result == M.MAV_RESULT_ACCEPTED, (arm, takeoff)
     c.wait(lambda m: m.get_type() == "HEARTBEAT" and c.mode() == "LOITER" and c.armed()
            and abs(c.last["LOCAL_POSITION_NED"].z + alt) < 0.05, 30, "takeoff complete, holding")
 

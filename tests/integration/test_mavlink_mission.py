@@ -76,8 +76,9 @@ def test_mission_upload_download_fly_and_every_item_reached(svc):
 
 def test_reposition_then_rtl(svc):
     c = svc.client
-    assert c.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == M.MAV_RESULT_ACCEPTED
-    assert c.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, HOME[2] + 3).result == 0
+    arm, takeoff = c.commands((M.MAV_CMD_COMPONENT_ARM_DISARM, 1),  # back to back: see Client.commands
+                              (M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, HOME[2] + 3))
+    assert arm.result == M.MAV_RESULT_ACCEPTED and takeoff.result == 0, (arm, takeoff)
     c.wait(lambda m: m.get_type() == "HEARTBEAT" and c.mode() == "LOITER", 30, "hold after takeoff")
     lat, lon, _ = pymap3d.enu2geodetic(-6.0, 8.0, 0, *HOME)  # 6 m west, 8 m north
     c.mav.command_int_send(1, 1, M.MAV_FRAME_GLOBAL_INT, M.MAV_CMD_DO_REPOSITION, 0, 0, -1, 1, 0, math.nan,
@@ -105,8 +106,9 @@ def test_red_gait_crash_is_reported_and_the_vehicle_respawns(tmp_path):
         assert ss_ack.result == 0
         assert not c.wait_type("SYS_STATUS", 5).onboard_control_sensors_health & M.MAV_SYS_STATUS_PREARM_CHECK
         # forced, it flies the paper's red-gait failure: reported, and the service lives on
-        assert c.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1, 21196).result == M.MAV_RESULT_ACCEPTED
-        assert c.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, HOME[2] + 3).result == 0
+        arm, takeoff = c.commands((M.MAV_CMD_COMPONENT_ARM_DISARM, 1, 21196),  # back to back: see Client.commands
+                                  (M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, HOME[2] + 3))
+        assert arm.result == M.MAV_RESULT_ACCEPTED and takeoff.result == M.MAV_RESULT_ACCEPTED, (arm, takeoff)
         c.wait(lambda m: m.get_type() == "STATUSTEXT" and any("Crash" in t for _, _, t in c.texts[-3:]), 30,
                "the crash report")
         crash = [(sev, t) for _, sev, t in c.texts if "Crash" in t][0]

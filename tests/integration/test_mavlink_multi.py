@@ -38,9 +38,9 @@ def test_two_instances_have_distinct_ids_and_their_telemetry_does_not_mix(tmp_pa
             assert struct.unpack("<i", struct.pack("<f", m.param_value))[0] == sysid
         # only vehicle 2 takes off
         client.target = 2
-        assert client.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == 0
-        ack = client.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, 488 + 2.5)
-        assert ack.result == 0 and ack.get_srcSystem() == 2
+        arm, ack = client.commands((M.MAV_CMD_COMPONENT_ARM_DISARM, 1),  # back to back: see Client.commands
+                                   (M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, 488 + 2.5))
+        assert arm.result == 0 and ack.result == 0 and ack.get_srcSystem() == 2
         client.wait(lambda m: m.get_type() == "LOCAL_POSITION_NED" and m.get_srcSystem() == 2 and m.z < -2.4, 30,
                     "vehicle 2 at 2.5 m")
         client.wait(lambda m: len(by_sys[1]) > 50, 10, "vehicle 1's positions")

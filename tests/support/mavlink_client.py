@@ -92,6 +92,38 @@ class Client:
                 if confirmation == attempts - 1:
                     raise
 
+    def commands(self, *specs, timeout: float = 30.0, resend_s: float = 3.0) -> list:
+        """Several COMMAND_LONGs sent back to back, then their ACKs (one per command id, in order).
+
+        For steps whose gap is bounded in *vehicle* time (arm, then take off before
+        COM_DISARM_PRFLT auto-disarms): the vehicle handles the frames of one socket in order,
+        so the second runs right after the first, however far this client lags the vehicle.
+        ``specs``: (command, param1, ...) tuples; an unanswered command is sent again."""
+        acks: dict[int, object] = {}
+        confirmation: dict[int, int] = {spec[0]: 0 for spec in specs}
+
+        def send_missing() -> None:
+            for cmd, *params in specs:
+                if cmd not in acks:
+                    p = list(params) + [0.0] * (7 - len(params))
+                    self.mav.command_long_send(self.target, 1, cmd, confirmation[cmd], *p)
+                    confirmation[cmd] += 1
+
+        def take(m) -> bool:
+            if m.get_type() == "COMMAND_ACK" and m.command in confirmation and m.command not in acks:
+                acks[m.command] = m
+            return len(acks) == len(confirmation)
+
+        end = time.monotonic() + timeout
+        while True:
+            send_missing()
+            try:
+                self.wait(take, min(resend_s, max(0.01, end - time.monotonic())), "COMMAND_ACKs")
+                return [acks[spec[0]] for spec in specs]
+            except AssertionError:
+                if time.monotonic() >= end:
+                    raise
+
     def set_mode(self, name: str, timeout: float = 5.0):
         base, main, sub = mavutil.px4_map[name]
         return self.command(mavutil.mavlink.MAV_CMD_DO_SET_MODE, base, main, sub, timeout=timeout)

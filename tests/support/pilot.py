@@ -38,10 +38,12 @@ class Track:
 
 
 def arm_and_takeoff(c, alt_m: float = 3.0, timeout: float = 40.0) -> None:
-    ack = c.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
-    assert ack.result == M.MAV_RESULT_ACCEPTED, (ack, c.texts[-5:])
-    ack = c.command(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, HOME_ALT_M + alt_m)
-    assert ack.result == M.MAV_RESULT_ACCEPTED, ack
+    # back to back: the take-off follows the arming at once in vehicle time, whatever this
+    # client's lag (else COM_DISARM_PRFLT may disarm a vehicle the client is slow to command)
+    arm, takeoff = c.commands((M.MAV_CMD_COMPONENT_ARM_DISARM, 1),
+                              (M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, HOME_ALT_M + alt_m))
+    assert arm.result == M.MAV_RESULT_ACCEPTED, (arm, c.texts[-5:])
+    assert takeoff.result == M.MAV_RESULT_ACCEPTED, (takeoff, c.texts[-5:])
     c.wait(lambda m: m.get_type() == "HEARTBEAT" and c.mode() == "LOITER" and c.armed()
            and "LOCAL_POSITION_NED" in c.last and abs(c.last["LOCAL_POSITION_NED"].z + alt_m) < 0.05, timeout,
            "takeoff complete, holding")
