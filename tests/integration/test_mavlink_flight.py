@@ -14,11 +14,13 @@ import sys
 import pytest
 from pymavlink import mavutil
 
-from support.mavlink_client import circle_ned
+from support.mavlink_client import circle_ned, circle_ned_pva
 from tiltrotor_sitl.service import param_table as vehicle_params
 
 from pymavlink.dialects.v20 import common as M  # noqa: E402  (the dialect the service speaks)
-SPEEDUP = 25
+#: a speed-up a Python client streaming setpoints keeps up with on a loaded 2-core machine
+#: (the API link's ~430 messages per vehicle second; COM_OF_LOSS_T = 100 ms of wall time)
+SPEEDUP = 10
 HOME_ALT = 488.0
 
 
@@ -110,12 +112,9 @@ def test_offboard_circle_tracks_within_5_cm_and_survives_bad_input(svc):
     lpn = c.last["LOCAL_POSITION_NED"]
     radius, omega, alt = 5.0, 0.1, 3.0
     center_enu = (lpn.y - radius, lpn.x)  # the circle starts where the vehicle hovers
-    # At --speedup 25 the 1 s offboard-loss timeout is 40 ms of wall time, which a Python client on a
-    # shared 2-core machine can miss between two setpoints; this test is about tracking (the failsafe
-    # has its own test below), so it widens the timeout for its flight and restores it after.
-    c.mav.param_set_send(c.target, 1, b"COM_OF_LOSS_T", 3.0, M.MAV_PARAM_TYPE_REAL32)
-    c.wait(lambda m: m.get_type() == "PARAM_VALUE" and m.param_id == "COM_OF_LOSS_T" and m.param_value == 3.0,
-           5, "COM_OF_LOSS_T = 3")
+    # COM_OF_LOSS_T stays PX4's 1 s.  Each setpoint is stamped with the vehicle clock and carries
+    # the circle's acceleration, so a setpoint this client sends late is extrapolated along the
+    # circle to second order (p0 + v0 t + a0 t^2 / 2 from its stamp), not along a tangent.
     # PX4's rule: setpoints must be streaming before OFFBOARD is accepted
     assert c.set_mode("OFFBOARD").result == M.MAV_RESULT_DENIED
     t_start_ms = c.t_ms + 500
@@ -136,8 +135,9 @@ def test_offboard_circle_tracks_within_5_cm_and_survives_bad_input(svc):
     while c.t_ms < t_end_ms:
         if c.t_ms >= next_sp:
             tau = (c.t_ms - t_start_ms) / 1000.0
-            (n, e, d), (vn, ve, vd) = circle_ned(max(0.0, tau), radius, omega, center_enu, alt)
-            c.send_position_target(n, e, d, vn, ve, vd, mask=0b0000_1101_1100_0000)  # 3520: position + velocity
+            (n, e, d), (vn, ve, vd), acc = circle_ned_pva(max(0.0, tau), radius, omega, center_enu, alt)
+            c.send_position_target(n, e, d, vn, ve, vd, mask=0b0000_1100_0000_0000,  # 3072: p, v and a
+                                   acc_ned=acc if tau > 0 else (0.0, 0.0, 0.0))
             next_sp += 50
         if not ok_mode and c.t_ms >= t_start_ms:
             assert c.set_mode("OFFBOARD").result == M.MAV_RESULT_ACCEPTED
@@ -166,9 +166,6 @@ def test_offboard_circle_tracks_within_5_cm_and_survives_bad_input(svc):
         if m is not None and m.get_type() == "LOCAL_POSITION_NED" and m.time_boot_ms >= t_start_ms:
             samples.append(m)
     assert bad_done == {"nan", "frame", "command", "param", "random"}
-    c.mav.param_set_send(c.target, 1, b"COM_OF_LOSS_T", 1.0, M.MAV_PARAM_TYPE_REAL32)  # PX4's default again
-    c.wait(lambda m: m.get_type() == "PARAM_VALUE" and m.param_id == "COM_OF_LOSS_T" and m.param_value == 1.0,
-           5, "COM_OF_LOSS_T = 1")
 
     # ---- the documented answers to the bad input
     texts = [t for _, _, t in c.texts]

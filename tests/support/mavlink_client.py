@@ -141,9 +141,11 @@ class Client:
         assert ack.result == 0, ack
 
     def send_position_target(self, n, e, d, vn=0.0, ve=0.0, vd=0.0, mask=0b0000_1101_1100_0000,
-                             frame=mavutil.mavlink.MAV_FRAME_LOCAL_NED, yaw=0.0):
+                             frame=mavutil.mavlink.MAV_FRAME_LOCAL_NED, yaw=0.0, acc_ned=(0.0, 0.0, 0.0)):
+        """Stamped with the vehicle's clock as this client last saw it (the vehicle extrapolates a
+        late setpoint from its stamp: FlightLogic._setpoint_anchor_us)."""
         self.mav.set_position_target_local_ned_send(self.t_ms, self.target, 1, frame, mask, n, e, d, vn, ve, vd,
-                                                    0, 0, 0, yaw, 0)
+                                                    *acc_ned, yaw, 0)
 
     def fetch_params(self, timeout: float = 15.0) -> dict:
         """PARAM_REQUEST_LIST, then PARAM_REQUEST_READ for any index lost on the way (as QGC does)."""
@@ -177,8 +179,14 @@ class Client:
 
 def circle_ned(t_s: float, radius: float = 5.0, omega: float = 0.1, center_enu=(0.0, 0.0), alt: float = 3.0):
     """The paper's circle (eqs. 5-7: x = r cos wt, y = r sin wt in ENU) as NED position and velocity."""
-    x = center_enu[0] + radius * math.cos(omega * t_s)
-    y = center_enu[1] + radius * math.sin(omega * t_s)
-    vx = -radius * omega * math.sin(omega * t_s)
-    vy = radius * omega * math.cos(omega * t_s)
-    return (y, x, -alt), (vy, vx, 0.0)
+    (n, e, d), (vn, ve, vd), _ = circle_ned_pva(t_s, radius, omega, center_enu, alt)
+    return (n, e, d), (vn, ve, vd)
+
+
+def circle_ned_pva(t_s: float, radius: float = 5.0, omega: float = 0.1, center_enu=(0.0, 0.0), alt: float = 3.0):
+    """The circle's NED position, velocity and (centripetal) acceleration, -omega^2 (p - centre)."""
+    c, s = math.cos(omega * t_s), math.sin(omega * t_s)
+    x, y = center_enu[0] + radius * c, center_enu[1] + radius * s
+    vx, vy = -radius * omega * s, radius * omega * c
+    ax, ay = -radius * omega ** 2 * c, -radius * omega ** 2 * s
+    return (y, x, -alt), (vy, vx, 0.0), (ay, ax, 0.0)
