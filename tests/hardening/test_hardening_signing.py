@@ -30,7 +30,8 @@ from support.hostile import encoder
 from support.net import free_port
 
 M = mavutil.mavlink
-SPEEDUP = 20
+#: a speed-up the Python client keeps up with on a loaded machine (the API link: ~430 messages per vehicle s)
+SPEEDUP = 10
 KEY = secrets.token_bytes(32)
 KEY2 = secrets.token_bytes(32)
 WRONG = secrets.token_bytes(32)
