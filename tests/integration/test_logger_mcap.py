@@ -142,3 +142,23 @@ def test_a_tlog_converts_to_mcap(tmp_path):
     meta = json.loads(out.with_name(out.name + ".meta.json").read_text())
     assert counts["/tf"] == counts["/scene"] == counts["/vehicle/1/state"] == meta["samples_written"] > 100
     _check_scene_against_state(msgs)
+    # the tilt-rotor's own columns come from SERVO_OUTPUT_RAW and DET_RATIO (sample and hold):
+    # each logged value lies within what the vehicle's own table held over the last 0.2 s,
+    # give or take one PWM step (TR_W_MAX / 1000 for a rotor, 1.25 pi / 500 for a tilt)
+    import numpy as np
+    import pyarrow.csv as pacsv
+    truth = pacsv.read_csv(tmp_path / "run" / "state.csv").to_pydict()
+    t_true = np.asarray(truth["t_s"])
+    rows = [m for topic, *_, m in msgs if topic == "/vehicle/1/state"]
+    filled = [r for r in rows if r["tilt1_rad"] is not None and r["det_ratio"] is not None]
+    assert len(filled) >= len(rows) - 10
+    steps = {"rotor": 600.0 / 1000 + 1e-6, "tilt": 1.25 * math.pi / 500 + 1e-6, "det_ratio": 1e-6}
+    moved = 0
+    for r in filled:
+        window = (t_true >= r["t_s"] - 0.2 - 1e-9) & (t_true <= r["t_s"] + 1e-9)
+        for name in [f"rotor{i}_rad_s" for i in range(1, 5)] + [f"tilt{i}_rad" for i in range(1, 5)] + ["det_ratio"]:
+            ref = np.asarray(truth[name])[window]
+            tol = steps["rotor" if name.startswith("rotor") else "tilt" if name.startswith("tilt") else "det_ratio"]
+            assert ref.min() - tol <= r[name] <= ref.max() + tol, (name, r["t_s"], r[name], ref)
+            moved += bool(abs(r[name]) > 0.1 and name.startswith("tilt"))
+    assert moved, "no tilt away from zero: the comparison would be empty"

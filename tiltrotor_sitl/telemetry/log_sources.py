@@ -89,9 +89,37 @@ def _named(group: str, values) -> dict[str, float]:
     return dict(zip(kernel.SNAPSHOT_COLUMNS[a:b], (float(x) for x in values), strict=True))
 
 
+class _ServoDecoder:
+    """SERVO_OUTPUT_RAW back to rotor speeds and tilts: the inverse of the service's mapping
+    (``mavlink/codec.py``: rotors PWM 1000 + 1000 |w| / TR_W_MAX, tilts PWM 1500 + 500 alpha /
+    max(|TR_TILT_MIN|, |TR_TILT_MAX|)).  The scales are the vehicle's own PARAM_VALUEs when
+    the stream carries them, else the defaults; the rotor sign, which PWM drops, is the
+    spin sign that lifts (``VehicleParams.spin_signs``).  Used only while no
+    ACTUATOR_OUTPUT_STATUS (the same outputs in SI, exact) has been seen."""
+
+    def __init__(self):
+        from ..core.params import LimitParams, VehicleParams
+        lim = LimitParams()
+        self.scale_params = {"TR_W_MAX": lim.rotor_speed_max_rad_s, "TR_TILT_MIN": lim.tilt_min_rad,
+                             "TR_TILT_MAX": lim.tilt_max_rad}
+        self.signs = VehicleParams().spin_signs
+        self.exact = False
+
+    def decode(self, msg) -> tuple[tuple[float, ...], tuple[float, ...]]:
+        p = self.scale_params
+        wmax, amax = p["TR_W_MAX"], max(abs(p["TR_TILT_MIN"]), abs(p["TR_TILT_MAX"]))
+        pwm = (msg.servo1_raw, msg.servo2_raw, msg.servo3_raw, msg.servo4_raw,
+               msg.servo5_raw, msg.servo6_raw, msg.servo7_raw, msg.servo8_raw)
+        rot = tuple(sign * (v - 1000) * wmax / 1000.0 for sign, v in zip(self.signs, pwm[:4]))
+        tilt = tuple((v - 1500) * amax / 500.0 for v in pwm[4:])
+        return rot, tilt
+
+
 def _mavlink_rows(conn, sysid: int | None, is_file: bool) -> Iterator[dict[str, Any] | None]:
     """Rows from a pymavlink connection: one per LOCAL_POSITION_NED, the other fields the
-    latest of ATTITUDE, POSITION_TARGET_LOCAL_NED and HEARTBEAT (sample and hold).
+    latest of ATTITUDE, POSITION_TARGET_LOCAL_NED, HEARTBEAT, ACTUATOR_OUTPUT_STATUS (or
+    SERVO_OUTPUT_RAW, see :class:`_ServoDecoder`) and NAMED_VALUE_FLOAT DET_RATIO (sample
+    and hold), so a tlog gives the tilt-rotor's rotors, tilts and margin as Zenoh does.
     Frames: MAVLink NED/FRD -> the state table's ENU/FLU via frames.py; the columns are named
     by the groups of kernel.STATE_ROW they fill."""
     from pymavlink import mavutil
@@ -99,6 +127,7 @@ def _mavlink_rows(conn, sysid: int | None, is_file: bool) -> Iterator[dict[str, 
     from ..core import frames
     from ..mavlink import px4
     latest: dict[str, Any] = {"mode": "", "armed": False}
+    servo = _ServoDecoder()
     ref = None  # the latest reference position (ENU), for the error columns
     seq = 0
     while True:
@@ -123,6 +152,18 @@ def _mavlink_rows(conn, sysid: int | None, is_file: bool) -> Iterator[dict[str, 
             latest.update(_named("euler_rad", frames.euler_zyx_from_matrix(frames.quat_to_matrix(q))))
             latest.update(_named("quat_enu_flu", q))
             latest.update(_named("omega_flu_rad_s", frames.frd_to_flu((msg.rollspeed, msg.pitchspeed, msg.yawspeed))))
+        elif kind == "ACTUATOR_OUTPUT_STATUS" and msg.active >= 8:
+            servo.exact = True  # SI values: these win over SERVO_OUTPUT_RAW's PWM from now on
+            latest.update(_named("rotor_speed_rad_s", msg.actuator[0:4]))
+            latest.update(_named("tilt_rad", msg.actuator[4:8]))
+        elif kind == "SERVO_OUTPUT_RAW" and not servo.exact:
+            rot, tilt = servo.decode(msg)
+            latest.update(_named("rotor_speed_rad_s", rot))
+            latest.update(_named("tilt_rad", tilt))
+        elif kind == "NAMED_VALUE_FLOAT" and msg.name.rstrip("\x00") == "DET_RATIO":
+            latest.update(_named("det_ratio", (msg.value,)))
+        elif kind == "PARAM_VALUE" and msg.param_id.rstrip("\x00") in servo.scale_params:
+            servo.scale_params[msg.param_id.rstrip("\x00")] = float(msg.param_value)
         elif kind == "POSITION_TARGET_LOCAL_NED":
             ref = frames.ned_to_enu((msg.x, msg.y, msg.z))
             latest.update(_named("reference_position_enu_m", ref))
