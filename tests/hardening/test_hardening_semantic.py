@@ -27,7 +27,8 @@ from support.missions import item, upload
 from support.pilot import HOME_ALT_M, arm_and_takeoff
 
 M = mavutil.mavlink
-SPEEDUP = 20
+#: a speed-up the Python client keeps up with on a loaded machine (the API link: ~430 messages per vehicle s)
+SPEEDUP = 10
 RESULTS = {M.MAV_RESULT_ACCEPTED, M.MAV_RESULT_TEMPORARILY_REJECTED, M.MAV_RESULT_DENIED,
            M.MAV_RESULT_UNSUPPORTED, M.MAV_RESULT_FAILED}
 REPORT: list[str] = []

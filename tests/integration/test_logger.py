@@ -21,7 +21,7 @@ from tiltrotor_sitl.service.sinks import VehicleStatus
 from tiltrotor_sitl.core.sim import Simulation
 from tiltrotor_sitl.cli.log import SequenceTracker, Verdict
 from support.net import free_port
-from support.service import SITL
+from support.service import SITL, STARTUP_TIMEOUT_S
 
 STATUS = VehicleStatus(system_id=1, mode="OFFBOARD", armed=True, landed_state="IN_AIR", gait="gait1")
 
@@ -39,13 +39,15 @@ def start_logger(port: int, out: Path, *extra: str) -> subprocess.Popen:
     proc = subprocess.Popen([SITL, "log", "--zenoh-connect", f"tcp/127.0.0.1:{port}", "--out", str(out), "--wait", "120",
                              *extra],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    # wait until its subscription reaches the sink (the publisher's matching status)
-    deadline = time.monotonic() + 20
-    while time.monotonic() < deadline:
+    # wait until its subscription reaches the sink (the publisher's matching status); bounded
+    # generously: the logger's start (imports, a cold numba cache) takes seconds on a loaded machine
+    deadline = time.monotonic() + STARTUP_TIMEOUT_S
+    while not subscribed():
         if proc.poll() is not None:
             raise AssertionError(proc.communicate())
-        if subscribed():
-            break
+        if time.monotonic() > deadline:
+            proc.kill()
+            raise AssertionError(f"the logger did not subscribe within {STARTUP_TIMEOUT_S} s: {proc.communicate()}")
         time.sleep(0.05)
     return proc
 
