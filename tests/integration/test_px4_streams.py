@@ -134,28 +134,31 @@ def test_every_link_streams_px4s_table_in_vehicle_time(tmp_path):
     assert set(seen) <= {"HEARTBEAT", "MISSION_CURRENT"} | EVENTS and seen.get("HEARTBEAT", 0) >= WINDOW_S - 1, seen
 
 
-def _attitude_rate_hz(c, window_ms: int, timeout: float = 60.0) -> float:
-    """ATTITUDE messages per second of vehicle time over the next ``window_ms`` of it."""
+def _rate_hz(c, kind: str, window_ms: int, timeout: float = 60.0) -> float:
+    """``kind`` messages per second of vehicle time over the next ``window_ms`` of it."""
     c.wait_type("ATTITUDE", 30)
     start = c.t_ms
     n = 0
     end = time.time() + timeout
     while time.time() < end and c.t_ms < start + window_ms:
         m = c.recv(0.5)
-        if m is not None and m.get_type() == "ATTITUDE" and start < m.time_boot_ms <= start + window_ms:
+        if m is not None and m.get_type() == kind and start < m.time_boot_ms <= start + window_ms:
             n += 1
     assert c.t_ms >= start + window_ms, "the vehicle clock stalled"
     return n * 1000.0 / window_ms
 
 
-def test_a_client_rate_change_lasts_while_it_talks_and_ends_when_it_is_gone(tmp_path):
+def test_group_rates_last_while_the_client_talks_and_set_intervals_last_for_good(tmp_path):
+    """REQUEST_DATA_STREAM's rates end PEER_EXPIRY_S after the link's last frame; a
+    SET_MESSAGE_INTERVAL rate lasts for the link's life, as in PX4 (rates.py)."""
     svc = ServiceProc(tmp_path, speedup=2, profile="api")
     c = svc.client
     try:
         svc.up()
-        assert _attitude_rate_hz(c, 2000) >= 99  # PX4's onboard default, 100 Hz
-        # dronekit's / MAVProxy's request: every group at 4 Hz
+        assert _rate_hz(c, "GLOBAL_POSITION_INT", 2000) >= 49  # PX4's onboard default, 50 Hz
+        # dronekit's / MAVProxy's request: every group at 4 Hz; then one stream by SET_MESSAGE_INTERVAL
         c.mav.request_data_stream_send(1, 1, mav.MAV_DATA_STREAM_ALL, 4, 1)
+        c.set_interval(mav.MAVLINK_MSG_ID_ATTITUDE, 20)
         # the client lives on (HEARTBEAT at 1 Hz wall, as every GCS sends) for longer than the expiry
         alive_until = time.time() + 12.0
         next_hb = 0.0
@@ -165,13 +168,14 @@ def test_a_client_rate_change_lasts_while_it_talks_and_ends_when_it_is_gone(tmp_
                 next_hb = time.time() + 1.0
             c.recv(0.2)
         c.mav.heartbeat_send(mav.MAV_TYPE_GCS, mav.MAV_AUTOPILOT_INVALID, 0, 0, 0)
-        assert abs(_attitude_rate_hz(c, 4000, timeout=30) - 4.0) <= 0.5  # kept while the client talks
-        # then the client goes silent: after PEER_EXPIRY_S the link is back at PX4's defaults
+        assert abs(_rate_hz(c, "GLOBAL_POSITION_INT", 4000, timeout=30) - 4.0) <= 0.5  # kept while it talks
+        # then the client goes silent: after PEER_EXPIRY_S the group rates are PX4's defaults again
         end = time.time() + 90
-        while time.time() < end and "back to their defaults" not in svc.log():
+        while time.time() < end and "back to their" not in svc.log():
             c.recv(0.2)
-        assert "back to their defaults" in svc.log(), svc.log()[-2000:]
-        assert _attitude_rate_hz(c, 2000) >= 99
+        assert "back to their api defaults" in svc.log(), svc.log()[-2000:]
+        assert _rate_hz(c, "GLOBAL_POSITION_INT", 2000) >= 49
+        assert abs(_rate_hz(c, "ATTITUDE", 2000) - 20.0) <= 1.0  # SET_MESSAGE_INTERVAL's rate lasts
         assert svc.alive()
     finally:
         svc.close()

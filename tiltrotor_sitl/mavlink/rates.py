@@ -8,15 +8,15 @@ with a STATUSTEXT WARNING naming the granted rate and the budget (GET_MESSAGE_IN
 reports it too); when not even one message per 10 s fits it is DENIED with the reason.
 REQUEST_DATA_STREAM has no ACK: its clamps go out in one STATUSTEXT per request.
 
-How long a client's rate change lasts (decided here): PX4 keeps it for the
-life of the mavlink instance, which on a flight controller is until reboot.  Here a link
-outlives its clients (a SITL vehicle is left running between scripts), and a REQUEST_DATA_STREAM
-from dronekit or MAVProxy (4 Hz for every group) otherwise leaves the next client -- QGC, which
-never asks for rates from a PX4, or MAVSDK -- with 4 Hz streams.  So a rate change lasts while
-the link's clients are alive: when no valid frame has arrived on the link for
-``links.PEER_EXPIRY_S`` (10 s, PX4's COM_DL_LOSS_T, the same clock that expires a UDP peer),
-the link's streams return to its profile's defaults (within its budget), with a console line.
-A connected client sends HEARTBEAT at 1 Hz, so its own changes are kept as long as it runs.
+How long a client's rate change lasts (decided here): PX4 keeps a
+SET_MESSAGE_INTERVAL change for the life of the mavlink instance, and so does this vehicle (a
+pymavlink script may set a rate and then only listen).  REQUEST_DATA_STREAM is ArduPilot's group
+request (deprecated in MAVLink for SET_MESSAGE_INTERVAL): dronekit and MAVProxy send it (every
+group at 4 Hz), and it otherwise left the next client on the link -- QGC, which never asks a PX4
+for rates, or MAVSDK -- with 4 Hz streams.  So the streams a REQUEST_DATA_STREAM set return to
+the profile's defaults once no valid frame has arrived on the link for ``links.PEER_EXPIRY_S``
+(10 s, PX4's COM_DL_LOSS_T, the clock that expires a UDP peer), with a console line.  dronekit
+and MAVProxy send HEARTBEAT at 1 Hz, so their rates last as long as they run.
 """
 
 from __future__ import annotations
@@ -57,19 +57,21 @@ class StreamRequests:
                                     f"stream slowed by that factor (--mavlink-rate)")
 
     def _expire_client_rates(self) -> None:
-        """A link whose clients changed its rates and have all been silent for PEER_EXPIRY_S gets
-        its profile's defaults back (see the module doc)."""
+        """A link whose clients have all been silent for PEER_EXPIRY_S gets its profile's defaults
+        back for the streams a REQUEST_DATA_STREAM set (see the module doc)."""
         now = None
         for ls in self.links:
-            if not ls.schedule.client_changed:
+            if not ls.schedule.group_set:
                 continue
             now = time.monotonic() if now is None else now
             if now - ls.heard_wall_s <= PEER_EXPIRY_S:
                 continue
-            ls.schedule.reset(self.t_us)
+            n = len(ls.schedule.group_set)
+            ls.schedule.restore_group_rates(self.t_us)
             ls.schedule.scale_to(ls.budget_B_s, self._frame_bytes)
             self.vehicle.console(f"MAVLink {ls.link.spec.text or ls.link.spec.scheme}: no client for "
-                                 f"{PEER_EXPIRY_S:g} s: the {ls.link.profile} stream rates are back to their defaults")
+                                 f"{PEER_EXPIRY_S:g} s: the {n} streams REQUEST_DATA_STREAM set are back to their "
+                                 f"{ls.link.profile} defaults")
 
     def _grant(self, ls: LinkState, mid: int, interval: int) -> tuple[int | None, str]:
         """Fit a requested interval (µs > 0) into the budget: (granted interval or None, why)."""
@@ -93,7 +95,7 @@ class StreamRequests:
         iv = int(interval)
         if iv == 0:
             iv = ls.schedule.defaults.get(mid, -1)
-        ls.schedule.client_changed = True
+        ls.schedule.group_set.discard(mid)  # SET_MESSAGE_INTERVAL's rate lasts (PX4)
         if iv < 0:
             ls.schedule.set_interval(mid, -1, self.t_us)
             return CommandResult(ACCEPTED)
@@ -109,11 +111,11 @@ class StreamRequests:
         if group is None:
             return
         rate = msg.req_message_rate if msg.start_stop else 0
-        ls.schedule.client_changed = True
         clamped = []
         for mid in group:
             if mid not in self.telemetry.streamable:
                 continue
+            ls.schedule.group_set.add(mid)
             if rate <= 0:
                 ls.schedule.set_rate(mid, 0, self.t_us)
                 continue

@@ -84,9 +84,9 @@ class StreamSchedule:
         self.streams: dict[int, list[int]] = {m: [iv, t0_us] for m, iv in self.defaults.items()}
         self._next = t0_us
         self._min_iv: int | None = None
-        #: a client changed a rate (SET_MESSAGE_INTERVAL / REQUEST_DATA_STREAM): rates.py resets
-        #: the profile when the link's clients have all gone silent
-        self.client_changed = False
+        #: streams whose rate a REQUEST_DATA_STREAM set: rates.py restores their defaults when the
+        #: link's clients have all gone silent (SET_MESSAGE_INTERVAL's changes last, as in PX4)
+        self.group_set: set[int] = set()
 
     def next_due_us(self) -> int | None:
         return self._next if self.streams else None
@@ -115,11 +115,12 @@ class StreamSchedule:
         self._next = nxt if nxt is not None else t_us
         return out
 
-    def reset(self, t_us: int) -> None:
-        """Back to the profile's defaults, every stream due at ``t_us`` (the link's last client left)."""
-        self.streams = {m: [iv, t_us] for m, iv in self.defaults.items()}
-        self.client_changed = False
-        self._recompute()
+    def restore_group_rates(self, t_us: int) -> None:
+        """The streams a REQUEST_DATA_STREAM set back at the profile's defaults (off when the
+        profile has none), due at ``t_us``."""
+        for msgid in self.group_set:
+            self.set_interval(msgid, 0, t_us)
+        self.group_set = set()
 
     def interval(self, msgid: int) -> int:
         """MESSAGE_INTERVAL semantics: µs, -1 when off."""
