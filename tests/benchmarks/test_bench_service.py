@@ -196,7 +196,7 @@ def test_setpoint_to_control_latency():
     from tiltrotor_sitl.service.loop import Service
     from tiltrotor_sitl.service.vehicle import Vehicle
     from tiltrotor_sitl.cli.run import load_settings
-    from tiltrotor_sitl.core.sim import SetReference
+    from tiltrotor_sitl.core.events import SetReference
 
     client = mavutil.mavlink_connection("udpin:127.0.0.1:0", source_system=255, dialect="common")
     link = open_link(LinkSpec("udpout", "127.0.0.1", client.port.getsockname()[1], "api"))

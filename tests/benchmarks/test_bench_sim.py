@@ -47,7 +47,7 @@ def test_simulate_loop_real_time_factor():
 
 
 def test_snapshot_and_step_cost():
-    from tiltrotor_sitl.core.sim import SegmentReference
+    from tiltrotor_sitl.core.events import SegmentReference
     sim = Simulation(reference=SegmentReference(position_enu_m=(0.0, 0.0, 3.0)))
     sim.advance(20_000)  # airborne, sensors running
 

@@ -16,7 +16,9 @@ from tiltrotor_sitl.core import frames
 from tiltrotor_sitl.flight.types import ACCEPTED
 from tiltrotor_sitl.mavlink import codec
 from tiltrotor_sitl.core.config import config_from_mapping
-from tiltrotor_sitl.core.sim import CircleReference, ExitReason, Simulation
+from tiltrotor_sitl.core.sim import Simulation
+from tiltrotor_sitl.core.events import CircleReference
+from tiltrotor_sitl.core.snapshot import ExitReason
 
 from support.finite import assert_snapshot_finite
 from support.flight_driver import Driver

@@ -16,7 +16,8 @@ from tiltrotor_sitl.core import kernel
 from tiltrotor_sitl.core import presets
 from tiltrotor_sitl.errors import CliError
 from tiltrotor_sitl.core.params import ConfigError, SimConfig
-from tiltrotor_sitl.core.sim import CircleReference, Simulation
+from tiltrotor_sitl.core.sim import Simulation
+from tiltrotor_sitl.core.events import CircleReference
 from support.service import run_cli
 
 #: README: `tiltrotor-sitl simulate --preset paper` gives a last-lap RMS of 10.1 cm.  The error is the

@@ -26,7 +26,9 @@ import json, sys
 import numpy as np, pyarrow.csv as pacsv
 from pathlib import Path
 from tiltrotor_sitl.core import kernel
-from tiltrotor_sitl.core.sim import SegmentReference, SetReference, Simulation, Snapshot
+from tiltrotor_sitl.core.sim import Simulation
+from tiltrotor_sitl.core.events import SegmentReference, SetReference
+from tiltrotor_sitl.core.snapshot import Snapshot
 from tiltrotor_sitl.service.sinks import VehicleStatus
 from tiltrotor_sitl.telemetry import log_schema, zenoh_sink
 from tiltrotor_sitl.telemetry.recorder import RunRecorder

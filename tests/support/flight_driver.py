@@ -10,7 +10,8 @@ from tiltrotor_sitl.flight.logic import GROUND_PUSH_M, FlightLogic
 from tiltrotor_sitl.flight.params import FlightParams
 from tiltrotor_sitl.core.gait import check_gait, resolve_gait
 from tiltrotor_sitl.core.params import SimConfig
-from tiltrotor_sitl.core.sim import SegmentReference, Simulation
+from tiltrotor_sitl.core.sim import Simulation
+from tiltrotor_sitl.core.events import SegmentReference
 
 
 def service_config(gait="gait1", base: SimConfig | None = None) -> SimConfig:

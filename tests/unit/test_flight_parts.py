@@ -12,7 +12,7 @@ from hypothesis import given, settings, strategies as st
 from pymavlink.dialects.v20 import common as mav
 
 from tiltrotor_sitl.core import frames
-from tiltrotor_sitl.core.sim import SegmentReference
+from tiltrotor_sitl.core.events import SegmentReference
 from tiltrotor_sitl.flight import missions as seq
 from tiltrotor_sitl.flight.limits import Limits
 from tiltrotor_sitl.flight.missions import Mission

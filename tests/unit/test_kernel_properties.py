@@ -29,8 +29,10 @@ from hypothesis import strategies as st
 from tiltrotor_sitl.core import kernel
 from tiltrotor_sitl.core.gait import BUILTIN_GAITS, CirclePath, GaitError, GaitSpec, RectanglePath
 from tiltrotor_sitl.core.params import (ControllerGains, LimitParams, PlantOptions, SimConfig, SimulationParams)
-from tiltrotor_sitl.core.sim import (Arm, CircleReference, Disarm, ExitReason, ResetState, SegmentReference, SetConfig,
-                                SetReference, Simulation)
+from tiltrotor_sitl.core.sim import Simulation
+from tiltrotor_sitl.core.events import (Arm, CircleReference, Disarm, ResetState, SegmentReference, SetConfig,
+                                        SetReference)
+from tiltrotor_sitl.core.snapshot import ExitReason
 
 from support.finite import assert_snapshot_finite
 

@@ -14,7 +14,8 @@ from hypothesis import strategies as st
 from tiltrotor_sitl.core import frames
 from tiltrotor_sitl.core.params import SimConfig
 from tiltrotor_sitl.core.sensors import MAG_NED_GAUSS, RATE_HZ, Sensor, isa_altitude_m, isa_pressure_hpa
-from tiltrotor_sitl.core.sim import SegmentReference, SetReference, Simulation
+from tiltrotor_sitl.core.sim import Simulation
+from tiltrotor_sitl.core.events import SegmentReference, SetReference
 
 NOISY = dataclasses.replace(SimConfig(), simulation=dataclasses.replace(
     SimConfig().simulation, seed=7, accel_noise_m_s2=0.2, gyro_noise_rad_s=0.02, gps_noise_m=0.5,
@@ -97,7 +98,7 @@ def test_noiseless_models_isa_and_the_earth_field_in_the_body_frame():
     quiet = SimConfig()
     yaw = math.pi / 2  # facing north (ENU yaw 90 deg): body x = north
     sim = Simulation(quiet, reference=SegmentReference((0, 0, 0), yaw_rad=yaw), armed=False, origin_alt_m=488.0)
-    from tiltrotor_sitl.core.sim import ResetState
+    from tiltrotor_sitl.core.events import ResetState
     sim.apply([ResetState((0.0, 0.0, 10.0), yaw)])
     m = sim.snapshot().measured
     assert m.pressure_hpa == pytest.approx(isa_pressure_hpa(498.0)) and m.pressure_altitude_m == pytest.approx(498.0)

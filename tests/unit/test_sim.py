@@ -8,8 +8,10 @@ import pytest
 from tiltrotor_sitl.core import frames
 from tiltrotor_sitl.core import kernel
 from tiltrotor_sitl.core.params import SimConfig
-from tiltrotor_sitl.core.sim import (Arm, CircleReference, Disarm, ExitReason, ResetState, SegmentReference,
-                                SetConfig, SetReference, Simulation)
+from tiltrotor_sitl.core.sim import Simulation
+from tiltrotor_sitl.core.events import (Arm, CircleReference, Disarm, ResetState, SegmentReference, SetConfig,
+                                        SetReference)
+from tiltrotor_sitl.core.snapshot import ExitReason
 
 CFG = SimConfig()
 

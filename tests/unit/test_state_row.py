@@ -18,7 +18,9 @@ import pyarrow.csv as pacsv
 import pytest
 
 from tiltrotor_sitl.core import frames, kernel
-from tiltrotor_sitl.core.sim import SegmentReference, SetReference, Simulation, Snapshot
+from tiltrotor_sitl.core.sim import Simulation
+from tiltrotor_sitl.core.events import SegmentReference, SetReference
+from tiltrotor_sitl.core.snapshot import Snapshot
 from tiltrotor_sitl.service.sinks import VehicleStatus
 from tiltrotor_sitl.telemetry import log_schema, zenoh_sink
 from tiltrotor_sitl.telemetry.log_sources import _mavlink_rows

@@ -8,7 +8,8 @@ import pytest
 
 from tiltrotor_sitl.core import kernel
 from tiltrotor_sitl.core.params import SimConfig
-from tiltrotor_sitl.core.sim import ExitReason, Simulation
+from tiltrotor_sitl.core.sim import Simulation
+from tiltrotor_sitl.core.snapshot import ExitReason
 from support.paper import LAP_S, TWO_LAPS_US
 
 CFG = SimConfig()

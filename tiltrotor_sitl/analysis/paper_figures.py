@@ -100,7 +100,8 @@ def _seconds(t_us: int | None) -> float | None:
 
 def _run(config):
     from ..core import kernel
-    from ..core.sim import CircleReference, Simulation
+    from ..core.sim import Simulation
+    from ..core.events import CircleReference
 
     sim = Simulation(config, reference=CircleReference(PAPER_RADIUS_M, PAPER_OMEGA_RAD_S))
     result = sim.run(PAPER_DURATION_US, LOG_INTERVAL_US)

@@ -9,7 +9,7 @@ from __future__ import annotations
 import enum
 import math
 
-from .sim import CircleReference, Reference, SegmentReference
+from .events import CircleReference, Reference, SegmentReference
 
 PAPER_OMEGA_RAD_S = 0.1
 PAPER_RADIUS_M = 5.0

@@ -14,14 +14,16 @@ Two ways to drive it:
   MAVLink service) use these.
 * ``run(until_us, log_interval_us)``: the batch path for ``simulate``: the compiled
   kernel runs long stretches and fills the state table itself.
+
+This module is the Simulation (and the batch RunResult); what it is asked (references,
+events) is ``events.py``, what it answers (Snapshot, ExitReason) is ``snapshot.py``.
 """
 
 from __future__ import annotations
 
-import enum
 import math
 from dataclasses import dataclass
-from typing import Callable, Iterable, NamedTuple, Sequence
+from typing import Callable, Iterable, Sequence
 
 import numpy as np
 
@@ -29,28 +31,9 @@ from . import kernel
 from .gait import GaitCheck, GaitSpec, check_gait, gait_array, resolve_gait
 from .model import hover_det
 from .params import SimConfig
-from .sensors import Measured, NoiseStd, SensorStage, Truth
-
-
-class ExitReason(enum.Enum):
-    """Why a run ended (RotorPy-style readable exits)."""
-
-    RUNNING = "running"
-    COMPLETED = "completed: reached the requested duration"
-    SINGULAR = "decoupling matrix Delta near singular (|det| below the threshold) with no recent saturation"
-    SATURATED_SINGULAR = ("decoupling matrix Delta near singular (|det| below the threshold) within 1 s of a rotor "
-                          "saturation, without crossing its singular set")
-    DIVERGED = "diverged: position error beyond the limit, or pitch beyond the Euler-angle chart"
-    #: kept short: the service's crash STATUSTEXT carries it whole (see README, Failure is an outcome)
-    LOST_CONTROL = ("lost control: the non-zero saturation made the decoupling matrix Delta singular "
-                    "(the attitude reached roll +-90 deg)")
-    NONFINITE = ("non-finite number in the controller or plant, or a state beyond 1e12 (SI: numerically blown up); "
-                 "state kept at the last good step")
-
-    @property
-    def failed(self) -> bool:
-        return self not in (ExitReason.RUNNING, ExitReason.COMPLETED)
-
+from .events import Arm, CircleReference, Disarm, Event, Reference, ResetState, SetConfig, SetReference, reference_array
+from .sensors import NoiseStd, SensorStage, Truth
+from .snapshot import ExitReason, Snapshot, build_snapshot
 
 _G = kernel.ROW_GROUPS  # every offset below is looked up by name in the one state-row definition
 _NO_FORCE = (0.0, 0.0, 0.0)
@@ -81,74 +64,6 @@ _LOSS_CAUSE = {
     kernel.LOSS_DET_SIGN: "det Delta changed sign between two control steps (roll {phi:+.1f} deg, pitch {theta:+.1f} "
                           "deg): the attitude crossed Delta's singular set",
 }
-
-
-# --------------------------------------------------------------------- references
-@dataclass(frozen=True)
-class CircleReference:
-    """Paper eqs. (5)-(7): x = cx + r cos(w t + ph), y = cy + r sin(w t + ph), z = cz (ENU)."""
-
-    radius_m: float = 5.0
-    omega_rad_s: float = 0.1
-    center_enu_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    phase_rad: float = 0.0
-    yaw_rad: float = 0.0
-
-
-@dataclass(frozen=True)
-class SegmentReference:
-    """A held setpoint that extrapolates along its own feed-forward terms:
-    p(t) = p0 + v0 (t - t0) + a0 (t - t0)^2 / 2, yaw(t) = yaw0 + yaw_rate (t - t0) (ENU).
-
-    A hover is v0 = a0 = 0; a line is a0 = 0."""
-
-    position_enu_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    velocity_enu_m_s: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    acceleration_enu_m_s2: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    yaw_rad: float = 0.0
-    yaw_rate_rad_s: float = 0.0
-    t0_us: int = 0
-
-    def at(self, t_us: int) -> tuple[tuple[float, float, float], tuple[float, float, float], float]:
-        """(position, velocity, yaw) at ``t_us`` (ENU): p0 + v0 tau + a0 tau^2 / 2, v0 + a0 tau,
-        yaw0 + yaw_rate tau, with tau = t - t0 in seconds.
-
-        The one Python copy of the segment polynomial (the flight logic's profiles and the
-        offboard converter evaluate through it).  The kernel keeps its own compiled copy
-        (kernel.py, ``REF_SEGMENT``): numba's nopython code cannot call a Python method, and
-        the reference is evaluated there every control step from the packed array (``R_T0``
-        in float seconds, tau clamped at 0).  Python callers evaluate at t >= t0 only."""
-        tau = (t_us - self.t0_us) * 1e-6
-        p0, v0, a0 = self.position_enu_m, self.velocity_enu_m_s, self.acceleration_enu_m_s2
-        p = (p0[0] + v0[0] * tau + 0.5 * a0[0] * tau * tau, p0[1] + v0[1] * tau + 0.5 * a0[1] * tau * tau,
-             p0[2] + v0[2] * tau + 0.5 * a0[2] * tau * tau)
-        v = (v0[0] + a0[0] * tau, v0[1] + a0[1] * tau, v0[2] + a0[2] * tau)
-        return p, v, self.yaw_rad + self.yaw_rate_rad_s * tau
-
-
-Reference = CircleReference | SegmentReference
-
-
-def reference_array(ref: Reference) -> np.ndarray:
-    R = np.zeros(kernel.N_R)
-    if isinstance(ref, CircleReference):
-        R[kernel.R_KIND] = kernel.REF_CIRCLE
-        R[kernel.R_PX:kernel.R_PX + 3] = ref.center_enu_m
-        R[kernel.R_RADIUS] = ref.radius_m
-        R[kernel.R_OMEGA] = ref.omega_rad_s
-        R[kernel.R_PHASE] = ref.phase_rad
-        R[kernel.R_YAW] = ref.yaw_rad
-    else:
-        R[kernel.R_KIND] = kernel.REF_SEGMENT
-        R[kernel.R_T0] = ref.t0_us * 1e-6
-        R[kernel.R_PX:kernel.R_PX + 3] = ref.position_enu_m
-        R[kernel.R_VX:kernel.R_VX + 3] = ref.velocity_enu_m_s
-        R[kernel.R_AX:kernel.R_AX + 3] = ref.acceleration_enu_m_s2
-        R[kernel.R_YAW] = ref.yaw_rad
-        R[kernel.R_YAW_RATE] = ref.yaw_rate_rad_s
-    if not np.all(np.abs(R) <= kernel.STATE_LIMIT):
-        raise ValueError(f"reference has a non-finite field or one beyond {kernel.STATE_LIMIT:g}: {ref!r}")
-    return R
 
 
 def pack_params(config: SimConfig, armed: bool) -> np.ndarray:
@@ -189,128 +104,6 @@ def pack_params(config: SimConfig, armed: bool) -> np.ndarray:
     P[kernel.P_ARMED] = float(armed)
     return P
 
-
-# --------------------------------------------------------------------- events
-@dataclass(frozen=True)
-class Arm:
-    pass
-
-
-@dataclass(frozen=True)
-class Disarm:
-    pass
-
-
-@dataclass(frozen=True)
-class SetReference:
-    reference: Reference
-
-
-@dataclass(frozen=True)
-class SetConfig:
-    """New parameters (gains, limits, plant options), applied at the next control step.
-    A changed gait name is checked first; the state is kept."""
-
-    config: SimConfig
-
-
-@dataclass(frozen=True)
-class ResetState:
-    """Put the vehicle back at rest at a position (ENU) and yaw, disarmed, rotors stopped,
-    and clear a failed run (used to respawn after a crash)."""
-
-    position_enu_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    yaw_rad: float = 0.0
-
-
-Event = Arm | Disarm | SetReference | SetConfig | ResetState
-
-
-# --------------------------------------------------------------------- snapshot
-class Snapshot(NamedTuple):
-    """The state an adapter may see.  World ENU (Z up), body FLU, SI units.
-
-    Immutable like the frozen dataclasses, but a NamedTuple: the service builds one per loop
-    iteration (thousands per wall second at --speedup max), and a frozen dataclass's
-    __init__ (one object.__setattr__ per field) cost more than the numbers inside.
-
-    A field named as a group of kernel.STATE_ROW (the one state-row definition) holds that
-    group's columns; :func:`_snapshot_builder` finds each by name, never by position."""
-
-    t_us: int
-    position_enu_m: tuple[float, float, float]
-    velocity_enu_m_s: tuple[float, float, float]
-    quat_enu_flu: tuple[float, float, float, float]  # (w, x, y, z), world <- body
-    euler_rad: tuple[float, float, float]  # (phi, theta, psi), R = Rz Ry Rx
-    omega_flu_rad_s: tuple[float, float, float]
-    rotor_speed_rad_s: tuple[float, float, float, float]  # signed
-    tilt_rad: tuple[float, float, float, float]
-    reference_position_enu_m: tuple[float, float, float]
-    reference_velocity_enu_m_s: tuple[float, float, float]
-    reference_yaw_rad: float
-    error_m: float
-    det_ratio: float  # |det Delta| / |det Delta_hover|
-    clipped: bool  # any rotor clipped at this step
-    reference_clamped: bool  # the decoupler clamped roll/pitch references
-    saturated_steps: int
-    gait_phase: float  # [0, 1)
-    armed: bool
-    on_ground: bool
-    exit_reason: ExitReason
-    #: the sensor stage's latest samples (each at its own instant <= t_us, with its noise);
-    #: everything above is the true state, which the controller flies on
-    measured: Measured
-    #: every number above and more, laid out as kernel.SNAPSHOT_COLUMNS (the state-table row
-    #: first): what the state table, the Zenoh sample and the logger take, by column name
-    values: tuple[float, ...]
-
-    def column(self, name: str) -> float:
-        """One named column of kernel.STATE_ROW (e.g. ``"err_x_m"``)."""
-        return self.values[kernel.LOG_INDEX[name]]
-
-    @property
-    def table_row(self) -> tuple[float, ...]:
-        """The state-table row (kernel.LOG_COLUMNS), as kernel.write_log_row writes it."""
-        return self.values[:kernel.N_LOG]
-
-
-#: how a Snapshot field that is a group of kernel.STATE_ROW is read from its columns (a FLAG
-#: is true when > 0; an INTEGER is an int); the fields not in STATE_ROW are the loop's own
-_FLAGS = frozenset(name for name, _, where in kernel.STATE_ROW if where & kernel.FLAG)
-_COUNTS = frozenset(name for name, _, where in kernel.STATE_ROW if where & kernel.INTEGER)
-_OWN = ("t_us", "armed", "on_ground", "exit_reason", "measured")
-
-
-def _snapshot_builder() -> Callable[..., Snapshot]:
-    """``build(v, t_us, armed, on_ground, exit_reason, measured)``: a Snapshot from the list
-    ``v`` of kernel.snapshot_values, every field found by its name in kernel.STATE_ROW.
-
-    The constructor's source is generated once from the definition (as collections.namedtuple
-    does), so a Snapshot costs one call with constant indices: the service builds thousands
-    per wall second at --speedup max."""
-    args = []
-    for name in Snapshot._fields:
-        if name in _OWN:
-            args.append(name)
-        elif name == "values":
-            args.append("tuple(v)")
-        else:
-            a, b = kernel.ROW_GROUPS[name]  # a Snapshot field not in STATE_ROW fails here, at import
-            if name in _FLAGS:
-                args.append(f"v[{a}] > 0.0")
-            elif name in _COUNTS:
-                args.append(f"int(v[{a}])")
-            elif b - a == 1:
-                args.append(f"v[{a}]")
-            else:
-                args.append("(" + ", ".join(f"v[{i}]" for i in range(a, b)) + ")")
-    src = f"def build(v, {', '.join(_OWN)}):\n    return _new(_cls, ({', '.join(args)}))\n"
-    scope = {"_new": tuple.__new__, "_cls": Snapshot}
-    exec(src, scope)  # noqa: S102  (source built above from names only)
-    return scope["build"]
-
-
-_build_snapshot = _snapshot_builder()
 
 
 
@@ -580,7 +373,7 @@ class Simulation:
         if rows is None:
             rows, t0_us = self._no_log, self.t_us
         self._sample_sensors(v, on_ground, rows, t0_us)
-        return _build_snapshot(v, self.t_us, self.armed, on_ground, self.exit_reason, self.sensors.measured())
+        return build_snapshot(v, self.t_us, self.armed, on_ground, self.exit_reason, self.sensors.measured())
 
 
 def noise_std(config: SimConfig) -> NoiseStd:

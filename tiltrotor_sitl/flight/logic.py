@@ -1,7 +1,7 @@
 """The flight logic: PX4-style modes that turn commands and setpoints into core events.
 
 Pure: no sockets, no clocks, no printing.  Every method takes the simulation time
-``t_us`` and the latest :class:`~tiltrotor_sitl.core.sim.Snapshot`; the logic answers with a
+``t_us`` and the latest :class:`~tiltrotor_sitl.core.snapshot.Snapshot`; the logic answers with a
 :class:`CommandResult` and queues core events (``SetReference``, ``Arm`` ...) and
 operator messages, which the service drains with :meth:`FlightLogic.drain`.
 
@@ -9,7 +9,7 @@ How the vehicle is driven (the gait always stays onboard; setpoints choose *wher
 
 * **Everything is a SegmentReference.**  A mode produces a piecewise profile of
   constant-acceleration pieces p(t) = p0 + v0 tau + a0 tau^2/2 (the core's held
-  reference, sim.py) and the logic sends each piece at its start time; the service
+  reference, core/events.py) and the logic sends each piece at its start time; the service
   advances the simulation exactly to :meth:`FlightLogic.next_deadline`, so a piece
   starts at its control step, not at the next telemetry tick.
 * **Armed on the ground** the reference sits ``GROUND_PUSH_M`` below the ground under
@@ -40,7 +40,8 @@ from __future__ import annotations
 
 import math
 
-from ..core.sim import Arm, Disarm, Event, SegmentReference, SetReference, Snapshot
+from ..core.events import Arm, Disarm, Event, SegmentReference, SetReference
+from ..core.snapshot import Snapshot
 from . import missions as seq
 from .land_detector import LandDetector
 from .limits import Limits

@@ -9,7 +9,7 @@ Field by field (type_mask semantics were resolved by the codec, NaN = unused):
 * an acceleration-only axis continues from the reference's position and velocity;
 * an unused axis holds where its reference is.
 
-Between setpoints the reference extrapolates along its velocity (sim.py), which keeps a
+Between setpoints the reference extrapolates along its velocity (core/events.py), which keeps a
 20 Hz circle smooth.  Yaw: a given yaw is held, else the reference's; a given yaw rate
 turns it.
 """
@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import math
 
-from ..core.sim import SegmentReference
+from ..core.events import SegmentReference
 from .types import Setpoint
 
 #: a velocity-only offboard axis re-bases on the vehicle when its reference ran this far ahead

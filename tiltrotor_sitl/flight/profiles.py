@@ -1,7 +1,7 @@
 """Reference profiles: the constant-acceleration pieces the auto modes fly (ENU).
 
 A profile is a list of :class:`Piece` (each one a segment p0 + v0 tau + a0 tau^2/2 of
-core/sim.py's SegmentReference, evaluated by ``SegmentReference.at``) that the flight logic
+core/events.py's SegmentReference, evaluated by ``SegmentReference.at``) that the flight logic
 sends at each piece's start time.  Speeds and accelerations are PX4's MPC_* limits, so the
 FL controller is never handed a position step.
 """
@@ -13,7 +13,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..core.sim import SegmentReference, Snapshot
+from ..core.events import SegmentReference
+from ..core.snapshot import Snapshot
 from .params import FlightParams
 
 ZERO3 = (0.0, 0.0, 0.0)
@@ -27,7 +28,7 @@ class Piece:
     a: tuple[float, float, float]
 
     def at(self, t_us: int):
-        """(position, velocity) of this piece at ``t_us`` (the segment polynomial, sim.py)."""
+        """(position, velocity) of this piece at ``t_us`` (the segment polynomial, core/events.py)."""
         p, v, _ = SegmentReference(self.p, self.v, self.a, t0_us=self.t_us).at(t_us)
         return p, v
 

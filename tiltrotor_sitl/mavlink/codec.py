@@ -31,7 +31,7 @@ from pymavlink.dialects.v20 import common as mav
 from ..core import frames
 from ..flight.types import Setpoint
 from ..core.geodesy import LocalGeodetic
-from ..core.sim import Snapshot
+from ..core.snapshot import Snapshot
 from . import px4
 from .px4_messages import PACKERS as _PX4_PACKERS, Px4Messages
 from .wire import packer

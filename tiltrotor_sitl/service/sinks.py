@@ -1,7 +1,7 @@
 """The contract between the service loop and its edge adapters (MAVLink, Zenoh, logs).
 
 The service loop owns the Simulation.  After each loop iteration it hands every sink
-an immutable :class:`~tiltrotor_sitl.core.sim.Snapshot` plus a :class:`VehicleStatus`
+an immutable :class:`~tiltrotor_sitl.core.snapshot.Snapshot` plus a :class:`VehicleStatus`
 (mode, arming, parameters: what the flight logic knows and the core does not).
 Sinks decide their own rates in *simulation* time (``snapshot.t_us``); they never
 read the wall clock for rates, never touch the Simulation, and never raise: a sink
@@ -13,7 +13,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Mapping, Protocol
 
-from ..core.sim import Snapshot
+from ..core.snapshot import Snapshot
 
 
 @dataclass(frozen=True)

@@ -17,7 +17,8 @@ from .textlimit import TextLimiter
 from ..core.gait import check_gait, get_gait
 from ..core.geodesy import Home, LocalGeodetic
 from ..errors import ConfigError
-from ..core.sim import ResetState, SegmentReference, SetConfig, SetReference, Simulation
+from ..core.sim import Simulation
+from ..core.events import ResetState, SegmentReference, SetConfig, SetReference
 from ..flight.logic import GROUND_PUSH_M, FlightLogic
 from ..flight.severity import SEVERITY_NAMES, Severity
 

@@ -20,7 +20,7 @@ from ..core.sim import Simulation
 from ..errors import REASON_MAX_CHARS
 from .cases import Case
 
-#: the exit reason of a case whose run raised (the others are core.sim.ExitReason names)
+#: the exit reason of a case whose run raised (the others are core.snapshot.ExitReason names)
 ERROR = "ERROR"
 #: the metric columns of a result row, after case_id, seed and the swept inputs (one definition)
 METRICS: tuple[tuple[str, str], ...] = (

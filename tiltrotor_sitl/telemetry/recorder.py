@@ -14,7 +14,7 @@
   and STATUSTEXT are recorded in full (the operator messages are rate-limited at their
   source, :mod:`tiltrotor_sitl.service.textlimit`).
 * ``state.csv``: the core's state table (kernel.LOG_COLUMNS: the table row of the
-  :class:`~tiltrotor_sitl.core.sim.Snapshot`, which the core's own ``kernel.write_log_row``
+  :class:`~tiltrotor_sitl.core.snapshot.Snapshot`, which the core's own ``kernel.write_log_row``
   wrote) every ``interval_us`` of simulation time.  Each row is the state at t with the
   controller diagnostics (reference, det ratio, ...) of the control step that ended at t.
   The recorder is a :class:`~tiltrotor_sitl.service.sinks.TelemetrySink` like the others:
@@ -48,7 +48,7 @@ import pyarrow as pa
 import pyarrow.csv as pacsv
 
 from ..core import kernel
-from ..core.sim import Snapshot
+from ..core.snapshot import Snapshot
 from ..service.sinks import VehicleStatus
 
 _STAMP = struct.Struct(">Q")

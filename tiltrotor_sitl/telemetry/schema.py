@@ -18,7 +18,7 @@ from typing import Any, Mapping
 import orjson
 
 from ..core import kernel
-from ..core.sim import Snapshot
+from ..core.snapshot import Snapshot
 from ..service.sinks import VehicleStatus
 
 SCHEMA_VERSION = 1

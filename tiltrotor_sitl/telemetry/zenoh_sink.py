@@ -39,7 +39,7 @@ import zenoh
 from ..service import console as con
 from ..flight.severity import severity_name
 from ..service.sinks import VehicleStatus
-from ..core.sim import Snapshot
+from ..core.snapshot import Snapshot
 from .zenoh_config import DEFAULT_PREFIX, endpoints_of, open_session
 from .schema import (  # noqa: F401  (re-exported: the sink's payloads and their schema)
     GAIT_SCHEMA, PARAM_SCHEMA, SCHEMA_VERSION, STATE_FIELDS, STATE_INT_FIELDS, STATE_META_FIELDS,
