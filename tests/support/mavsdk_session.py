@@ -41,15 +41,20 @@ class MavsdkSession:
         self._server = None
 
     async def __aenter__(self) -> "MavsdkSession":
-        await asyncio.wait_for(self.drone.connect(system_address=f"udpin://127.0.0.1:{self.port}"), WAIT_S)
-        self._server = self.drone._server_process  # kept to reap it: _stop_mavsdk_server only kills
-        await self.first(self.drone.core.connection_state(), lambda s: s.is_connected, "connected")
-        self._clock = asyncio.ensure_future(self._follow_clock())
+        try:
+            await asyncio.wait_for(self.drone.connect(system_address=f"udpin://127.0.0.1:{self.port}"), WAIT_S)
+            self._server = self.drone._server_process  # kept to reap it: _stop_mavsdk_server only kills
+            await self.first(self.drone.core.connection_state(), lambda s: s.is_connected, "connected")
+            self._clock = asyncio.ensure_future(self._follow_clock())
+        except BaseException:
+            await self.__aexit__()  # a failed start stops mavsdk_server and the service too
+            raise
         return self
 
     async def __aexit__(self, *exc) -> None:
         if self._clock is not None:
             self._clock.cancel()
+        self._server = self._server or self.drone._server_process
         self.drone._stop_mavsdk_server()
         if self._server is not None:
             try:
