@@ -18,6 +18,7 @@ COMMAND_MODULES = (
     "tiltrotor_sitl.cli.run",         # run: the MAVLink/Zenoh vehicle service
     "tiltrotor_sitl.cli.simulate",   # simulate, figures, warmup
     "tiltrotor_sitl.cli.log",        # log: record telemetry
+    "tiltrotor_sitl.cli.view",       # view: live 3-D view for Foxglove
     "tiltrotor_sitl.cli.analyze",     # analyze: plots and summary of a log (or a sweep folder)
     "tiltrotor_sitl.cli.sweep",       # sweep: parameter sweeps on Dask distributed
 )

@@ -1,0 +1,143 @@
+"""``tiltrotor-sitl view`` (issue 13, live view): a real service (``run`` subprocess, Zenoh
+peer on a free loopback port, scouting off), the view subprocess connected to it, and this
+test's own Foxglove WebSocket client (``websockets``, see SUBPROTOCOL)
+plus its own Zenoh session on the same vehicle.  The scene and transforms decoded with the
+schemas the server advertises must carry the vehicle's alpha_i and position as Zenoh states
+them at the same t_us, at the configured rate counted in vehicle time."""
+
+from __future__ import annotations
+
+import base64
+import json
+import math
+import os
+import struct
+import subprocess
+import sys
+import time
+
+import orjson
+import pytest
+import zenoh
+from websockets.sync.client import connect
+
+from support.foxglove_decode import Decoder
+from support.net import free_port
+from support.service import ROOT
+from tiltrotor_sitl.telemetry import zenoh_config as zc
+from tiltrotor_sitl.telemetry.scene import tilt_from_orientation
+
+#: the Foxglove WebSocket protocol (ws-protocol v1 framing) under the subprotocol name the
+#: SDK's server accepts since it renamed it (foxglove-sdk 0.30 refuses foxglove.websocket.v1)
+SUBPROTOCOL = "foxglove.sdk.v1"
+RATE_HZ = 10.0
+SCENES = 30
+
+
+def _spawn(*args, log):
+    return subprocess.Popen([sys.executable, "-m", "tiltrotor_sitl.cli", *args], cwd=ROOT, stdout=log,
+                            stderr=subprocess.STDOUT, env={**os.environ, "PYTHONUNBUFFERED": "1"})
+
+
+def _stop(proc):
+    if proc.poll() is None:
+        proc.terminate()
+        try:
+            proc.wait(30)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(10)
+
+
+@pytest.fixture()
+def service_and_view(tmp_path):
+    zport, wsport = free_port(), free_port()
+    svc_log, view_log = open(tmp_path / "svc.log", "w"), open(tmp_path / "view.log", "w")
+    svc = _spawn("run", "--speedup", "2", "--no-default-links", "--mavlink", f"api@udpout:127.0.0.1:{free_port()}",
+                 "--zenoh-listen", f"tcp/127.0.0.1:{zport}", "--out", str(tmp_path / "run"), log=svc_log)
+    view = None
+    try:
+        view = _spawn("view", "--zenoh-connect", f"tcp/127.0.0.1:{zport}", "--port", str(wsport), "--sysid", "1",
+                      "--rate-hz", str(RATE_HZ), log=view_log)
+        deadline = time.monotonic() + 120
+        while "view: ws://" not in (tmp_path / "view.log").read_text():
+            assert view.poll() is None and svc.poll() is None, ((tmp_path / "view.log").read_text(),
+                                                                (tmp_path / "svc.log").read_text()[-2000:])
+            assert time.monotonic() < deadline, "the view never said it serves"
+            time.sleep(0.1)
+        yield zport, wsport
+    finally:
+        for p in (view, svc):
+            if p is not None:
+                _stop(p)
+        svc_log.close()
+        view_log.close()
+
+
+def test_view_sends_the_vehicles_tilts_and_pose_at_the_configured_rate(service_and_view):
+    zport, wsport = service_and_view
+    states: dict[int, dict] = {}
+    session = zenoh.open(zc.build_config(mode="client", connect=[f"tcp/127.0.0.1:{zport}"]))
+    sub = session.declare_subscriber("tiltrotor/1/state",
+                                     lambda s: states.__setitem__((d := orjson.loads(s.payload.to_bytes()))["t_us"], d))
+    dec, channels, scenes, tfs = Decoder(), {}, [], []
+    try:
+        with connect(f"ws://127.0.0.1:{wsport}", subprotocols=[SUBPROTOCOL], open_timeout=30,
+                     proxy=None, max_size=1 << 24) as ws:
+            assert ws.subprotocol == SUBPROTOCOL
+            subs: dict[int, dict] = {}
+            deadline = time.monotonic() + 180
+            while len(scenes) < SCENES:
+                assert time.monotonic() < deadline, f"{len(scenes)} scenes, channels {channels}"
+                try:
+                    frame = ws.recv(timeout=10)
+                except TimeoutError:
+                    continue
+                if isinstance(frame, str):
+                    msg = json.loads(frame)
+                    if msg["op"] == "advertise":
+                        new = []
+                        for ch in msg["channels"]:
+                            channels[ch["id"]] = ch
+                            if ch["topic"] in ("/scene", "/tf"):
+                                dec.register(ch["schemaName"], ch["encoding"], base64.b64decode(ch["schema"]))
+                                new.append({"id": len(subs) + len(new), "channelId": ch["id"]})
+                        for s in new:
+                            subs[s["id"]] = channels[s["channelId"]]
+                        if new:
+                            ws.send(json.dumps({"op": "subscribe", "subscriptions": new}))
+                    continue
+                assert frame[0] == 0x01  # Message Data
+                sub_id, log_ns = struct.unpack_from("<IQ", frame, 1)
+                ch = subs[sub_id]
+                m = dec.decode(ch["schemaName"], ch["encoding"], frame[13:])
+                (scenes if ch["topic"] == "/scene" else tfs).append((log_ns // 1000, m))
+    finally:
+        sub.undeclare()
+        session.close()
+    assert {ch["schemaName"] for ch in channels.values() if ch["topic"] in ("/scene", "/tf")} == {
+        "foxglove.SceneUpdate", "foxglove.FrameTransform"}
+
+    matched = 0
+    for t_us, m in scenes:
+        air = next(e for e in m.entities if e.id == "vehicle1/airframe")
+        assert air.timestamp.seconds * 1_000_000 + air.timestamp.nanos // 1000 == t_us
+        st = states.get(t_us)
+        if st is None:  # our own subscriber had not started yet
+            continue
+        matched += 1
+        for i, c in enumerate(air.cylinders):
+            q = c.pose.orientation
+            alpha = tilt_from_orientation(i, {"x": q.x, "y": q.y, "z": q.z, "w": q.w})
+            assert math.isclose(alpha, st[f"tilt{i + 1}_rad"], rel_tol=1e-12, abs_tol=1e-12), (i, alpha, st)
+    assert matched >= SCENES // 2, f"only {matched} scenes had a Zenoh state of the same t_us"
+    assert any(abs(s[f"tilt{i}_rad"]) > 1e-3 for s in states.values() for i in range(1, 5))
+    for t_us, tf in tfs:
+        st = states.get(t_us)
+        if st is not None:
+            assert (tf.translation.x, tf.translation.y, tf.translation.z) == (st["x_m"], st["y_m"], st["z_m"])
+            assert (tf.rotation.w, tf.rotation.x, tf.rotation.y, tf.rotation.z) == (st["qw"], st["qx"], st["qy"], st["qz"])
+    # the rate, in the vehicle's time: one scene per 1/RATE_HZ of t_us, none missing, none extra
+    ts = [t for t, _ in scenes]
+    period_us = round(1e6 / RATE_HZ)
+    assert all(b - a == period_us for a, b in zip(ts, ts[1:])), ts
