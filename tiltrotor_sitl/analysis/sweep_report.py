@@ -3,7 +3,8 @@
 * ``success_<y>_vs_<x>.png``: the success rate (the run COMPLETED: neither lost control, nor
   diverged, nor went singular) over two swept axes, every other axis aggregated;
 * ``rms_<y>_vs_<x>.png``: the median whole-run RMS tracking error of the successful cases;
-* ``success_by_gait.png`` when ``gait`` is swept;
+* ``success_by_gait.png`` when ``gait`` is swept, and ``success_by_gait_<y>_vs_<x>.png``: the
+  success heat map per gait (initial roll x pitch: the closed-loop counterpart of Figs. 5-7);
 * ``summary.json``: counts by exit reason, success rate overall, by gait and per heat-map cell.
 
 An axis with at most :data:`MAX_LEVELS` distinct values is shown value by value; a continuous
@@ -83,9 +84,32 @@ def _cells(table, x: str, y: str) -> dict[str, Any]:
 def _heat(cells: dict, what: str, title: str, path: Path, cmap: str, vmin=None, vmax=None) -> None:
     from matplotlib.figure import Figure
 
-    data = cells[what]
     fig = Figure(figsize=(1.2 + 0.7 * len(cells["x_levels"]), 1.2 + 0.5 * len(cells["y_levels"])), dpi=110)
-    ax = fig.add_subplot()
+    _heat_axes(fig, fig.add_subplot(), cells, what, title, cmap, vmin, vmax)
+    fig.tight_layout()
+    fig.savefig(path)
+
+
+def _heat_panels(table, x: str, y: str, path: Path) -> None:
+    """The success rate over (x, y), one panel per gait: with the initial roll and pitch as x and
+    y, which starting attitudes each gait recovers from in closed loop (paper Figs. 5-7 show
+    the open-loop unacceptable attitudes of the same gaits)."""
+    import pyarrow.compute as pc
+    from matplotlib.figure import Figure
+
+    gaits = sorted(set(table.column("gait").to_pylist()))
+    fig = Figure(figsize=(0.5 + 3.6 * len(gaits), 3.4), dpi=110)
+    for k, g in enumerate(gaits):
+        cells = _cells(table.filter(pc.equal(table.column("gait"), g)), x, y)
+        _heat_axes(fig, fig.add_subplot(1, len(gaits), k + 1), cells, "success_rate", f"{g}: success rate",
+                   "RdYlGn", 0, 1, colorbar=k == len(gaits) - 1)
+    fig.tight_layout()
+    fig.savefig(path)
+
+
+def _heat_axes(fig, ax, cells: dict, what: str, title: str, cmap: str, vmin=None, vmax=None,
+               colorbar: bool = True) -> None:
+    data = cells[what]
     im = ax.imshow(data, origin="lower", aspect="auto", cmap=cmap, vmin=vmin, vmax=vmax)
     for (j, i), v in np.ndenumerate(data):
         if np.isfinite(v):
@@ -95,9 +119,8 @@ def _heat(cells: dict, what: str, title: str, path: Path, cmap: str, vmin=None, 
     ax.set_xlabel(cells["x"])
     ax.set_ylabel(cells["y"])
     ax.set_title(title, fontsize=9)
-    fig.colorbar(im, ax=ax)
-    fig.tight_layout()
-    fig.savefig(path)
+    if colorbar:
+        fig.colorbar(im, ax=ax)
 
 
 def _by_gait(table, path: Path) -> dict[str, float]:
@@ -147,6 +170,9 @@ def report(root: Path, out: Path, x: str | None = None, y: str | None = None) ->
         _heat(cells, "median_rms_m", "median RMS error of the successful cases (m)", out / f"rms_{stem}.png",
               "viridis")
         summary["plots"] += [f"success_{stem}.png", f"rms_{stem}.png"]
+        if "gait" in axes and "gait" not in (x, y):
+            _heat_panels(table, x, y, out / f"success_by_gait_{stem}.png")
+            summary["plots"].append(f"success_by_gait_{stem}.png")
         summary["heatmap"] = {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in cells.items()}
     (out / "summary.json").write_text(json.dumps(summary, indent=2, allow_nan=True, default=str) + "\n")
     return summary
