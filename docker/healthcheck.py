@@ -20,7 +20,7 @@ from pymavlink import mavutil  # noqa: E402
 
 def _signing_key() -> bytes | None:
     try:
-        from tiltrotor_sitl.mavlink.signing import load_key
+        from tiltrotor_sitl.mavlink.signing_keys import load_key
     except ImportError:  # the package is not importable here: no key
         return None
     return load_key(None)

@@ -25,7 +25,7 @@ import pytest
 
 from support.service import ROOT
 from tiltrotor_sitl.core.config import CONFIG_MAX_BYTES, CONFIG_MAX_DEPTH
-from tiltrotor_sitl.mavlink.signing import KEY_FILE_MAX_BYTES
+from tiltrotor_sitl.mavlink.signing_keys import KEY_FILE_MAX_BYTES
 from tiltrotor_sitl.telemetry.zenoh_config import ZENOH_CONFIG_MAX_BYTES, ZENOH_CONFIG_MAX_DEPTH
 
 REPORT: list[str] = []

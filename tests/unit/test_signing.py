@@ -9,9 +9,10 @@ import pytest
 from pymavlink.dialects.v10 import common as v10
 from pymavlink.dialects.v20 import common as mavlink2
 
-from tiltrotor_sitl.mavlink import signing
+from tiltrotor_sitl.mavlink import signing, signing_keys
 from tiltrotor_sitl.errors import CliError
-from tiltrotor_sitl.mavlink.signing import SigningKeyError, SigningPolicy, Verdict
+from tiltrotor_sitl.mavlink.signing import SigningPolicy, Verdict
+from tiltrotor_sitl.mavlink.signing_keys import SigningKeyError
 
 KEY = bytes(range(1, 33))
 OTHER_KEY = bytes(range(101, 133))
@@ -51,13 +52,13 @@ def _policy(key: bytes | None = KEY, allow_setup: bool = False) -> SigningPolicy
 
 # --- keys ------------------------------------------------------------------------------------
 def test_key_forms_raw_hex_and_base64():
-    assert signing.parse_key(KEY, "t") == KEY
-    assert signing.parse_key(KEY.hex().encode() + b"\n", "t") == KEY
-    assert signing.parse_key(KEY.hex().upper().encode(), "t") == KEY
-    assert signing.parse_key(b"  " + base64.b64encode(KEY) + b"\r\n", "t") == KEY
+    assert signing_keys.parse_key(KEY, "t") == KEY
+    assert signing_keys.parse_key(KEY.hex().encode() + b"\n", "t") == KEY
+    assert signing_keys.parse_key(KEY.hex().upper().encode(), "t") == KEY
+    assert signing_keys.parse_key(b"  " + base64.b64encode(KEY) + b"\r\n", "t") == KEY
     # a raw key may hold any byte, newline and NUL included
     raw = b"\n" + bytes(30) + b"\x01"
-    assert signing.parse_key(raw, "t") == raw
+    assert signing_keys.parse_key(raw, "t") == raw
 
 
 @pytest.mark.parametrize("data, problem", [
@@ -73,7 +74,7 @@ def test_key_forms_raw_hex_and_base64():
 ])
 def test_bad_keys_are_refused_naming_the_problem(data, problem):
     with pytest.raises(SigningKeyError, match=problem) as exc:
-        signing.parse_key(data, "file k.key")
+        signing_keys.parse_key(data, "file k.key")
     assert "file k.key" in str(exc.value)
     assert isinstance(exc.value, CliError)  # the CLI prints one line and exits 2
     assert "\n" not in str(exc.value)
@@ -82,17 +83,17 @@ def test_bad_keys_are_refused_naming_the_problem(data, problem):
 def test_load_key_from_file_or_environment(tmp_path):
     f = tmp_path / "vehicle.key"
     f.write_text(KEY.hex() + "\n")
-    assert signing.load_key(f, env={}) == KEY
-    assert signing.load_key(None, env={signing.KEY_ENV: base64.b64encode(KEY).decode()}) == KEY
-    assert signing.load_key(None, env={}) is None
+    assert signing_keys.load_key(f, env={}) == KEY
+    assert signing_keys.load_key(None, env={signing_keys.KEY_ENV: base64.b64encode(KEY).decode()}) == KEY
+    assert signing_keys.load_key(None, env={}) is None
     with pytest.raises(SigningKeyError, match="given twice"):
-        signing.load_key(f, env={signing.KEY_ENV: KEY.hex()})
+        signing_keys.load_key(f, env={signing_keys.KEY_ENV: KEY.hex()})
     with pytest.raises(SigningKeyError, match="no such file"):
-        signing.load_key(tmp_path / "missing.key", env={})
+        signing_keys.load_key(tmp_path / "missing.key", env={})
     with pytest.raises(SigningKeyError, match="is a folder"):
-        signing.load_key(tmp_path, env={})
+        signing_keys.load_key(tmp_path, env={})
     with pytest.raises(SigningKeyError, match=r"\$TILTROTOR_SIGNING_KEY: 10 hex digits"):
-        signing.load_key(None, env={signing.KEY_ENV: "abcdef0123"})
+        signing_keys.load_key(None, env={signing_keys.KEY_ENV: "abcdef0123"})
 
 
 def test_timestamp_units_and_epoch():

@@ -25,7 +25,8 @@ from ..flight.severity import Severity
 from ..core.gait import check_gait, get_gait
 from ..core.geodesy import Home
 from .config_file import load_cli_config
-from ..mavlink.signing import KEY_ENV, SigningPolicy, load_key, timestamp_from_unix
+from ..mavlink.signing import SigningPolicy, timestamp_from_unix
+from ..mavlink.signing_keys import KEY_ENV, load_key
 from ..core.sim import Simulation
 from ..service.param_table import ParamStore, Settings
 

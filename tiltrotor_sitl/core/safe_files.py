@@ -12,7 +12,7 @@ ran out, and a deeply nested TOML ended in a traceback.  Every file-taking flag 
 
 Failures raise :class:`UnsafeFileError` (a :class:`CliError`: one line, exit 2) whose message
 names the flag, the path and the reason.  The caps (README, Resource bounds) are constants of
-the callers: ``config.CONFIG_MAX_BYTES``, ``signing.KEY_FILE_MAX_BYTES``,
+the callers: ``config.CONFIG_MAX_BYTES``, ``signing_keys.KEY_FILE_MAX_BYTES``,
 ``telemetry.zenoh_config.ZENOH_CONFIG_MAX_BYTES``.
 """
 

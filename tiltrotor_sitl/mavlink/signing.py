@@ -38,7 +38,7 @@ What is policy (PX4's, which docs/mavlink.md "Signing" records):
 
 * With a key set, only signed frames pass, except HEARTBEAT and RADIO_STATUS, which may come
   unsigned (a ground station without the key still sees and is seen by the vehicle).
-* The key comes from a file or an environment variable at start, or from SETUP_SIGNING,
+* The key comes from a file or an environment variable at start (``signing_keys.py``), or from SETUP_SIGNING,
   which is accepted only while disarmed.  With no key set, SETUP_SIGNING is unauthenticated:
   PX4 takes a key from anyone then, which hands the vehicle to the first sender; here it is
   refused unless the service was started with ``--allow-setup-signing``.  With a key set, a
@@ -57,26 +57,15 @@ Nothing here reads a clock or a socket: callers pass the wall time in (``timesta
 
 from __future__ import annotations
 
-import base64
-import binascii
 import enum
 import hashlib
 import hmac
-import os
 import struct
 from dataclasses import dataclass
-from pathlib import Path
-from typing import Mapping, Sequence
+from typing import Sequence
 
-from ..errors import CliError
-from ..core.safe_files import UnsafeFileError, read_small_regular_file
+from .signing_keys import KEY_LEN
 
-KEY_LEN = 32
-#: a key file holds 32 raw bytes, 64 hex digits or base64 (with whitespace): this is plenty,
-#: and bounds what is read (safe_files)
-KEY_FILE_MAX_BYTES = 4096
-#: the environment variable a key may be given in (hex or base64)
-KEY_ENV = "TILTROTOR_SIGNING_KEY"
 MSG_ID_HEARTBEAT = 0
 MSG_ID_RADIO_STATUS = 109
 MSG_ID_SETUP_SIGNING = 256
@@ -94,75 +83,9 @@ MAX_AHEAD_TICKS = 60 * TICKS_PER_S
 MAX_TIMESTAMP = (1 << 48) - 1
 
 
-class SigningKeyError(CliError):
-    """A signing key that cannot be used; the message names the source and the problem."""
-
-
 def timestamp_from_unix(unix_s: float) -> int:
     """The signing timestamp (10 µs ticks since 2015-01-01 GMT) for a Unix time; 0 before 2015."""
     return max(0, int((unix_s - EPOCH_2015_UNIX_S) * TICKS_PER_S))
-
-
-def parse_key(data: bytes, source: str) -> bytes:
-    """A 32-byte key from what a user wrote: the raw 32 bytes, 64 hex digits, or base64 of 32
-    bytes (surrounding whitespace allowed in the text forms).  Anything else is refused."""
-    if len(data) == KEY_LEN:  # raw; 32 bytes of text cannot be a hex or base64 form of 32 bytes
-        key = bytes(data)
-    else:
-        try:
-            text = data.decode("ascii").strip()
-        except UnicodeDecodeError:
-            raise SigningKeyError(f"signing key from {source}: {len(data)} bytes that are neither 32 raw bytes "
-                                  f"nor ASCII text (expected 32 raw bytes, 64 hex digits or base64 of 32 bytes)"
-                                  ) from None
-        if not text:
-            raise SigningKeyError(f"signing key from {source}: empty (expected 32 raw bytes, 64 hex digits "
-                                  f"or base64 of 32 bytes)")
-        key = _key_from_text(text, source)
-    if key == bytes(KEY_LEN):
-        raise SigningKeyError(f"signing key from {source}: all zeros, which SETUP_SIGNING uses to mean "
-                              f"'signing off'; use a random key, e.g. `python -c \"import secrets; "
-                              f"print(secrets.token_hex(32))\"`")
-    return key
-
-
-def _key_from_text(text: str, source: str) -> bytes:
-    hex_digits = set("0123456789abcdefABCDEF")
-    if all(c in hex_digits for c in text):
-        if len(text) != 2 * KEY_LEN:
-            raise SigningKeyError(f"signing key from {source}: {len(text)} hex digits, expected {2 * KEY_LEN} "
-                                  f"(32 bytes)")
-        return bytes.fromhex(text)
-    try:
-        key = base64.b64decode(text, validate=True)
-    except (binascii.Error, ValueError):
-        bad = next((i for i, c in enumerate(text) if not (c.isalnum() or c in "+/=")), None)
-        where = f" (character {bad + 1}: {text[bad]!r})" if bad is not None else ""
-        raise SigningKeyError(f"signing key from {source}: neither 64 hex digits nor valid base64{where}"
-                              ) from None
-    if len(key) != KEY_LEN:
-        raise SigningKeyError(f"signing key from {source}: base64 of {len(key)} bytes, expected {KEY_LEN}")
-    return key
-
-
-def load_key(path: str | os.PathLike | None = None, env: Mapping[str, str] | None = None) -> bytes | None:
-    """The key given at start: ``path`` if given, else the ``TILTROTOR_SIGNING_KEY`` variable,
-    else None (signing off).  Giving both is refused, so nobody wonders which one won."""
-    env = os.environ if env is None else env
-    from_env = env.get(KEY_ENV)
-    if path is not None:
-        if from_env:
-            raise SigningKeyError(f"signing key given twice: --signing-key-file {path} and ${KEY_ENV}; "
-                                  f"give one")
-        p = Path(path)
-        try:
-            data = read_small_regular_file(p, KEY_FILE_MAX_BYTES, "signing key file")  # a FIFO, /dev/zero: refused
-        except UnsafeFileError as exc:
-            raise SigningKeyError(str(exc)) from None
-        return parse_key(data, f"file {p}")
-    if from_env:
-        return parse_key(from_env.encode("utf-8", "surrogateescape"), f"${KEY_ENV}")
-    return None
 
 
 class Verdict(enum.Enum):
