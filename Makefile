@@ -6,7 +6,7 @@ BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 WARM   := $(VENV)/.warm
 
-.PHONY: setup run simulate test test-fast bench clean
+.PHONY: setup run simulate test test-fast bench scene-picture clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -39,6 +39,10 @@ test-fast: $(WARM)
 bench: $(WARM)
 	$(BIN)/pip install --quiet -e '.[dev,bench]'
 	$(BIN)/python -m pytest -q -s tests/benchmarks -p no:cacheprovider
+
+# The README's picture of the live view's scene, drawn from the entities the view sends (scene.py).
+scene-picture: $(WARM)
+	$(BIN)/python -m tiltrotor_sitl.telemetry.scene_picture docs/scene.png
 
 clean:
 	rm -rf $(VENV) runs
