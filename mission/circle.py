@@ -25,14 +25,15 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import _common as m  # noqa: E402
+from _vehicle import Setpoint, connect  # noqa: E402
 
 
 def circle_setpoint(centre_ne: tuple[float, float], radius_m: float, omega_rad_s: float,
-                    altitude_m: float, tau_s: float) -> m.Setpoint:
+                    altitude_m: float, tau_s: float) -> Setpoint:
     """The circle at tau_s seconds after its start, in NED (east = cx + r cos, north = cy + r sin)."""
     c, s = math.cos(omega_rad_s * tau_s), math.sin(omega_rad_s * tau_s)
-    return m.Setpoint(x=centre_ne[0] + radius_m * s, y=centre_ne[1] + radius_m * c, z=-altitude_m,
-                      vx=radius_m * omega_rad_s * c, vy=-radius_m * omega_rad_s * s, vz=0.0)
+    return Setpoint(x=centre_ne[0] + radius_m * s, y=centre_ne[1] + radius_m * c, z=-altitude_m,
+                    vx=radius_m * omega_rad_s * c, vy=-radius_m * omega_rad_s * s, vz=0.0)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -54,13 +55,8 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def fly(args: argparse.Namespace) -> int:
-    v = m.connect(args.url, wall_s=args.connect_timeout)
-    try:
-        if not args.keep_streams:
-            m.lean_streams(v)  # keep up with the vehicle's clock at any speed-up
-        m.wait_for_health(v)
-        m.arm(v)
-        m.takeoff(v, args.altitude)
+    with connect(args.url, wall_s=args.connect_timeout) as v:
+        m.lift_off(v, args.altitude, keep_streams=args.keep_streams)
 
         # the circle starts where we hover: the centre is one radius west of us
         start = v.position
@@ -69,7 +65,7 @@ def fly(args: argparse.Namespace) -> int:
         total_s = args.laps * lap_s
         t0_ms: list[int] = []  # vehicle time at which the circle starts (set once OFFBOARD is on)
 
-        def setpoint(now_ms: int) -> m.Setpoint:
+        def setpoint(now_ms: int) -> Setpoint:
             tau = 0.0 if not t0_ms else (now_ms - t0_ms[0]) / 1000.0
             sp = circle_setpoint(centre_ne, args.radius, args.omega, args.altitude, min(tau, total_s))
             if not t0_ms or tau >= total_s:  # before and after the circle: hold still
@@ -106,11 +102,7 @@ def fly(args: argparse.Namespace) -> int:
         v.listeners.remove(on_message)
         v.fly_for(1.0)  # hold the end point a moment in OFFBOARD, so a log holds every full lap
 
-        # hold where we are, stop streaming, come down
-        m.set_mode(v, "AUTO.LOITER")
-        v.setpoint_source = None
-        if not args.no_land:
-            m.land(v)
+        m.stop_streaming(v, land_after=not args.no_land)
 
         m.say("tracking error per lap (LOCAL_POSITION_NED against the circle):")
         for lap, errs in enumerate(errors, 1):
@@ -122,8 +114,6 @@ def fly(args: argparse.Namespace) -> int:
             return m.EXIT_CHECK
         m.say("mission complete")
         return m.EXIT_OK
-    finally:
-        v.close()
 
 
 if __name__ == "__main__":

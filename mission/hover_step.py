@@ -25,6 +25,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import _common as m  # noqa: E402
+from _vehicle import Setpoint, connect  # noqa: E402
 
 AXES = {"x": (0, 1.0, "north"), "y": (1, 1.0, "east"), "z": (2, -1.0, "up")}  # NED index, sign
 
@@ -63,17 +64,12 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def fly(args: argparse.Namespace, axes: list[str]) -> int:
-    v = m.connect(args.url, wall_s=args.connect_timeout)
-    try:
-        if not args.keep_streams:
-            m.lean_streams(v)  # keep up with the vehicle's clock at any speed-up
-        m.wait_for_health(v)
-        m.arm(v)
-        m.takeoff(v, args.altitude)
+    with connect(args.url, wall_s=args.connect_timeout) as v:
+        m.lift_off(v, args.altitude, keep_streams=args.keep_streams)
 
         # hold here in OFFBOARD: stream the hover point first, as PX4 requires
         target = [v.position.x, v.position.y, -args.altitude]
-        v.setpoint_source = lambda now_ms: m.Setpoint(*target)
+        v.setpoint_source = lambda now_ms: Setpoint(*target)
         v.fly_for(1.0)
         m.set_mode(v, "OFFBOARD")
         v.fly_for(3.0)  # let the take-off settle before the first step
@@ -105,9 +101,7 @@ def fly(args: argparse.Namespace, axes: list[str]) -> int:
                   f"settling {r['settle_s']:.2f} s (5 %), final error {r['final_error_pct']:.1f} % "
                   f"({len(t_s)} samples)")
 
-        m.set_mode(v, "AUTO.LOITER")
-        v.setpoint_source = None
-        m.land(v)
+        m.stop_streaming(v)
         m.say("step responses:")
         for axis, r in results.items():
             m.say(f"  {axis}: rise {r['rise_s']:.2f} s, overshoot {r['overshoot_pct']:.1f} %, "
@@ -117,8 +111,6 @@ def fly(args: argparse.Namespace, axes: list[str]) -> int:
             raise m.MissionError(f"no complete rise (10-90 %) within {args.settle_s:g} s on axis {', '.join(bad)}")
         m.say("mission complete")
         return m.EXIT_OK
-    finally:
-        v.close()
 
 
 if __name__ == "__main__":

@@ -27,8 +27,9 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import _common as m  # noqa: E402
+from _files import read_input_file  # noqa: E402
+from _vehicle import Vehicle, connect, mavlink  # noqa: E402
 
-mavlink = m.mavlink
 NAMES = {mavlink.MAV_CMD_NAV_TAKEOFF: "TAKEOFF", mavlink.MAV_CMD_NAV_WAYPOINT: "WAYPOINT",
          mavlink.MAV_CMD_NAV_LAND: "LAND", mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH: "RETURN_TO_LAUNCH",
          mavlink.MAV_CMD_NAV_LOITER_TIME: "LOITER_TIME"}
@@ -52,7 +53,7 @@ class Item:
 # ---------------------------------------------------------------------- building the mission
 def items_from_plan(path: Path) -> list[Item]:
     """The SimpleItems of a QGC .plan (JSON); anything else is refused with its index."""
-    raw = m.read_input_file(str(path))
+    raw = read_input_file(str(path))
     try:
         plan = json.loads(raw.decode("utf-8"))
     except UnicodeDecodeError as exc:
@@ -108,7 +109,7 @@ def items_from_args(waypoints: list[tuple[float, float, float]], home: tuple[flo
 
 
 # ---------------------------------------------------------------------- the protocol
-def upload(v: m.Vehicle, items: list[Item], *, vehicle_s: float = 10.0) -> None:
+def upload(v: Vehicle, items: list[Item], *, vehicle_s: float = 10.0) -> None:
     """MISSION_COUNT, then answer each MISSION_REQUEST(_INT) with MISSION_ITEM_INT, until MISSION_ACK."""
     m.say(f"uploading {len(items)} items ...")
     result: list[int] = []
@@ -185,8 +186,7 @@ def main(argv: list[str] | None = None) -> int:
 
 def fly(args: argparse.Namespace) -> int:
     items = args.plan  # already read and checked by the argument parser (None with --wp)
-    v = m.connect(args.url, wall_s=args.connect_timeout)
-    try:
+    with connect(args.url, wall_s=args.connect_timeout) as v:
         m.wait_for_health(v)
         if items is None:
             items = items_from_args(args.wp, v.home, args.end)
@@ -222,8 +222,6 @@ def fly(args: argparse.Namespace) -> int:
                                  f"{', '.join(str(i + 1) for i in missed)}")
         m.say(f"mission complete: {len(reached)}/{len(items)} items reached")
         return m.EXIT_OK
-    finally:
-        v.close()
 
 
 if __name__ == "__main__":
