@@ -214,18 +214,20 @@ def plot_tracking_figures(columns: Mapping[str, Any], out_dir, prefix: str = "",
         fig = Figure(figsize=(6, 4), layout="constrained")
         ax = fig.add_subplot(1, 1, 1)
         if laps:
+            # a linear scale from zero: bar heights compare as the numbers do (a log scale made
+            # a 1.45x difference look like 15x); the values are written on the bars
             x = np.arange(1, len(laps) + 1)
-            ax.bar(x, laps, color="tab:gray")
-            ax.set_yscale("log")
-            for xi, v in zip(x, laps):
-                ax.annotate(f"{v * 100:.3g} cm", (xi, v), ha="center", va="bottom", fontsize=9)
+            cm = np.asarray(laps) * 100.0
+            bars = ax.bar(x, cm, color="tab:gray")
+            ax.bar_label(bars, labels=[f"{v:.3g} cm" for v in cm], padding=2, fontsize=9)
+            ax.set_ylim(0.0, 1.15 * float(cm.max()) if cm.max() > 0 else 1.0)
             ax.set_xticks(x)
         else:
             ax.text(0.5, 0.5, f"no complete lap of {lap_s:.2f} s", ha="center", va="center", transform=ax.transAxes)
         ax.set_xlabel(f"lap ({lap_s:.2f} s each)")
-        ax.set_ylabel("RMS position error [m] (log)")
+        ax.set_ylabel("RMS position error [cm]")
         ax.set_title("Per-lap RMS error" + suffix)
-        ax.grid(True, axis="y", which="both", alpha=0.3)
+        ax.grid(True, axis="y", alpha=0.3)
         paths.append(_save(fig, path_of("lap_rms")))
     return paths
 

@@ -8,12 +8,12 @@ from pathlib import Path
 
 from ..analysis import logs, sweep_report
 from ..analysis.logs import analyze
-from .argtypes import positive_float
+from .argtypes import plain_text, positive_float
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("analyze", help="plots and summary.json of a logged flight (or a simulate table)",
-                       description=logs.__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+                       description=plain_text(logs.__doc__), formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("log", type=Path, metavar="LOG",
                    help="a .parquet or .csv log, a Parquet part directory, a run folder (state.parquet/state.csv), "
                         "or a sweep folder (tiltrotor-sitl sweep --out)")

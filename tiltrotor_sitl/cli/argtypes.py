@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import re
 
 
 def positive_float(text: str) -> float:
@@ -15,3 +16,16 @@ def positive_float(text: str) -> float:
     if not math.isfinite(value) or value <= 0:
         raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text!r}")
     return value
+
+
+_ROLE = re.compile(r":(?:class|mod|func|meth|attr|data|exc|obj):`~?([^`]+)`")
+_LITERAL = re.compile(r"``([^`]+)``")
+_EMPHASIS = re.compile(r"(?<![\w*])\*\*?([^*\n]+?)\*\*?(?![\w*])")
+
+
+def plain_text(doc: str | None) -> str:
+    """A module docstring (reST, for the code's readers) as plain text for ``--help``:
+    roles lose their markup (``:class:`~a.B``` -> ``B``), literals and emphasis their marks."""
+    text = _ROLE.sub(lambda m: m[1].rsplit(".", 1)[-1] if m[0].find("~") >= 0 else m[1], doc or "")
+    text = _LITERAL.sub(r"\1", text)
+    return _EMPHASIS.sub(r"\1", text)

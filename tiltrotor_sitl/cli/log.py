@@ -42,7 +42,7 @@ import sys
 import time
 from pathlib import Path
 
-from .argtypes import positive_float as _positive_float
+from .argtypes import plain_text, positive_float as _positive_float
 from ..errors import CliError
 from ..telemetry.log_recorder import Recorder, SequenceTracker, Verdict, sidecar_paths  # noqa: F401  (re-exported)
 from ..telemetry.log_schema import LOG_COLUMN_NAMES, LOG_COLUMNS_TYPED, LOG_SCHEMA  # noqa: F401  (re-exported)
@@ -82,7 +82,7 @@ def _sysid(text: str) -> int | str:
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("log", help="record telemetry (Zenoh, MAVLink or a .tlog) into Parquet or CSV",
-                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+                       description=plain_text(__doc__), formatter_class=argparse.RawDescriptionHelpFormatter)
     src = p.add_argument_group("source (default: Zenoh, connecting to tcp/127.0.0.1:7447)")
     src.add_argument("--zenoh-connect", metavar="ENDPOINT", action="append", default=[],
                      help="Zenoh endpoint of the service or of a router (repeatable)")

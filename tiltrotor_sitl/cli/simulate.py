@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .argtypes import positive_float as _positive_float
+from .argtypes import plain_text, positive_float as _positive_float
 from ..errors import CliError, GaitError
 from ..core.gait import resolve_gait
 from ..core.params import SimConfig
@@ -35,7 +35,7 @@ MAX_TABLE_ROWS = 10_000_000
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("simulate", help="run the headless simulation (default: the paper's tracking scenario)",
-                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+                       description=plain_text(__doc__), formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--gait", default=None, help="built-in gait name (default: the config's, gait1)")
     p.add_argument("--duration", type=_positive_float, default=DEFAULT_DURATION_S,
                    help=f"simulated seconds (default: two laps, {DEFAULT_DURATION_S:.2f})")

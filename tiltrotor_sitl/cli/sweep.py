@@ -14,6 +14,7 @@ import argparse
 from pathlib import Path
 
 from ..errors import CliError
+from .argtypes import plain_text
 
 
 def _positive_int(text: str) -> int:
@@ -35,7 +36,7 @@ def _port(text: str) -> int:
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("sweep", help="run a parameter sweep (TOML spec) on Dask distributed",
-                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+                       description=plain_text(__doc__), formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("spec", type=Path, metavar="SPEC.toml")
     p.add_argument("--out", type=Path, default=None, help="results folder (default runs/sweeps/<spec name>)")
     p.add_argument("--scheduler", default=None, metavar="tcp://HOST:8786",

@@ -21,7 +21,7 @@ from ..errors import CliError
 from ..telemetry.live_view import DEFAULT_PORT, DEFAULT_RATE_HZ, LiveView
 from ..telemetry.log_sources import DEFAULT_CONNECT
 from ..telemetry.zenoh_config import DEFAULT_PREFIX, build_config, check_prefix, open_session
-from .argtypes import positive_float
+from .argtypes import plain_text, positive_float
 from .log import _sysid
 
 
@@ -37,7 +37,7 @@ def _port(text: str) -> int:
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("view", help="live 3-D view of the vehicles: a Foxglove WebSocket fed by Zenoh",
-                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+                       description=plain_text(__doc__), formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--zenoh-connect", metavar="ENDPOINT", action="append", default=[],
                    help=f"Zenoh endpoint of a service or router (default {DEFAULT_CONNECT}; repeatable)")
     p.add_argument("--zenoh-config", metavar="FILE", help="Zenoh's own JSON5 session configuration")
