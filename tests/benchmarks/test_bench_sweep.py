@@ -7,13 +7,18 @@ Run: PYTHONPATH=$PWD .venv/bin/python -m pytest -s tests/benchmarks/test_bench_s
 Each sweep runs on a LocalCluster already up and warmed (``run_sweep(scheduler=...)``), so the
 figures are the steady state a long sweep sees: scheduling, shipping the cases, the runs,
 returning the rows and writing one Parquet file per batch.  The cluster's start (a few seconds,
-once per sweep) is printed apart.  On a machine shared with other work the figures are noisy;
+once per sweep) is printed apart.  The overhead is given twice: against the bare loop (timed
+apart, so a loaded machine moves it either way), and against the sum of the cases' own run
+times measured on the worker in the same sweep (what the sweep adds around them: scheduling,
+shipping, writing).  On a machine shared with other work the figures are noisy;
 they are printed, not asserted.
 """
 
 from __future__ import annotations
 
 import time
+
+import pyarrow.dataset as ds
 
 from tiltrotor_sitl.sweep.cases import resolve
 from tiltrotor_sitl.sweep.engine import run_sweep
@@ -25,7 +30,7 @@ SPEC = """\
 seed = 1
 
 [base.run]
-duration_s = 20.0
+duration_s = 60.0
 reference = "circle"
 
 [grid]
@@ -49,6 +54,11 @@ def _timed_sweep(spec, cases, out, n_workers: int) -> tuple[float, float]:
         return up, time.perf_counter() - t1
 
 
+def _case_seconds(out) -> float:
+    """The sum of the cases' own run times (wall_s, measured on the worker around the run)."""
+    return sum(ds.dataset(out / "results", format="parquet").to_table(columns=["wall_s"]).column("wall_s").to_pylist())
+
+
 def test_sweep_scaling_and_overhead(tmp_path):
     path = tmp_path / "bench.toml"
     path.write_text(SPEC)
@@ -62,9 +72,11 @@ def test_sweep_scaling_and_overhead(tmp_path):
     bare = time.perf_counter() - t0
     up1, one = _timed_sweep(spec, cases, tmp_path / "one", 1)
     up2, two = _timed_sweep(spec, cases, tmp_path / "two", 2)
-    print(f"\n[bench] 200 cases of 20 s: bare in-process loop {bare:.2f} s ({200 / bare:.1f} cases/s)")
+    inner = _case_seconds(tmp_path / "one")
+    print(f"\n[bench] 200 cases of 60 s: bare in-process loop {bare:.2f} s ({200 / bare:.1f} cases/s)")
     print(f"[bench] sweep, 1 worker: {one:.2f} s ({200 / one:.1f} cases/s), overhead vs the bare loop "
-          f"{(one - bare) / bare:+.1%} (cluster start {up1:.1f} s, not counted)")
+          f"{(one - bare) / bare:+.1%} (cluster start {up1:.1f} s, not counted); against the cases' own run time "
+          f"on the worker ({inner:.2f} s) {(one - inner) / inner:+.1%}, {(one - inner) / 200 * 1e3:.1f} ms a case")
     print(f"[bench] sweep, 2 workers: {two:.2f} s ({200 / two:.1f} cases/s), speed-up over 1 worker "
           f"{one / two:.2f}x (cluster start {up2:.1f} s, not counted)")
     assert one > 0 and two > 0

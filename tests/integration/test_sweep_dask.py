@@ -211,7 +211,14 @@ def test_another_spec_into_the_same_folder_is_refused(tmp_path):
     out = tmp_path / "one"
     a = _spec(tmp_path, LONG.replace("30.0", "0.2").replace(", 30]", ", 2]"), "a.toml")
     b = _spec(tmp_path, LONG.replace("30.0", "0.3").replace(", 30]", ", 2]"), "b.toml")
-    assert run_cli("sweep", str(a), "--out", str(out), "--workers", "1").returncode == 0
+    assert run_cli("sweep", str(a), "--out", str(out), "--workers", "1", "--keep-tables").returncode == 0
+    # --keep-tables: each case's state table, partitioned by case id, one dataset with the results
+    import pyarrow as pa
+    hive = ds.partitioning(pa.schema([("case_id", pa.string())]), flavor="hive")  # an id may be all digits
+    tables = ds.dataset(out / "tables", format="parquet", partitioning=hive).to_table()
+    ids = {r["case_id"] for r in _rows(out)}
+    assert set(tables.column("case_id").to_pylist()) == ids and len(ids) == 2
+    assert "err_m" in tables.column_names and tables.num_rows > 2
     r = run_cli("sweep", str(b), "--out", str(out), "--workers", "1")
     assert r.returncode == 2 and "holds the results of another spec" in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1
