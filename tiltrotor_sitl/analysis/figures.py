@@ -119,7 +119,8 @@ def plot_tracking_figures(columns: Mapping[str, Any], out_dir, prefix: str = "",
         ax.set_ylabel("Y (north) [m]")
         ax.set_title("Trajectory, top view" + suffix)
         ax.grid(True, alpha=0.3)
-        ax.legend(loc="best")
+        # below the axes: inside, "best" still covered the approach from the start (Fig. 10)
+        ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.11), ncol=3, frameon=False)
         if has_z:
             az = fig.add_subplot(1, 2, 2)
             if "ref_z_m" in columns:

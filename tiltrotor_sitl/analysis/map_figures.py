@@ -40,6 +40,9 @@ def colour_map_figure(cm: metrics.ColourMapGrid, sign: int) -> Figure:
         # alpha3 depends on alpha1 only and alpha4 on alpha2 only: look nearly along the other axis,
         # so each plane is seen almost edge-on as a thin band
         ax.view_init(elev=14, azim=-75 if which == "3" else -12)
+        # the axis seen end-on is short on screen: three ticks (-pi, 0, pi) keep it readable
+        short = ax.yaxis if which == "3" else ax.xaxis
+        short.set_ticks([-math.pi, 0.0, math.pi], labels=["$-\\pi$", "0", "$\\pi$"])
         ax.legend(loc="upper left", markerscale=3)
     ext = [cm.alpha1_rad[0], cm.alpha1_rad[-1], cm.alpha2_rad[0], cm.alpha2_rad[-1]]
     for j, colour in enumerate(metrics.COLOURS):
