@@ -32,7 +32,7 @@ reference = "circle"
 [grid]
 gait = ["gait1", "gait2"]
 "simulation.initial_roll_rad" = {linspace = [-0.4, 0.4, 5]}
-"plant.wind_enu_m_s[1]" = [0.0, 1.0, 2.0, 3.0, 4.0]
+"simulation.initial_pitch_rad" = [-0.4, -0.2, 0.0, 0.2, 0.4]
 """
 
 
@@ -138,9 +138,15 @@ def test_remote_cluster_rows_equal_the_local_clusters(cluster, tmp_path):
         else:
             assert mod.sql(f"select count(*) from '{remote}/results/*.parquet'").fetchone()[0] == 50
     # the report reads it too
-    r = run_cli("analyze", str(remote), "--x", "plant.wind_enu_m_s[1]", "--y", "simulation.initial_roll_rad")
+    r = run_cli("analyze", str(remote), "--x", "simulation.initial_roll_rad", "--y", "simulation.initial_pitch_rad")
     assert r.returncode == 0, r.stderr
-    assert (remote / "report" / "summary.json").is_file() and (remote / "report" / "success_by_gait.png").is_file()
+    import json
+    summary = json.loads((remote / "report" / "summary.json").read_text())
+    assert summary["cases"] == 50 and sum(summary["by_exit_reason"].values()) == 50
+    assert len(summary["heatmap"]["x_levels"]) == 5 and len(summary["heatmap"]["y_levels"]) == 5
+    for name in summary["plots"]:
+        assert (remote / "report" / name).stat().st_size > 0
+    assert {"success_by_gait.png", "attitudes_closed_loop.png"} <= set(summary["plots"])
 
 
 LONG = """\

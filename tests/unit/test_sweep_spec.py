@@ -116,6 +116,7 @@ BAD = [  # (replace this, with that) in GOOD -> the key and line the refusal nam
     ("samples = 4", "samples = 0", "random.samples", 17),
     ('method = "lhs"', 'method = "halton"', "random.method", 18),
     ("[sweep]", "[sweeep]", "sweeep", 1),
+    ('reference = "hover"', 'reference = "hover"\nlog_rate_hz = 300.0', "run.log_rate_hz", 7),
 ]
 
 

@@ -4,7 +4,10 @@
   diverged, nor went singular) over two swept axes, every other axis aggregated;
 * ``rms_<y>_vs_<x>.png``: the median whole-run RMS tracking error of the successful cases;
 * ``success_by_gait.png`` when ``gait`` is swept, and ``success_by_gait_<y>_vs_<x>.png``: the
-  success heat map per gait (initial roll x pitch: the closed-loop counterpart of Figs. 5-7);
+  success heat map per gait;
+* ``attitudes_closed_loop.png`` when gait, initial roll and initial pitch are swept: the
+  closed-loop counterpart of Figs. 5-7, each gait's open-loop unacceptable attitudes beside the
+  starting attitudes it recovered from;
 * ``summary.json``: counts by exit reason, success rate overall, by gait and per heat-map cell.
 
 An axis with at most :data:`MAX_LEVELS` distinct values is shown value by value; a continuous
@@ -107,6 +110,53 @@ def _heat_panels(table, x: str, y: str, path: Path) -> None:
     fig.savefig(path)
 
 
+ROLL, PITCH = "simulation.initial_roll_rad", "simulation.initial_pitch_rad"
+
+
+def _attitude_figure(table, path: Path) -> None:
+    """Paper Figs. 5-7 in closed loop: per gait, the open-loop unacceptable attitudes (red; the
+    gait's singular set over one period, metrics.unacceptable_attitudes, for the default vehicle)
+    and, as dots, each initial (roll, pitch) the sweep started from, coloured by the share of its
+    cases that COMPLETED (green) or not (red); every other axis aggregated."""
+    import math
+
+    import pyarrow.compute as pc
+    from matplotlib.figure import Figure
+
+    from ..core.gait import resolve_gait
+    from ..core.params import VehicleParams
+    from . import metrics
+
+    gaits = sorted(set(table.column("gait").to_pylist()))
+    fig = Figure(figsize=(1.2 + 4.0 * len(gaits), 3.6), dpi=110, layout="constrained")
+    vehicle = VehicleParams()
+    for k, g in enumerate(gaits):
+        ax = fig.add_subplot(1, len(gaits), k + 1)
+        try:
+            u = metrics.unacceptable_attitudes(resolve_gait(g), vehicle, roll_limit_rad=math.pi)
+            if np.any(np.isfinite(u.theta_rad)):
+                ax.plot(np.degrees(u.phi_rad).T, np.degrees(u.theta_rad).T, color="tab:red", lw=1.2, alpha=0.5)
+            for x in np.degrees(u.line_rolls()):
+                ax.axvline(x, color="tab:red", lw=1.2, alpha=0.7)
+        except Exception:  # a gait the open-loop analysis cannot draw: the dots alone
+            pass
+        rows = table.filter(pc.equal(table.column("gait"), g))
+        roll = np.degrees(np.asarray(rows.column(ROLL).to_pylist(), float))
+        pitch = np.degrees(np.asarray(rows.column(PITCH).to_pylist(), float))
+        ok = np.array([r == SUCCESS for r in rows.column("exit_reason").to_pylist()], float)
+        starts = sorted(set(zip(roll.round(6), pitch.round(6))))
+        rate = [ok[(roll.round(6) == a) & (pitch.round(6) == b)].mean() for a, b in starts]
+        sc = ax.scatter([a for a, _ in starts], [b for _, b in starts], c=rate, cmap="RdYlGn", vmin=0, vmax=1,
+                        s=40, edgecolors="k", linewidths=0.5, zorder=3)
+        ax.set_xlim(-180, 180)
+        ax.set_ylim(-90, 90)
+        ax.set_xlabel("initial roll (deg)")
+        ax.set_ylabel("initial pitch (deg)")
+        ax.set_title(f"{g}\nclosed-loop success (dots), open-loop unacceptable (red)", fontsize=8)
+    fig.colorbar(sc, ax=fig.axes, label="success rate")
+    fig.savefig(path)
+
+
 def _heat_axes(fig, ax, cells: dict, what: str, title: str, cmap: str, vmin=None, vmax=None,
                colorbar: bool = True) -> None:
     data = cells[what]
@@ -170,6 +220,9 @@ def report(root: Path, out: Path, x: str | None = None, y: str | None = None) ->
         _heat(cells, "median_rms_m", "median RMS error of the successful cases (m)", out / f"rms_{stem}.png",
               "viridis")
         summary["plots"] += [f"success_{stem}.png", f"rms_{stem}.png"]
+        if "gait" in axes and {ROLL, PITCH} <= set(axes):
+            _attitude_figure(table, out / "attitudes_closed_loop.png")
+            summary["plots"].append("attitudes_closed_loop.png")
         if "gait" in axes and "gait" not in (x, y):
             _heat_panels(table, x, y, out / f"success_by_gait_{stem}.png")
             summary["plots"].append(f"success_by_gait_{stem}.png")

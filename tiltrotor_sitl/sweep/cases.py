@@ -135,6 +135,10 @@ def resolve(spec: SweepSpec) -> list[Case]:
             _set(mapping, key, value)
         try:
             config, run = _config_of(base, mapping)
+            interval_us = 1e6 / run.log_rate_hz
+            if abs(interval_us - round(interval_us)) > 1e-6 or round(interval_us) % config.simulation.dt_us:
+                raise ConfigError("run.log_rate_hz", f"must divide the physics rate {config.simulation.physics_rate_hz:g} "
+                                                     f"Hz (a whole number of steps), got {run.log_rate_hz!r}")
             gait = resolve_gait(config.gait)
             check_key = (repr(config.gait), config.vehicle, config.limits)
             if check_key not in gaits_checked:

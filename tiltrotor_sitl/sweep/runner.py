@@ -45,8 +45,7 @@ def run_case(case: Case, keep_table: bool = False) -> tuple[dict[str, Any], np.n
     try:
         config, run = case.config, case.run
         dt_us = config.simulation.dt_us
-        interval_us = int(round(1e6 / run.log_rate_hz))
-        interval_us = max(dt_us, interval_us - interval_us % dt_us)  # the nearest whole number of steps below
+        interval_us = int(round(1e6 / run.log_rate_hz))  # a whole number of steps (cases.resolve checked)
         until_us = int(round(run.duration_s * 1e6))
         until_us -= until_us % dt_us
         sim = Simulation(config, reference=reference_of(ReferenceKind(run.reference)))
