@@ -84,7 +84,7 @@ EXIT_RUNNING, EXIT_SINGULAR, EXIT_SATURATED_SINGULAR, EXIT_DIVERGED, EXIT_NONFIN
 # Every number of the state an edge sees, named once, here: each entry is (group, columns,
 # where).  Everything else is derived from it by name: the state table's columns and the
 # offsets write_log_row writes at (state.csv, simulate's table), the layout of
-# snapshot_values, the Snapshot fields that are row groups (sim.py), the Zenoh state sample
+# snapshot_values, the Snapshot fields that are row groups (snapshot.py), the Zenoh state sample
 # and so the logger's columns (telemetry/zenoh_sink.py, log_schema.py), and the rows the
 # logger builds from MAVLink (telemetry/log_sources.py).  A group's columns are contiguous
 # by construction.  It lives in this file, not a module of its own, because numba freezes the
@@ -275,6 +275,18 @@ def reference(t_s, R, out):
 
 
 @njit(cache=True)
+def report_reference(t_s, R, ref, D):
+    """The reference at t_s into the scratch ``ref`` (11 long), and its position, velocity and
+    yaw into the diagnostics D: what a step reports, flown or idle (and the Simulation's state
+    before its first step)."""
+    reference(t_s, R, ref)
+    for i in range(3):
+        D[D_REF_PX + i] = ref[i]
+        D[D_REF_VX + i] = ref[3 + i]
+    D[D_REF_YAW] = ref[9]
+
+
+@njit(cache=True)
 def thrust_torque(alpha, w, P, f_out, tau_out):
     """f_B = F(alpha) w (paper eq. 2) and tau_B = tau(alpha) w (paper eq. 4), body FLU."""
     kf, km, L = P[P_KF], P[P_KM], P[P_L]
@@ -453,11 +465,7 @@ def control(X, t_s, P, G, Rf, rotor_cmd, D, S):
     psid = (sf * q_ + cf * r_) / ct
 
     ref = S[0, :11]
-    reference(t_s, Rf, ref)
-    for i in range(3):
-        D[D_REF_PX + i] = ref[i]
-        D[D_REF_VX + i] = ref[3 + i]
-    D[D_REF_YAW] = ref[9]
+    report_reference(t_s, Rf, ref, D)
 
     # ---- outer loop: a_d = a_ff + K_dp (v_r - v) + K_pp (p_r - p)   (docs/model.md §6)
     ff_v = P[P_FF_VEL]
@@ -747,7 +755,7 @@ def write_log_row(row, t_s, X, D):
 
 @njit(cache=True)
 def snapshot_values(t_s, X, D, C, P):
-    """Every number of a sim.Snapshot in one array, laid out as SNAPSHOT_COLUMNS: the
+    """Every number of a snapshot.Snapshot in one array, laid out as SNAPSHOT_COLUMNS: the
     state-table row, then the extras of STATE_ROW (the reference yaw, the saturated-step
     count, the clamp flag, and the specific force f_B / m in FLU)."""
     out = np.zeros(N_SNAPSHOT)
@@ -811,12 +819,7 @@ def advance(X, t_us, dt_us, n_steps, P, G, Rf, D, C, log, log_interval_us):
                 C[C_CLAMP_STEPS] += 1.0
         else:
             # disarmed: rotors stopped; the controller is idle but the references still report
-            ref = S[53, :11]
-            reference(t_s, Rf, ref)
-            for i in range(3):
-                D[D_REF_PX + i] = ref[i]
-                D[D_REF_VX + i] = ref[3 + i]
-            D[D_REF_YAW] = ref[9]
+            report_reference(t_s, Rf, S[53, :11], D)
             D[D_CLIPPED] = 0.0
             D[D_REF_CLAMPED] = 0.0
             for i in range(4):

@@ -188,11 +188,7 @@ class Simulation:
         self.X[kernel.X_TILT:kernel.X_TILT + 4] = alpha[0]
         # diagnostics of "no step yet": references at t, margin of the current attitude
         self.D[:] = 0.0
-        ref = np.empty(11)
-        kernel.reference(self.t_us * 1e-6, self._R, ref)
-        self.D[kernel.D_REF_PX:kernel.D_REF_PX + 3] = ref[0:3]
-        self.D[kernel.D_REF_VX:kernel.D_REF_VX + 3] = ref[3:6]
-        self.D[kernel.D_REF_YAW] = ref[9]
+        kernel.report_reference(self.t_us * 1e-6, self._R, np.empty(11), self.D)
         self.D[kernel.D_DET_RATIO] = 1.0
 
     def apply(self, events: Iterable[Event]) -> None:

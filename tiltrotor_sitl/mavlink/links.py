@@ -260,6 +260,18 @@ class Link:
             self._close_socket(s)
 
 
+def bind_nonblocking(sock, spec: LinkSpec, host: str, port: int) -> tuple[str, int]:
+    """Bind ``sock`` to ``host:port`` and make it non-blocking; its local address.  A refused
+    bind closes the socket and is one LinkError line (the service then exits 2)."""
+    try:
+        sock.bind((host, port))
+    except OSError as exc:
+        sock.close()
+        raise _bind_error(spec, host, port, exc) from None
+    sock.setblocking(False)
+    return sock.getsockname()
+
+
 def _bind_error(spec: LinkSpec, host: str, port: int, exc: OSError) -> LinkError:
     if exc.errno == errno.EADDRINUSE:
         return LinkError(f"--mavlink {spec.text or spec.scheme}: {host}:{port} is already in use "

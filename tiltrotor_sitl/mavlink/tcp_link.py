@@ -8,7 +8,7 @@ import socket
 import time
 
 from .links import (ACCEPT_BATCH, CLIENT_SNDBUF, LISTEN_BACKLOG, MAX_CLIENT_BUFFER, MAX_TCP_CLIENTS, PEER_EXPIRY_S,
-                    Link, LinkSpec, _bind_error)
+                    Link, LinkSpec, bind_nonblocking)
 
 
 class TcpClient:
@@ -35,14 +35,8 @@ class TcpServerLink(Link):
         self.server = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
         self.server.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         host = socket.gethostbyname(spec.host)
-        try:
-            self.server.bind((host, spec.port))
-        except OSError as exc:
-            self.server.close()
-            raise _bind_error(spec, host, spec.port, exc) from None
+        self.local = bind_nonblocking(self.server, spec, host, spec.port)
         self.server.listen(LISTEN_BACKLOG)
-        self.server.setblocking(False)
-        self.local = self.server.getsockname()
         self.clients: dict[socket.socket, TcpClient] = {}
         self.accepted = 0
         self.refused = 0

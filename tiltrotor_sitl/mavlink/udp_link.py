@@ -6,7 +6,7 @@ from __future__ import annotations
 import socket
 import time
 
-from .links import MAX_PEERS, PEER_EXPIRY_S, Link, LinkSpec, _bind_error, _is_loopback
+from .links import MAX_PEERS, PEER_EXPIRY_S, Link, LinkSpec, _is_loopback, bind_nonblocking
 
 
 class UdpLink(Link):
@@ -27,13 +27,7 @@ class UdpLink(Link):
         else:
             self.target = None
             bind_host, bind_port = socket.gethostbyname(spec.host), spec.port
-        try:
-            self.sock.bind((bind_host, bind_port))
-        except OSError as exc:
-            self.sock.close()
-            raise _bind_error(spec, bind_host, bind_port, exc) from None
-        self.sock.setblocking(False)
-        self.local = self.sock.getsockname()
+        self.local = bind_nonblocking(self.sock, spec, bind_host, bind_port)
         #: admitted peer -> wall time (monotonic s) of its last valid frame
         self.peers: dict[tuple[str, int], float] = {}
         self.peers_admitted = 0
