@@ -194,9 +194,10 @@ def test_resume_after_sigint_skips_done_cases(tmp_path):
     try:
         _wait_for(lambda: _parts(out) >= 2 or sweep.poll() is not None, "the first batches")
         sweep.send_signal(signal.SIGINT)
-        sweep.communicate(timeout=UP_TIMEOUT_S)
+        stdout, stderr = sweep.communicate(timeout=UP_TIMEOUT_S)
     finally:
         _stop(sweep)
+    assert sweep.returncode == 130 and "the same command resumes" in stdout, (stdout, stderr)
     first = _rows(out)
     assert 2 <= len(first) < 30, "SIGINT came after the sweep ended" if len(first) == 30 else len(first)
     assert len({r["case_id"] for r in first}) == len(first)

@@ -11,6 +11,8 @@ Report: tiltrotor-sitl analyze SWEEP_DIR --x AXIS --y AXIS.
 from __future__ import annotations
 
 import argparse
+import importlib.util
+import signal
 from pathlib import Path
 
 from ..errors import CliError
@@ -32,6 +34,10 @@ def _port(text: str) -> int:
     if v > 65535:
         raise argparse.ArgumentTypeError(f"must be a port number (1..65535), got {v}")
     return v
+
+
+def _interrupt(signum, frame):
+    raise KeyboardInterrupt
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -58,6 +64,8 @@ def sweep_main(args: argparse.Namespace) -> int:
 
     if args.scheduler is not None and not args.scheduler.startswith(("tcp://", "tls://", "inproc://", "ucx://")):
         raise CliError(f"--scheduler {args.scheduler!r}: give a Dask address such as tcp://HOST:8786")
+    if args.dashboard is not None and args.scheduler is None and importlib.util.find_spec("bokeh") is None:
+        raise CliError("--dashboard: the Dask dashboard needs bokeh (pip install 'bokeh>=3.1')")
     spec = read_spec(args.spec)
     cases = resolve(spec)
     print(f"sweep: {args.spec}: {len(cases)} cases over {len(spec.axes)} axes "
@@ -67,11 +75,16 @@ def sweep_main(args: argparse.Namespace) -> int:
     from ..sweep.engine import run_sweep
 
     out = args.out or Path("runs/sweeps") / args.spec.stem
+    # SIGTERM ends the sweep as Ctrl-C does: the cluster is closed, every finished batch is kept
+    signal.signal(signal.SIGTERM, _interrupt)
     try:
         outcome = run_sweep(spec, cases, out, scheduler=args.scheduler, n_workers=args.workers,
                             keep_tables=args.keep_tables, dashboard_port=args.dashboard, progress=args.progress)
     except OSError as exc:  # the scheduler address refused the connection, a port in use
         raise CliError(f"{exc}") from None
+    except KeyboardInterrupt:
+        print(f"sweep: interrupted; the finished batches are in {out}: the same command resumes", flush=True)
+        return 130
     print(f"sweep: {outcome.total} cases in {out}: {outcome.ran} run now, {outcome.skipped} skipped (already done), "
           f"{outcome.failed} failed runs, {outcome.errors} errors")
     return 0
