@@ -48,7 +48,7 @@ from .limits import Limits
 from .missions import Mission
 from .offboard import reference_from_setpoint
 from .params import FlightParams
-from .profiles import Plan, brake_plan, goto_plan, land_plan, rest_point
+from .profiles import OFFBOARD_GROUND_M, Plan, brake_plan, goto_plan, land_plan, offboard_plan, rest_point
 from .types import (ACCEPTED, CRITICAL, DENIED, FAILED, INFO, MODES, WARNING, Activity, CommandResult, FlightMode,
                     LandedState, MissionItem, MissionState, RtlStage, Setpoint)
 
@@ -81,6 +81,10 @@ class FlightLogic:
         self.land_detector = LandDetector()
         self._last_setpoint_us: int | None = None
         self._setpoint: Setpoint | None = None
+        #: the position-only offboard target (ENU + yaw) being flown as a plan (None: none)
+        self._offboard_target: tuple[float, float, float, float] | None = None
+        #: why the last touchdown was a crash ("" none); the service respawns (take_crash)
+        self._crash = ""
         self._ref: SegmentReference = SegmentReference((0.0, 0.0, -GROUND_PUSH_M), yaw_rad=home_yaw_enu_rad)
         self._offboard_loss_at_us: int | None = None
         self._failsafe_action_at_us: int | None = None
@@ -275,6 +279,7 @@ class FlightLogic:
         self.failsafe = ""
         self._offboard_loss_at_us = None
         self._failsafe_action_at_us = None
+        self._offboard_target = None  # a mode change re-plans the offboard target from the vehicle
         if announce and old is not mode:
             self._say(INFO, f"Mode {mode}")
         if not self.armed:
@@ -399,6 +404,24 @@ class FlightLogic:
         return CommandResult(ACCEPTED)
 
     def _apply_setpoint(self, t_us: int, snap: Snapshot, sp: Setpoint) -> None:
+        """A position-only setpoint is flown as a limited plan (profiles.offboard_plan), re-planned
+        only when its target changes; any setpoint with velocity or acceleration fields is its own
+        feed-forward reference (offboard.py), within the limits limits.setpoint checked."""
+        pos = sp.position_enu_m
+        if all(not math.isnan(c) for c in pos) and all(math.isnan(c) for c in
+                                                       (*sp.velocity_enu_m_s, *sp.acceleration_enu_m_s2)):
+            yaw = self._ref.yaw_rad if math.isnan(sp.yaw_enu_rad) else sp.yaw_enu_rad
+            key = (float(pos[0]), float(pos[1]), float(pos[2]), float(yaw))
+            if key == self._offboard_target and self._activity in (Activity.OFFBOARD, Activity.GROUND):
+                return  # the same target again (a 20 Hz stream): keep flying its plan
+            self._offboard_target = key
+            if self._on_ground and key[2] <= OFFBOARD_GROUND_M:
+                self._ground_idle(snap)  # a target on the ground, from the ground: stay down
+                return
+            plan = offboard_plan(t_us, snap, self._rest_point(t_us, snap), key[:3], key[3], self.params)
+            self._start_plan(t_us, plan, Activity.OFFBOARD)
+            return
+        self._offboard_target = None
         ref = reference_from_setpoint(t_us, sp, self._ref, snap.position_enu_m, self.params.offboard_loss_timeout_s)
         self._plan = None
         self._activity = Activity.OFFBOARD
@@ -496,6 +519,13 @@ class FlightLogic:
         if self.mission.state is not MissionState.DONE:
             self.mission.state = MissionState.IDLE
         self._ref = SegmentReference((0.0, 0.0, -GROUND_PUSH_M), yaw_rad=self.home_yaw_enu_rad, t0_us=snap.t_us)
+        self._offboard_target = None
+        self._crash = ""
+
+    def take_crash(self) -> str:
+        """The crash the last touchdown was, once ("" none): the service respawns on it."""
+        why, self._crash = self._crash, ""
+        return why
 
     # ---------------------------------------------------------------- the clock
     def next_deadline(self, t_us: int) -> int | None:
@@ -530,11 +560,21 @@ class FlightLogic:
 
     def _land_detector(self, t_us: int, snap: Snapshot) -> bool:
         """React to a touchdown and to a due auto-disarm (land_detector.py); True when disarmed."""
-        touched_down = self.land_detector.update(t_us, snap.on_ground, self.armed)
+        ld = self.land_detector
+        touched_down = ld.update(t_us, snap.on_ground, self.armed)
+        if not snap.on_ground:
+            ld.observe_air(snap.velocity_enu_m_s, snap.euler_rad)
+        elif touched_down:
+            self._crash = ld.crash_reason(self.params)
+            if self._crash:
+                return True  # not a landing: the service respawns (Vehicle.respawn, the one crash path)
         if not self.armed:
             return False
         if touched_down:
             self._say(INFO, "Landing detected")
+            tgt = self._offboard_target
+            if self.mode is M.OFFBOARD and tgt is not None and tgt[2] <= OFFBOARD_GROUND_M:
+                self._ground_idle(snap)  # an offboard landing: stay down (the target stays, no re-plan)
             # a landing that was meant: keep the vehicle down (OFFBOARD keeps its own target)
             if self._activity is Activity.LAND or self.mode in (M.AUTO_LAND, M.AUTO_RTL) or self.failsafe:
                 self._ground_idle(snap)

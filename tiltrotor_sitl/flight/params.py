@@ -55,6 +55,15 @@ class FlightParams:
     #: GF_MAX_HOR_DIST, GF_MAX_VER_DIST: targets beyond these are refused
     max_horizontal_m: float = 500.0
     max_altitude_m: float = 120.0
+    #: MPC_JERK_AUTO, MPC_JERK_MAX: PX4's jerk limits, held as parameters; the profiles here are
+    #: constant-acceleration pieces (jerk unbounded at a piece change), see README "Offboard and auto limits"
+    jerk_auto_m_s3: float = 4.0
+    jerk_max_m_s3: float = 8.0
+    #: MPC_TILTMAX_AIR: PX4's largest tilt in flight (also the crash tilt on contact, below)
+    tilt_max_air_rad: float = math.radians(45.0)
+    #: TR_CRASH_SPEED: a touchdown faster than this is a crash [ours]: twice MPC_Z_VEL_MAX_DN's default,
+    #: so no legal setpoint (descent <= 1.5 m/s) crashes; free fall from 0.5 m already exceeds it
+    crash_speed_m_s: float = 3.0
     #: TR_DET_WARN: warn when |det Delta| / |det Delta_hover| falls below this
     det_warn_ratio: float = 0.1
 

@@ -165,3 +165,29 @@ def land_plan(t_us: int, snap: Snapshot, rest, prm: FlightParams) -> Plan:
     p = pieces[-1].p
     pieces[-1] = Piece(t0, p, (0.0, 0.0, -prm.land_speed_m_s), ZERO3)
     return Plan(pieces, t0 + int(1e6 * (p[2] + 1.0) / prm.land_speed_m_s), snap.euler_rad[2], (p[0], p[1], 0.0))
+
+
+#: an offboard position target at most this high is a landing: the last metre is flown at
+#: MPC_LAND_SPEED (README "Offboard and auto limits") [ours: PX4's offboard does not slow down]
+OFFBOARD_GROUND_M = 0.3
+#: the landing descent at MPC_LAND_SPEED starts this high (or where the vehicle is, if lower)
+LAND_SLOW_ALT_M = 1.0
+
+
+def offboard_plan(t_us: int, snap: Snapshot, rest, target, yaw_enu_rad: float, prm: FlightParams) -> Plan:
+    """A position-only offboard setpoint flown as PX4's position controller flies it: brake if
+    moving, then a straight line within MPC_XY_VEL_MAX, MPC_Z_VEL_MAX_UP/DN and MPC_ACC_HOR /
+    MPC_ACC_UP_MAX / MPC_ACC_DOWN_MAX (the same line_profile the auto modes fly).  A target on
+    the ground ends in a descent at MPC_LAND_SPEED from LAND_SLOW_ALT_M, so the touchdown is a
+    landing, not an impact."""
+    x, y, z = (float(c) for c in target)
+    landing = z <= OFFBOARD_GROUND_M
+    line_z = max(0.0, min(snap.position_enu_m[2], LAND_SLOW_ALT_M)) if landing else z
+    plan = goto_plan(t_us, snap, rest, (x, y, line_z), prm, prm.xy_vel_max_m_s, yaw_enu_rad,
+                     (prm.z_vel_max_up_m_s, prm.z_vel_max_down_m_s))
+    plan.target_enu_m = (x, y, z)
+    if landing:
+        last = plan.pieces[-1]
+        plan.pieces[-1] = Piece(last.t_us, last.p, (0.0, 0.0, -prm.land_speed_m_s), ZERO3)
+        plan.t_end_us = last.t_us + int(1e6 * (last.p[2] + 1.0) / prm.land_speed_m_s)
+    return plan

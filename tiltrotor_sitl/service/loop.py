@@ -154,6 +154,10 @@ class Service:
         except Exception as exc:
             v.report_exception("the flight logic", exc)
         self._drain_flight()
+        crash = v.flight.take_crash()  # a hard touchdown (land_detector.crash_reason): the one crash path
+        if crash:
+            v.respawn(f"{crash} at t = {t / 1e6:.3f} s")
+            snap = v.snapshot
         v.tick_texts(t)
         self._publish(snap)
 
