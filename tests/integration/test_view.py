@@ -80,44 +80,77 @@ def test_view_sends_the_vehicles_tilts_and_pose_at_the_configured_rate(service_a
     session = zenoh.open(zc.build_config(mode="client", connect=[f"tcp/127.0.0.1:{zport}"]))
     sub = session.declare_subscriber("tiltrotor/1/state",
                                      lambda s: states.__setitem__((d := orjson.loads(s.payload.to_bytes()))["t_us"], d))
-    dec, channels, scenes, tfs = Decoder(), {}, [], []
     try:
-        with connect(f"ws://127.0.0.1:{wsport}", subprotocols=[SUBPROTOCOL], open_timeout=30,
-                     proxy=None, max_size=1 << 24) as ws:
-            assert ws.subprotocol == SUBPROTOCOL
-            subs: dict[int, dict] = {}
-            deadline = time.monotonic() + 180
-            while len(scenes) < SCENES:
-                assert time.monotonic() < deadline, f"{len(scenes)} scenes, channels {channels}"
-                try:
-                    frame = ws.recv(timeout=10)
-                except TimeoutError:
-                    continue
-                if isinstance(frame, str):
-                    msg = json.loads(frame)
-                    if msg["op"] == "advertise":
-                        new = []
-                        for ch in msg["channels"]:
-                            channels[ch["id"]] = ch
-                            if ch["topic"] in ("/scene", "/tf"):
-                                dec.register(ch["schemaName"], ch["encoding"], base64.b64decode(ch["schema"]))
-                                new.append({"id": len(subs) + len(new), "channelId": ch["id"]})
-                        for s in new:
-                            subs[s["id"]] = channels[s["channelId"]]
-                        if new:
-                            ws.send(json.dumps({"op": "subscribe", "subscriptions": new}))
-                    continue
-                assert frame[0] == 0x01  # Message Data
-                sub_id, log_ns = struct.unpack_from("<IQ", frame, 1)
-                ch = subs[sub_id]
-                m = dec.decode(ch["schemaName"], ch["encoding"], frame[13:])
-                (scenes if ch["topic"] == "/scene" else tfs).append((log_ns // 1000, m))
+        channels, got = collect(wsport, ("/scene", "/tf"), SCENES)
     finally:
         sub.undeclare()
         session.close()
     assert {ch["schemaName"] for ch in channels.values() if ch["topic"] in ("/scene", "/tf")} == {
         "foxglove.SceneUpdate", "foxglove.FrameTransform"}
+    check_scenes(got["/scene"], got["/tf"], states)
 
+
+def test_run_foxglove_serves_the_view_in_process(tmp_path):
+    """``run --foxglove PORT --no-zenoh``: the same channels from the service itself; the
+    scene against the state channel the same server sends (an in-process view has no Zenoh)."""
+    wsport = free_port()
+    log = open(tmp_path / "svc.log", "w")
+    svc = _spawn("run", "--speedup", "2", "--no-zenoh", "--no-default-links", "--mavlink",
+                 f"api@udpout:127.0.0.1:{free_port()}", "--foxglove", str(wsport), "--foxglove-rate-hz",
+                 str(RATE_HZ), "--out", str(tmp_path / "run"), log=log)
+    try:
+        deadline = time.monotonic() + 120
+        while "foxglove: ws://" not in (tmp_path / "svc.log").read_text():
+            assert svc.poll() is None and time.monotonic() < deadline, (tmp_path / "svc.log").read_text()[-2000:]
+            time.sleep(0.1)
+        channels, got = collect(wsport, ("/scene", "/tf", "/vehicle/1/state"), SCENES)
+    finally:
+        _stop(svc)
+        log.close()
+    states = {t: m for t, m in got["/vehicle/1/state"]}
+    assert {ch["topic"] for ch in channels.values()} >= {"/scene", "/tf", "/vehicle/1/state", "/status"}
+    check_scenes(got["/scene"], got["/tf"], states)
+
+
+def collect(wsport: int, topics: tuple[str, ...], n_scenes: int) -> tuple[dict, dict[str, list]]:
+    """Subscribe to ``topics`` over the Foxglove WebSocket protocol and decode until n_scenes
+    /scene messages arrived: (channels advertised, {topic: [(log t_us, message)]})."""
+    dec, channels, got = Decoder(), {}, {t: [] for t in topics}
+    with connect(f"ws://127.0.0.1:{wsport}", subprotocols=[SUBPROTOCOL], open_timeout=30,
+                 proxy=None, max_size=1 << 24) as ws:
+        assert ws.subprotocol == SUBPROTOCOL
+        subs: dict[int, dict] = {}
+        deadline = time.monotonic() + 180
+        while len(got["/scene"]) < n_scenes:
+            assert time.monotonic() < deadline, f"{len(got['/scene'])} scenes, channels {channels}"
+            try:
+                frame = ws.recv(timeout=10)
+            except TimeoutError:
+                continue
+            if isinstance(frame, str):
+                msg = json.loads(frame)
+                if msg["op"] == "advertise":
+                    new = []
+                    for ch in msg["channels"]:
+                        channels[ch["id"]] = ch
+                        if ch["topic"] in topics:
+                            if ch["encoding"] == "protobuf":
+                                dec.register(ch["schemaName"], ch["encoding"], base64.b64decode(ch["schema"]))
+                            new.append({"id": len(subs) + len(new), "channelId": ch["id"]})
+                    for sub in new:
+                        subs[sub["id"]] = channels[sub["channelId"]]
+                    if new:
+                        ws.send(json.dumps({"op": "subscribe", "subscriptions": new}))
+                continue
+            assert frame[0] == 0x01  # Message Data
+            sub_id, log_ns = struct.unpack_from("<IQ", frame, 1)
+            ch = subs[sub_id]
+            got[ch["topic"]].append((log_ns // 1000, dec.decode(ch["schemaName"], ch["encoding"], frame[13:])))
+    return channels, got
+
+
+def check_scenes(scenes, tfs, states: dict[int, dict]) -> None:
+    """Tilts and pose against the vehicle's states of the same t_us; the rate in vehicle time."""
     matched = 0
     for t_us, m in scenes:
         air = next(e for e in m.entities if e.id == "vehicle1/airframe")
@@ -130,7 +163,7 @@ def test_view_sends_the_vehicles_tilts_and_pose_at_the_configured_rate(service_a
             q = c.pose.orientation
             alpha = tilt_from_orientation(i, {"x": q.x, "y": q.y, "z": q.z, "w": q.w})
             assert math.isclose(alpha, st[f"tilt{i + 1}_rad"], rel_tol=1e-12, abs_tol=1e-12), (i, alpha, st)
-    assert matched >= SCENES // 2, f"only {matched} scenes had a Zenoh state of the same t_us"
+    assert matched >= len(scenes) // 2, f"only {matched} scenes had a state of the same t_us"
     assert any(abs(s[f"tilt{i}_rad"]) > 1e-3 for s in states.values() for i in range(1, 5))
     for t_us, tf in tfs:
         st = states.get(t_us)

@@ -24,6 +24,7 @@ from ..errors import CliError, ConfigError, GaitError
 from ..flight.severity import Severity
 from ..core.gait import check_gait, get_gait
 from ..core.geodesy import Home
+from .argtypes import positive_float
 from .config_file import load_cli_config
 from ..mavlink.signing import SigningPolicy, timestamp_from_unix
 from ..mavlink.signing_keys import KEY_ENV, load_key
@@ -60,6 +61,18 @@ def build_extra_sinks(args, system_id: int, instance: int) -> list:
         sink = mod.sink_from_args(args, system_id, instance)
         if sink is not None:
             sinks.append(sink)
+    if getattr(args, "foxglove", None) is not None:
+        from ..telemetry.foxglove_sink import FoxgloveSink
+        port = args.foxglove + instance if args.foxglove else 0
+        if not 0 <= port <= 65535:
+            raise CliError(f"--foxglove {args.foxglove}: not a port for instance {instance}")
+        host = "0.0.0.0" if args.allow_remote else "127.0.0.1"
+        try:
+            sink = FoxgloveSink(system_id, host=host, port=port, rate_hz=args.foxglove_rate_hz)
+        except Exception as exc:  # the SDK's error for a port in use
+            raise CliError(f"--foxglove: cannot serve on {host}:{port}: {exc}") from None
+        con.out(f"foxglove: ws://{host}:{sink.port} (Foxglove WebSocket, {args.foxglove_rate_hz:g} Hz)")
+        sinks.append(sink)
     return sinks
 
 
@@ -136,6 +149,12 @@ def register(subparsers) -> None:
     mod = _zenoh_module()
     if mod is not None:
         mod.add_zenoh_arguments(p)
+    g = p.add_argument_group("Foxglove live view (in-process; tiltrotor-sitl view does the same over Zenoh)")
+    g.add_argument("--foxglove", nargs="?", type=int, const=8765, default=None, metavar="PORT",
+                   help="serve the 3-D view as a Foxglove WebSocket on 127.0.0.1:(PORT+instance) (default PORT 8765; "
+                        "every interface with --allow-remote)")
+    g.add_argument("--foxglove-rate-hz", type=positive_float, default=25.0, metavar="HZ",
+                   help="scene updates per simulated second (default 25)")
     p.set_defaults(func=run_command)
 
 
