@@ -29,8 +29,10 @@ simulate: $(WARM)
 	$(BIN)/tiltrotor-sitl simulate --out runs/simulate
 	$(BIN)/tiltrotor-sitl figures --out runs/figures
 
+PYTEST_ARGS ?=
+
 test: $(WARM)
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q $(PYTEST_ARGS)
 
 # The unit tests alone (tests/unit/: in-process, no sockets): under a minute.
 test-fast: $(WARM)

@@ -27,7 +27,10 @@ class Client:
         self.heartbeats: list[tuple[int, object]] = []
         self.sysids: set[int] = set()
         self.target = 1
+        #: called with every message received (after the client noted it)
         self.listeners = []
+        #: called before every receive: a setpoint streamer keeps streaming while any wait runs
+        self.tick = None
         self._chunks: dict[int, dict[int, str]] = {}
 
     @property
@@ -60,6 +63,8 @@ class Client:
             fn(m)
 
     def recv(self, timeout: float = 0.5):
+        if self.tick is not None:
+            self.tick()
         m = self.conn.recv_match(blocking=True, timeout=timeout)
         if m is not None:
             self._note(m)
@@ -69,7 +74,7 @@ class Client:
         """Pump messages until pred(msg) is truthy (it sees every message); wall-clock timeout."""
         end = time.time() + timeout
         while time.time() < end:
-            m = self.recv(min(0.5, max(0.01, end - time.time())))
+            m = self.recv(min(0.05 if self.tick else 0.5, max(0.01, end - time.time())))
             if m is not None and pred(m):
                 return m
         raise AssertionError(f"timed out after {timeout} s waiting for {what}; last texts: {self.texts[-5:]}")

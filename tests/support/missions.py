@@ -1,40 +1,25 @@
 """A mission upload as a ground station does it (the MAVLink mission protocol), for the tests.
 
-Items are ``Item``: the fields of MISSION_ITEM_INT in order, without target ids and mission type.
+Items are pymavlink's own MISSION_ITEM_INT messages (fields seq, frame, command, ..., x, y, z).
 """
 
 from __future__ import annotations
 
 import math
-from typing import NamedTuple
 
 from pymavlink.dialects.v20 import common as M
 
 REQUESTS = ("MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK")
 
 
-class Item(NamedTuple):
-    seq: int
-    frame: int
-    command: int
-    current: int
-    autocontinue: int
-    param1: float
-    param2: float
-    param3: float
-    param4: float
-    x: int  # latitude, degE7
-    y: int  # longitude, degE7
-    z: float  # altitude, m (relative to home in GLOBAL_RELATIVE_ALT_INT)
-
-
 def item(seq: int, command: int, lat_deg: float = 0.0, lon_deg: float = 0.0, rel_alt_m: float = 0.0,
-         p1: float = 0.0, p2: float = 0.0, frame: int | None = None) -> Item:
+         p1: float = 0.0, p2: float = 0.0, frame: int | None = None) -> M.MAVLink_mission_item_int_message:
     """One item; DO_CHANGE_SPEED in MAV_FRAME_MISSION, the rest relative to home's altitude."""
     if frame is None:
         frame = M.MAV_FRAME_MISSION if command == M.MAV_CMD_DO_CHANGE_SPEED else M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
-    return Item(seq, frame, command, 0, 1, p1, p2, 0.0, math.nan, int(round(lat_deg * 1e7)), int(round(lon_deg * 1e7)),
-                rel_alt_m)
+    return M.MAVLink_mission_item_int_message(1, 1, seq, frame, command, 0, 1, p1, p2, 0.0, math.nan,
+                                              int(round(lat_deg * 1e7)), int(round(lon_deg * 1e7)), rel_alt_m,
+                                              M.MAV_MISSION_TYPE_MISSION)
 
 
 def upload(c, items, *, expect: int | None = M.MAV_MISSION_ACCEPTED, count: int | None = None,
@@ -55,5 +40,5 @@ def upload(c, items, *, expect: int | None = M.MAV_MISSION_ACCEPTED, count: int 
         if stop_after is not None and sent >= stop_after:
             continue  # the client went quiet; keep listening for the vehicle's verdict
         seq = 1 if swap and sent == 0 else m.seq
-        c.mav.mission_item_int_send(1, 1, *items[seq], M.MAV_MISSION_TYPE_MISSION)
+        c.mav.send(items[seq])
         sent += 1

@@ -4,6 +4,9 @@ from it, while the test's main thread throws things at the vehicle.
 
 Only the pilot thread touches the client's connection; the main thread talks to it through
 ``pilot.call(fn)`` (fn(client) runs in the pilot thread; its result or exception comes back).
+The pilot is not a second client: it hooks into the one ``Client`` (its ``tick`` streams the
+setpoints before every receive, so they keep going while a call waits for an answer; a
+listener records the track).
 """
 
 from __future__ import annotations
@@ -128,6 +131,8 @@ class Pilot(threading.Thread):
     def run(self) -> None:
         c = self.c
         self._next_sp = c.t_ms
+        c.listeners.append(self._note)
+        c.tick = self._tick
         try:
             while not self._halt.is_set():
                 try:
@@ -139,12 +144,12 @@ class Pilot(threading.Thread):
                         fut.set_result(fn(c))
                     except BaseException as exc:  # handed back to the caller
                         fut.set_exception(exc)
-                self._tick()
-                m = c.recv(0.05)
-                if m is not None:
-                    self._note(m)
+                c.recv(0.05)  # ticks and notes (the hooks above)
         except BaseException as exc:
             self.exception = exc
+        finally:
+            c.tick = None
+            c.listeners.remove(self._note)
 
     def _tick(self) -> None:
         c = self.c
@@ -166,19 +171,6 @@ class Pilot(threading.Thread):
             with self._lock:
                 self._modes.append((self.c.t_ms, self.c.mode()))
 
-    # the pilot also runs work queued by call() between messages: wrap the client's own
-    # wait helpers so that setpoints keep streaming while a call waits for an answer
-    def pump_while(self, c, pred, timeout: float, what: str):
-        end = time.time() + timeout
-        while time.time() < end:
-            self._tick()
-            m = c.recv(0.05)
-            if m is not None:
-                self._note(m)
-                if pred(m):
-                    return m
-        raise AssertionError(f"timed out after {timeout} s waiting for {what}")
-
 
 def still_answers(pilot: Pilot, timeout: float = 10.0):
     """REQUEST_MESSAGE(AUTOPILOT_VERSION): the COMMAND_ACK and the message itself."""
@@ -196,7 +188,7 @@ def still_answers(pilot: Pilot, timeout: float = 10.0):
                 got["av"] = m
             return "ack" in got and "av" in got
 
-        pilot.pump_while(c, take, timeout, "ACK + AUTOPILOT_VERSION")
+        c.wait(take, timeout, "ACK + AUTOPILOT_VERSION")
         return got["ack"], got["av"]
 
     return pilot.call(ask, timeout + 5)
