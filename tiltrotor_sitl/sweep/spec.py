@@ -47,7 +47,8 @@ from ..core.params import SimConfig, _positive
 from ..core.scenario import ReferenceKind
 from ..errors import CliError, ConfigError, ConfigFileError
 
-#: a sweep holds at most this many cases (each is validated up front: ~0.1 ms per case)
+#: a sweep holds at most this many cases (each is validated up front, ~0.7 ms a case on a loaded
+#: 2-core machine: 200 000 take about two minutes before the first runs)
 MAX_CASES = 200_000
 #: an axis given as a range or linspace has at most this many values
 MAX_AXIS_VALUES = 10_000
