@@ -5,8 +5,9 @@ codes).  The link to the vehicle (``connect``, setpoint streams on the vehicle's
 
 Nothing here imports the simulator: these scripts fly PX4 SITL (and, best effort, ArduPilot
 SITL) the same way.  From the package they import only PX4's mode table
-(``tiltrotor_sitl.mavlink.px4``, pymavlink only), which is installed wherever they run (the
-project's venv, the Docker image), so the table is written once.  Conventions:
+(``tiltrotor_sitl.mavlink.px4``, pymavlink only) and the argparse types
+(``tiltrotor_sitl.argtypes``, the standard library only), which are installed wherever they
+run (the project's venv, the Docker image), so each is written once.  Conventions:
 
 * The vehicle's clock is ``time_boot_ms`` of the messages it sends (:attr:`Vehicle.now_ms`).
   Setpoint streams and in-flight timeouts count in that clock, so a mission is right at any
@@ -183,16 +184,6 @@ def add_stream_argument(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--keep-streams", action="store_true",
                         help="leave the link's stream rates as they are (default: ask for what the script "
                              "reads and stop the fast streams it does not read, to keep up at any speed-up)")
-
-def positive(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-    if not math.isfinite(v) or v <= 0:
-        raise argparse.ArgumentTypeError(f"must be > 0, got {text!r}")
-    return v
-
 
 def run_mission(body: Callable[[], int]) -> int:
     """Run a mission body; a MissionError becomes one line on stderr and exit code 1."""

@@ -26,6 +26,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import _common as m  # noqa: E402
 from _vehicle import Setpoint, connect  # noqa: E402
+from tiltrotor_sitl.argtypes import positive_float  # noqa: E402
 
 
 def circle_setpoint(centre_ne: tuple[float, float], radius_m: float, omega_rad_s: float,
@@ -40,12 +41,12 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     m.add_common_arguments(p)
     m.add_stream_argument(p)
-    p.add_argument("--radius", type=m.positive, default=5.0, metavar="M", help="circle radius (default 5 m)")
+    p.add_argument("--radius", type=positive_float, default=5.0, metavar="M", help="circle radius (default 5 m)")
     p.add_argument("--omega", type=float, default=0.1, metavar="RAD_S",
                    help="angular rate, negative for clockwise (default 0.1 rad/s)")
-    p.add_argument("--altitude", type=m.positive, default=3.0, metavar="M", help="above home (default 3 m)")
+    p.add_argument("--altitude", type=positive_float, default=3.0, metavar="M", help="above home (default 3 m)")
     p.add_argument("--laps", type=int, default=2, help="number of laps (default 2)")
-    p.add_argument("--max-rms-m", type=m.positive, default=None, metavar="M",
+    p.add_argument("--max-rms-m", type=positive_float, default=None, metavar="M",
                    help="exit 3 if the last lap's RMS error is above this")
     p.add_argument("--no-land", action="store_true", help="hold at the end instead of landing")
     args = p.parse_args(argv)

@@ -26,6 +26,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import _common as m  # noqa: E402
 from _vehicle import Setpoint, connect  # noqa: E402
+from tiltrotor_sitl.argtypes import positive_float  # noqa: E402
 
 AXES = {"x": (0, 1.0, "north"), "y": (1, 1.0, "east"), "z": (2, -1.0, "up")}  # NED index, sign
 
@@ -51,9 +52,9 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     m.add_common_arguments(p)
     m.add_stream_argument(p)
-    p.add_argument("--altitude", type=m.positive, default=3.0, metavar="M", help="hover height (default 3 m)")
-    p.add_argument("--step-m", type=m.positive, default=1.0, metavar="M", help="step size (default 1 m)")
-    p.add_argument("--settle-s", type=m.positive, default=10.0, metavar="S",
+    p.add_argument("--altitude", type=positive_float, default=3.0, metavar="M", help="hover height (default 3 m)")
+    p.add_argument("--step-m", type=positive_float, default=1.0, metavar="M", help="step size (default 1 m)")
+    p.add_argument("--settle-s", type=positive_float, default=10.0, metavar="S",
                    help="vehicle seconds recorded after each step (default 10)")
     p.add_argument("--axes", default="x,y,z", help="axes to step, in order (default x,y,z)")
     args = p.parse_args(argv)

@@ -29,6 +29,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import _common as m  # noqa: E402
 from _files import read_input_file  # noqa: E402
 from _vehicle import Vehicle, connect, mavlink  # noqa: E402
+from tiltrotor_sitl.argtypes import positive_float  # noqa: E402
 
 NAMES = {mavlink.MAV_CMD_NAV_TAKEOFF: "TAKEOFF", mavlink.MAV_CMD_NAV_WAYPOINT: "WAYPOINT",
          mavlink.MAV_CMD_NAV_LAND: "LAND", mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH: "RETURN_TO_LAUNCH",
@@ -171,7 +172,7 @@ def main(argv: list[str] | None = None) -> int:
                      help="a waypoint in metres from home, altitude above home (repeatable)")
     p.add_argument("--end", choices=("land", "rtl", "none"), default="land",
                    help="with --wp: what follows the last waypoint (default land)")
-    p.add_argument("--timeout", type=m.positive, default=600.0, metavar="S",
+    p.add_argument("--timeout", type=positive_float, default=600.0, metavar="S",
                    help="vehicle seconds allowed for the whole mission (default 600)")
     args = p.parse_args(argv)
     if args.plan is not None:

@@ -1,7 +1,7 @@
 """The architecture, held by one AST walk over ``tiltrotor_sitl/`` (docs/architecture.md).
 
 * every module belongs to a layer (its folder); imports only point down the layers
-  ``errors < core < flight, analysis < service, sweep < mavlink < telemetry < cli``
+  ``errors, argtypes < core < flight, analysis < service, sweep < mavlink < telemetry < cli``
   (flight and analysis are siblings, as are service and sweep: neither imports the other);
 * no import circle between modules (function-level imports count; imports only under
   ``if TYPE_CHECKING:`` are annotations, not imports at run time);
@@ -9,7 +9,8 @@
   nothing and do no I/O, except the core's config readers (``core/config.py``,
   ``core/safe_files.py``, ``core/presets.py``), which read files and nothing else;
 * ``mission/`` scripts speak MAVLink only: from the package they may import the PX4 mode
-  table (``tiltrotor_sitl.mavlink.px4``) and nothing else.
+  table (``tiltrotor_sitl.mavlink.px4``) and the argparse types (``tiltrotor_sitl.argtypes``,
+  the standard library only), nothing else.
 """
 
 from __future__ import annotations
@@ -26,8 +27,8 @@ MISSION = PACKAGE.parent / "mission"
 NAME = PACKAGE.name
 
 #: bottom-up; equal ranks are siblings that must not import each other
-RANK = {"errors": 0, "core": 1, "flight": 2, "analysis": 2, "service": 3, "sweep": 3, "mavlink": 4, "telemetry": 5,
-        "cli": 6}
+RANK = {"errors": 0, "argtypes": 0, "core": 1, "flight": 2, "analysis": 2, "service": 3, "sweep": 3, "mavlink": 4,
+        "telemetry": 5, "cli": 6}
 #: modules that must stay pure (no I/O of any kind)
 PURE_LAYERS = {"core", "flight"}
 PURE_MODULES = {f"{NAME}.service.param_table"}
@@ -42,7 +43,7 @@ FORBIDDEN_IMPORTS = {"socket", "time", "datetime", "pymavlink", "zenoh", "asynci
 FORBIDDEN_CALLS = {"print", "open", "input"}
 FILE_METHODS = {"open", "read_text", "read_bytes", "write_text", "write_bytes", "mkdir", "unlink"}
 #: what mission scripts may import from the package
-MISSION_ALLOWED = {f"{NAME}.mavlink.px4"}
+MISSION_ALLOWED = {f"{NAME}.mavlink.px4", f"{NAME}.argtypes"}
 
 
 @dataclass(frozen=True)

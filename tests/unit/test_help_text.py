@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import re
 
-from tiltrotor_sitl.cli.argtypes import plain_text
+from tiltrotor_sitl.argtypes import plain_text
 from tiltrotor_sitl.cli.main import build_parser
 
 MARKUP = re.compile(r"``|:(class|mod|func|meth|attr|data|exc|obj):`|\*\*\w")

@@ -8,7 +8,7 @@ from pathlib import Path
 
 from ..analysis import logs, sweep_report
 from ..analysis.logs import analyze
-from .argtypes import plain_text, positive_float
+from ..argtypes import plain_text, positive_float
 
 
 def register(sub: argparse._SubParsersAction) -> None:

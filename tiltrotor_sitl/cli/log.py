@@ -42,7 +42,7 @@ import sys
 import time
 from pathlib import Path
 
-from .argtypes import plain_text, positive_float as _positive_float
+from ..argtypes import plain_text, positive_float as _positive_float
 from ..errors import CliError
 from ..telemetry.log_recorder import Recorder, SequenceTracker, Verdict, sidecar_paths  # noqa: F401  (re-exported)
 from ..telemetry.log_schema import LOG_COLUMN_NAMES, LOG_COLUMNS_TYPED, LOG_SCHEMA  # noqa: F401  (re-exported)

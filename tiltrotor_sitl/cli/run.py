@@ -26,6 +26,7 @@ from ..core.gait import check_gait, get_gait
 from ..core.geodesy import Home
 from .argtypes import positive_float
 from .config_file import load_cli_config
+from ..argtypes import positive_float
 from ..mavlink.signing import SigningPolicy, timestamp_from_unix
 from ..mavlink.signing_keys import KEY_ENV, load_key
 from ..core.sim import Simulation
@@ -81,12 +82,9 @@ def _speedup(text: str):
     if text.lower() == "max":
         return None
     try:
-        v = float(text)
-    except ValueError:
+        return positive_float(text)
+    except argparse.ArgumentTypeError:
         raise argparse.ArgumentTypeError(f"must be a number > 0 or 'max', got {text!r}") from None
-    if not (math.isfinite(v) and v > 0):
-        raise argparse.ArgumentTypeError(f"must be a number > 0 or 'max', got {text!r}")
-    return v
 
 
 def _rate_B_s(text: str) -> float:

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .argtypes import plain_text, positive_float as _positive_float
+from ..argtypes import plain_text, positive_float as _positive_float
 from ..errors import CliError, GaitError
 from ..core.gait import resolve_gait
 from ..core.params import SimConfig

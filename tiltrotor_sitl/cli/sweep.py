@@ -16,7 +16,7 @@ import signal
 from pathlib import Path
 
 from ..errors import CliError
-from .argtypes import plain_text
+from ..argtypes import plain_text
 
 
 def _positive_int(text: str) -> int:

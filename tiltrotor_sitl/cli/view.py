@@ -21,7 +21,7 @@ from ..errors import CliError
 from ..telemetry.live_view import DEFAULT_PORT, DEFAULT_RATE_HZ, LiveView
 from ..telemetry.log_sources import DEFAULT_CONNECT
 from ..telemetry.zenoh_config import DEFAULT_PREFIX, build_config, check_prefix, open_session
-from .argtypes import plain_text, positive_float
+from ..argtypes import plain_text, positive_float
 from .log import _sysid
 
 

@@ -9,7 +9,7 @@ from ..service import console as con
 from ..service.sinks import TelemetrySink
 from ..telemetry.zenoh_config import DEFAULT_PREFIX, check_prefix, service_config
 from ..telemetry.zenoh_sink import DEFAULT_GAIT_HZ, DEFAULT_STATE_HZ, ZenohTelemetrySink
-from .argtypes import positive_float
+from ..argtypes import positive_float
 
 
 def add_zenoh_arguments(parser: argparse.ArgumentParser) -> None:

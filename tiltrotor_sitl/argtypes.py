@@ -1,4 +1,9 @@
-"""argparse value types shared by the commands: a bad value is a usage error (exit 2)."""
+"""argparse value types shared by the commands and the mission scripts: a bad value is a usage
+error (exit 2).
+
+A bottom layer beside ``errors.py`` (the standard library only), so that ``mission/`` scripts,
+which import nothing of the simulator, take the same ``positive_float`` as the CLI.
+"""
 
 from __future__ import annotations
 
