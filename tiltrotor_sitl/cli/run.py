@@ -24,7 +24,6 @@ from ..errors import CliError, ConfigError, GaitError
 from ..flight.severity import Severity
 from ..core.gait import check_gait, get_gait
 from ..core.geodesy import Home
-from .argtypes import positive_float
 from .config_file import load_cli_config
 from ..argtypes import positive_float
 from ..mavlink.signing import SigningPolicy, timestamp_from_unix
