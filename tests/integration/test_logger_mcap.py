@@ -162,3 +162,24 @@ def test_a_tlog_converts_to_mcap(tmp_path):
             assert ref.min() - tol <= r[name] <= ref.max() + tol, (name, r["t_s"], r[name], ref)
             moved += bool(abs(r[name]) > 0.1 and name.startswith("tilt"))
     assert moved, "no tilt away from zero: the comparison would be empty"
+
+
+def test_simulate_mcap_analyzes_like_its_parquet(tmp_path):
+    out = tmp_path / "sim"
+    r = subprocess.run([sys.executable, "-m", "tiltrotor_sitl.cli", "simulate", "--duration", "20", "--mcap",
+                        "--progress", "never", "--out", str(out)], cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    msgs, err = _messages(out / "state.mcap", streaming=False)
+    assert err is None and _check_scene_against_state(msgs) > 0
+    got = {}
+    for name in ("state.mcap", "state.parquet"):
+        r = subprocess.run([sys.executable, "-m", "tiltrotor_sitl.cli", "analyze", str(out / name), "--window", "all",
+                            "--lap-s", "5", "--out", str(tmp_path / name)], cwd=ROOT, capture_output=True, text=True,
+                           timeout=300)
+        assert r.returncode == 0, r.stderr
+        got[name] = json.loads((tmp_path / name / "summary.json").read_text())
+    a, b = got["state.mcap"], got["state.parquet"]
+    assert a["rows_in_log"] == b["rows_in_log"] > 0
+    for key, v in b["tracking"].items():
+        if isinstance(v, float):
+            assert math.isclose(a["tracking"][key], v, rel_tol=1e-9, abs_tol=1e-12), key

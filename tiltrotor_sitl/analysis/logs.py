@@ -102,7 +102,10 @@ def _read_mcap(path: Path, notes: list[str]):
                          f"summary: {type(exc).__name__})")
     if not rows:
         raise CliError(f"{path}: an MCAP file without {MCAP_STATE_SCHEMA_PREFIX}* state messages")
-    return pa.Table.from_pylist(rows)
+    table = pa.Table.from_pylist(rows)
+    # a column no row filled (a headless run has no mode; a MAVLink source no tilts before its
+    # first ACTUATOR_OUTPUT_STATUS) is left out, as a Parquet table of that source would be
+    return table.select([n for n in table.column_names if table.column(n).null_count < len(table)])
 
 
 def read_log(path: Path, notes: list[str] | None = None) -> dict[str, np.ndarray]:

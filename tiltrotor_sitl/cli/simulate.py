@@ -51,6 +51,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--log-rate", type=_positive_float, default=100.0, metavar="HZ",
                    help="state-table rows per simulated second (default 100)")
     p.add_argument("--no-parquet", action="store_true", help="write the CSV table only")
+    p.add_argument("--mcap", action="store_true",
+                   help="also write state.mcap: the live view's channels (3-D scene, state) for Foxglove/PlotJuggler")
     p.add_argument("--progress", choices=("auto", "always", "never"), default="auto",
                    help="progress bar (auto: only on a terminal)")
     p.set_defaults(func=simulate_main)
@@ -164,6 +166,8 @@ def simulate_main(args: argparse.Namespace) -> int:
         import pyarrow.parquet as pq
         pq.write_table(pa.table(columns), out / "state.parquet")
         written.append(out / "state.parquet")
+    if args.mcap:
+        written.append(_write_mcap(out / "state.mcap", columns))
 
     summary = tracking_summary(columns, lap_s)
     summary.update({
@@ -245,3 +249,22 @@ def warmup_main(args: argparse.Namespace) -> int:
     print(f"numba kernels ready ({time.perf_counter() - t0:.1f} s; cache: "
           f"{os.environ.get('NUMBA_CACHE_DIR', 'next to the package')})")
     return 0
+
+
+def _write_mcap(path: Path, columns: dict[str, np.ndarray]) -> Path:
+    """The table as an MCAP log (``telemetry.log_mcap``): one row per table row, t_us from t_s,
+    seq its index, system id 1; the columns the logger knows (a headless run has no mode)."""
+    from ..telemetry.log_mcap import McapWriter
+    path.unlink(missing_ok=True)  # simulate rewrites its outputs, as it does state.csv
+    writer = McapWriter(path)
+    names = list(columns)
+    t_s = columns["t_s"]
+    for i in range(len(t_s)):
+        row = {n: float(columns[n][i]) for n in names}
+        row.update(t_us=int(round(t_s[i] * 1e6)), seq=i, sysid=1)
+        writer.append(row)
+        if len(writer.rows) >= 10_000:
+            writer.flush()
+    writer.close({"source": "simulate", "rows": len(t_s)})
+    return path
+
