@@ -108,22 +108,31 @@ def _send_requests(c: Client, reqs) -> None:
         time.sleep(0.002)
 
 
-def test_found_31_rate_requests_stay_within_the_budget(tmp_path):
-    svc = ServiceProc(tmp_path, "--duration", "40", speedup=4, profile="gcs")
-    c = svc.client
+def _capture_run(svc: ServiceProc, send) -> Capture:
+    """Start the service, capture what it sends while ``send(client)`` asks, to the run's end."""
+    cap = None
     try:
         svc.up()
-        cap = Capture(c)
-        _send_requests(c, [(mid, 1000) for mid in FOUND_IDS] + [(mid, 1000) for mid in FOUND_IDS[:10]])
-        c.mav.command_long_send(1, 1, M.MAV_CMD_GET_MESSAGE_INTERVAL, 0, M.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW,
-                                0, 0, 0, 0, 0, 0)
+        cap = Capture(svc.client)
+        send(svc.client)
         assert svc.proc.wait(120) == 0
     finally:
-        if "cap" in locals():
+        if cap is not None:
             cap.running = False
         svc.close()
     cap.finish()
-    log = cap
+    return cap
+
+
+def test_found_31_rate_requests_stay_within_the_budget(tmp_path):
+    svc = ServiceProc(tmp_path, "--duration", "40", speedup=4, profile="gcs")
+
+    def send(c: Client) -> None:
+        _send_requests(c, [(mid, 1000) for mid in FOUND_IDS] + [(mid, 1000) for mid in FOUND_IDS[:10]])
+        c.mav.command_long_send(1, 1, M.MAV_CMD_GET_MESSAGE_INTERVAL, 0, M.MAVLINK_MSG_ID_SERVO_OUTPUT_RAW,
+                                0, 0, 0, 0, 0, 0)
+
+    log = _capture_run(svc, send)
     seen = log.summary()
     assert seen["accepted"] + seen["denied"] == 31 and seen["denied"] >= 1 and seen["limited"] >= 1, seen
     assert seen["denied"] == seen["no_room"]  # every refusal says why
@@ -178,22 +187,15 @@ def test_a_flood_of_random_requests_under_a_small_budget(tmp_path):
     budget = 20_000
     rng = random.Random(8)
     svc = ServiceProc(tmp_path, "--duration", "60", "--mavlink-rate", str(budget), speedup=10, profile="gcs")
-    c = svc.client
-    try:
-        svc.up()
-        cap = Capture(c)
+
+    def send(c: Client) -> None:
         for _ in range(30):  # MAVProxy's request, every group at 1 kHz, interleaved
             c.mav.request_data_stream_send(1, 1, rng.choice([0, 1, 2, 3, 6, 10, 11, 12]), 1000, 1)
         _send_requests(c, [(rng.choice(STREAMABLE), rng.choice([1000, 2000, 5000, 20_000, 0, -1,
                                                                  rng.randrange(1000, 10**6)]))
                            for _ in range(270)])
-        assert svc.proc.wait(120) == 0
-    finally:
-        if "cap" in locals():
-            cap.running = False
-        svc.close()
-    cap.finish()
-    log = cap
+
+    log = _capture_run(svc, send)
     seen = log.summary()
     rate = log.rate(log.acks[-1][0] + 2, 58)
     REPORT.append(f"  300 random requests (30 REQUEST_DATA_STREAM at 1 kHz) under --mavlink-rate {budget}: "

@@ -148,20 +148,21 @@ def test_truncated_and_oversized_frames(flying):
     _campaign(flying, "truncated + oversized frames", run)
 
 
-def test_bad_crc_frames(flying):
+def _send_frames(f: Flying, frames):
+    """A campaign that sends each frame ``frames`` draws to the flying vehicle."""
     @CAMPAIGN
-    @given(mavfuzz.bad_crc_frames(targets=ELSEWHERE))
+    @given(frames)
     def send(fr):
-        flying.send(fr.data)
+        f.send(fr.data)
+    return send
 
-    _campaign(flying, "bad CRC frames", send)
+
+def test_bad_crc_frames(flying):
+    _campaign(flying, "bad CRC frames", _send_frames(flying, mavfuzz.bad_crc_frames(targets=ELSEWHERE)))
 
 
 def test_valid_frames_of_every_message_id(flying):
-    @CAMPAIGN
-    @given(mavfuzz.valid_frames(targets=ELSEWHERE))
-    def send(fr):
-        flying.send(fr.data)
+    send = _send_frames(flying, mavfuzz.valid_frames(targets=ELSEWHERE))
 
     def run():
         fac = mavfuzz.FrameFactory(seed=5, targets=lambda rng: rng.randint(2, 254))

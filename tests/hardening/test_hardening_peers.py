@@ -107,6 +107,25 @@ def keyed(tmp_path_factory):
     REPORT.append(f"  keyed link stop line: {stop_stats(svc.log(), 'udpin')}")
 
 
+def _fly_under_attack(svc, gcs, attackers, attack, report: str) -> None:
+    """The GCS flies 4 s of vehicle time while ``attack`` runs: it keeps its full stream rate,
+    and the attackers get nothing back.  ``report`` is formatted with rate, out and back."""
+    rate = _run(gcs, 4.0, attack)
+    time.sleep(0.3)
+    out = sum(a.bytes_out for a in attackers)
+    back = sum(a.drain() for a in attackers)
+    REPORT.append(report.format(rate=rate, out=out, back=back))
+    assert abs(rate - LPN_HZ) < 0.1 * LPN_HZ, rate
+    assert back == 0 and svc.alive()
+
+
+def _close(gcs, attackers) -> None:
+    if gcs is not None:
+        gcs.close()
+    for a in attackers:
+        a.close()
+
+
 def test_found_attack_one_byte_every_100ms_from_9_ports(keyed):
     gcs = _join(keyed, KEY)
     attackers = [RawMav(keyed.addr) for _ in range(9)]
@@ -119,18 +138,10 @@ def test_found_attack_one_byte_every_100ms_from_9_ports(keyed):
                 a.raw(b"\x00")
 
     try:
-        rate = _run(gcs, 4.0, attack)
-        time.sleep(0.3)
-        out = sum(a.bytes_out for a in attackers)
-        back = sum(a.drain() for a in attackers)
-        REPORT.append(f"  found attack (9 ports x 1 byte / 100 ms): GCS {rate:.1f} Hz vehicle time; attackers sent "
-                      f"{out} bytes, got {back} (amplification 0)")
-        assert abs(rate - LPN_HZ) < 0.1 * LPN_HZ, rate
-        assert back == 0 and keyed.alive()
+        _fly_under_attack(keyed, gcs, attackers, attack, "  found attack (9 ports x 1 byte / 100 ms): GCS {rate:.1f} Hz "
+                          "vehicle time; attackers sent {out} bytes, got {back} (amplification 0)")
     finally:
-        gcs.close()
-        for a in attackers:
-            a.close()
+        _close(gcs, attackers)
 
 
 @pytest.mark.parametrize("ports, before", [(9, False), (32, True), (100, False)])
@@ -151,19 +162,11 @@ def test_mixed_garbage_from_many_ports_never_admits_and_never_evicts(keyed, port
                 attack()
                 time.sleep(0.002)
         gcs = _join(keyed, KEY)
-        rate = _run(gcs, 4.0, attack)
-        time.sleep(0.3)
-        out = sum(a.bytes_out for a in attackers)
-        back = sum(a.drain() for a in attackers)
-        REPORT.append(f"  {ports} ports of mixed garbage ({'before and ' if before else ''}during the GCS): GCS "
-                      f"{rate:.1f} Hz vehicle time; attackers sent {out} bytes, got {back}")
-        assert abs(rate - LPN_HZ) < 0.1 * LPN_HZ, rate
-        assert back == 0 and keyed.alive()
+        _fly_under_attack(keyed, gcs, attackers, attack, f"  {ports} ports of mixed garbage ("
+                          f"{'before and ' if before else ''}during the GCS): GCS {{rate:.1f}} Hz vehicle time; "
+                          "attackers sent {out} bytes, got {back}")
     finally:
-        if gcs is not None:
-            gcs.close()
-        for a in attackers:
-            a.close()
+        _close(gcs, attackers)
 
 
 def test_without_a_key_junk_is_never_answered_and_live_peers_are_never_evicted(tmp_path):
