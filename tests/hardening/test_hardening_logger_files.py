@@ -28,7 +28,7 @@ import pyarrow.csv as pacsv
 import pyarrow.parquet as pq
 import pytest
 
-from support.logger_harness import meta_of, ROOT, start_logger, stop_line, stop_logger, wait_meta
+from support.logger_harness import kill_logger_after, meta_of, ROOT, start_logger, stop_line, stop_logger, wait_meta
 from support.net import free_port
 from tiltrotor_sitl.telemetry.log_schema import CSV_HEADER
 
@@ -286,11 +286,7 @@ def test_analyze_reads_a_run_folder_whose_state_csv_ends_torn(run_folder, tmp_pa
 
 def test_analyze_reads_a_killed_loggers_part_directory(vehicle, tmp_path):
     out = tmp_path / "k.parquet"
-    proc = start_logger(vehicle, out, "--flush-s", "0.05")
-    vehicle.publish(500)
-    m = wait_meta(out, lambda m: m["samples_written"] + m["missing_by_sequence"] >= 500, proc=proc)
-    proc.kill()
-    proc.wait(30)
+    m = kill_logger_after(vehicle, out)
     r = cli("analyze", str(out), "--window", "all")
     assert r.returncode == 0 and out.is_dir(), r.stderr
     s = json.loads((tmp_path / "k-analysis" / "summary.json").read_text())

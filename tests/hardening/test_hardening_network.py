@@ -70,12 +70,16 @@ def lossy(tmp_path_factory):
     print("\n".join(["", "lossy network:", *REPORT]))
 
 
-def _offboard_again(f: Lossy) -> None:
+def _offboard_again(f: Lossy):
+    """Back to OFFBOARD (accepted), then 3 s of vehicle time tracked in it; that track."""
     def switch(c):
         ack = c.set_mode("OFFBOARD")
         return ack.result
 
     assert f.pilot.call(switch) == M.MAV_RESULT_ACCEPTED
+    resumed = f.pilot.settle(3.0)
+    assert f.pilot.c.mode() == "OFFBOARD" and resumed.max_error_m < TOL_M, resumed
+    return resumed
 
 
 def test_loss_duplication_reordering_keep_offboard_tracking(lossy):
@@ -111,9 +115,7 @@ def test_short_outage_holds_and_offboard_resumes(lossy):
     assert "LOITER" in track.modes and "LAND" not in track.modes, (track, p.c.texts[-3:])
     assert any("offboard setpoints lost" in t for _, _, t in p.c.texts)
     assert track.max_error_m < TOL_M, track  # the hold is where it was
-    _offboard_again(lossy)
-    resumed = p.settle(3.0)
-    assert p.c.mode() == "OFFBOARD" and resumed.max_error_m < TOL_M, resumed
+    resumed = _offboard_again(lossy)
     REPORT.append(f"  outage 2.5 s: held (LOITER) after COM_OF_LOSS_T, no landing; OFFBOARD accepted again on "
                   f"return, max error {resumed.max_error_m * 100:.2f} cm")
 
@@ -143,9 +145,7 @@ def test_long_outage_lands_and_the_vehicle_flies_again(lossy):
     p.move_to((lpn.x, lpn.y, -3.0))
     p.streaming = True
     p.settle(1.0)
-    _offboard_again(lossy)
-    resumed = p.settle(3.0)
-    assert p.c.mode() == "OFFBOARD" and resumed.max_error_m < TOL_M, resumed
+    resumed = _offboard_again(lossy)
     REPORT.append(f"  outage until disarmed ({outage_ms / 1000:.1f} s sim): hold -> land -> disarm; after the link "
                   f"returned: armed, took off, OFFBOARD, max error {resumed.max_error_m * 100:.2f} cm")
 

@@ -17,7 +17,7 @@ import pytest
 from mcap.reader import NonSeekingReader, make_reader
 
 from support.foxglove_decode import Decoder
-from support.logger_harness import ROOT, start_logger, stop_logger, wait_meta
+from support.logger_harness import kill_logger_after, ROOT, start_logger, stop_logger, wait_meta
 from tiltrotor_sitl.analysis.logs import MCAP_STATE_SCHEMA_PREFIX, read_log
 from tiltrotor_sitl.telemetry.log_schema import LOG_COLUMN_NAMES, LOG_SCHEMA
 from tiltrotor_sitl.telemetry.scene import tilt_from_orientation
@@ -96,11 +96,7 @@ def test_mcap_log_has_the_views_channels_counts_and_no_gaps(vehicle, tmp_path):
 
 def test_sigkilled_mcap_reads_up_to_the_last_chunk_and_analyze_reads_it(vehicle, tmp_path):
     out = tmp_path / "k.mcap"
-    proc = start_logger(vehicle, out, "--flush-s", "0.05")
-    vehicle.publish(500)
-    m = wait_meta(out, lambda m: m["samples_written"] + m["missing_by_sequence"] >= 500, proc=proc)
-    proc.kill()
-    proc.wait(30)
+    m = kill_logger_after(vehicle, out)
     msgs, err = _messages(out, streaming=True)
     assert err is not None, "a killed writer left a whole file: the test killed nothing"
     states = [x for topic, *_, x in msgs if topic == "/vehicle/1/state"]

@@ -103,6 +103,17 @@ def wait_meta(out: Path, pred: Callable[[dict], bool], timeout_s: float = 60, pr
     raise AssertionError(f"sidecar never satisfied the condition: {meta_of(out)}")
 
 
+def kill_logger_after(vehicle: Vehicle, out: Path, samples: int = 500) -> dict[str, Any]:
+    """What a crash leaves: a logger (flushing every 50 ms) SIGKILLed once ``samples`` published
+    samples are accounted for; its last sidecar."""
+    proc = start_logger(vehicle, out, "--flush-s", "0.05")
+    vehicle.publish(samples)
+    m = wait_meta(out, lambda m: m["samples_written"] + m["missing_by_sequence"] >= samples, proc=proc)
+    proc.kill()
+    proc.wait(30)
+    return m
+
+
 def stop_logger(proc: subprocess.Popen, sig: int | None = signal.SIGTERM, timeout_s: float = 60) -> tuple[int, str, str]:
     """Signal it (unless ``sig`` is None: it was signalled already) and collect its output."""
     if sig is not None:

@@ -22,6 +22,15 @@ def _fly_to(d: Driver, alt=3.0):
     assert d.snap.position_enu_m[2] == pytest.approx(alt, abs=0.02)
 
 
+def _hover_in_offboard(d: Driver) -> tuple[float, float, float]:
+    """Fly to 3 m, then hold that point in OFFBOARD (one hover setpoint, then the mode); the point."""
+    _fly_to(d, 3.0)
+    x, y, z = d.snap.position_enu_m
+    d.do(d.fl.offboard_setpoint, Setpoint((x, y, z), NAN3, NAN3))
+    d.do(d.fl.set_mode, "OFFBOARD")
+    return x, y, z
+
+
 def test_armed_on_the_ground_idles_without_saturation_and_stays_down():
     d = Driver()
     assert d.do(d.fl.arm).result == ACCEPTED
@@ -93,10 +102,7 @@ def test_offboard_loss_holds_at_com_of_loss_t_and_lands_com_fail_act_t_later_in_
 
 def test_setpoint_is_applied_at_the_next_control_step():
     d = Driver()
-    _fly_to(d, 3.0)
-    x, y, z = d.snap.position_enu_m
-    d.do(d.fl.offboard_setpoint, Setpoint((x, y, z), NAN3, NAN3))
-    d.do(d.fl.set_mode, "OFFBOARD")
+    x, y, z = _hover_in_offboard(d)
     d.run_until(d.t + 100_000)
     t0 = d.t
     res = d.do(d.fl.offboard_setpoint, Setpoint((x, y + 1.0, z), (0.0, 0.5, 0.0), NAN3))  # 1 m north, 0.5 m/s (setpoints are ENU)
@@ -113,10 +119,7 @@ def test_a_setpoint_stamped_with_the_vehicle_clock_extrapolates_from_its_stamp()
     """A script that computed its setpoint for vehicle time T (and stamped it T) but whose message
     arrived 300 ms later is flown as if it had arrived on time; a foreign stamp is not trusted."""
     d = Driver()
-    _fly_to(d, 3.0)
-    x, y, z = d.snap.position_enu_m
-    d.do(d.fl.offboard_setpoint, Setpoint((x, y, z), NAN3, NAN3))
-    d.do(d.fl.set_mode, "OFFBOARD")
+    x, y, z = _hover_in_offboard(d)
     d.run_until(d.t + 500_000)
     late_ms = 300
     stamp = d.t // 1000 - late_ms
@@ -145,10 +148,7 @@ def test_a_setpoint_stamped_with_the_vehicle_clock_extrapolates_from_its_stamp()
 ])
 def test_setpoints_beyond_the_limits_are_rejected_and_the_last_good_target_kept(sp, why):
     d = Driver()
-    _fly_to(d)
-    x, y, z = d.snap.position_enu_m
-    d.do(d.fl.offboard_setpoint, Setpoint((x, y, z), NAN3, NAN3))
-    d.do(d.fl.set_mode, "OFFBOARD")
+    x, y, z = _hover_in_offboard(d)
     ref_before = d.fl.reference
     d.events = []
     res = d.do(d.fl.offboard_setpoint, sp)
