@@ -11,7 +11,8 @@ from hypothesis import given, settings, strategies as st
 from support.flight_driver import Driver
 from tiltrotor_sitl.flight.land_detector import tilt_rad
 from tiltrotor_sitl.flight.params import FlightParams
-from tiltrotor_sitl.flight.profiles import LAND_SLOW_ALT_M, line_profile, offboard_plan
+from tiltrotor_sitl.core.events import SegmentReference
+from tiltrotor_sitl.flight.profiles import LAND_SLOW_ALT_M, line_profile, offboard_plan, velocity_ramp_plan
 from tiltrotor_sitl.flight.types import ACCEPTED, CRITICAL, INFO, Setpoint
 
 NAN3 = (math.nan, math.nan, math.nan)
@@ -153,3 +154,29 @@ def test_a_gentle_touchdown_is_not_judged_a_crash_and_tilt_on_contact_is():
     ld.observe_air((0.0, 0.0, -0.7), (0.9, 0.0, 0.0))
     assert "MPC_TILTMAX_AIR" in ld.crash_reason(prm)
     assert abs(tilt_rad((0.3, 0.4, 2.0)) - math.acos(math.cos(0.3) * math.cos(0.4))) < 1e-12
+
+
+vel = st.floats(-12.0, 12.0, allow_nan=False)
+
+
+@settings(max_examples=150, deadline=None)
+@given(v_from=st.tuples(vel, vel, st.floats(-1.5, 3.0)), v_to=st.tuples(vel, vel, st.floats(-1.5, 3.0)),
+       rate=st.floats(-1.0, 1.0))
+def test_a_velocity_setpoint_is_reached_within_the_acceleration_limits_without_a_step(v_from, v_to, rate):
+    prm = FlightParams()
+    ref = SegmentReference((1.0, 2.0, 3.0), v_to, (0.0, 0.0, 0.0), 0.5, rate, 2_000_000)
+    plan = velocity_ramp_plan(2_000_000, v_from, ref, prm)
+    first = plan.pieces[0]
+    assert first.t_us == 2_000_000 and first.p == (1.0, 2.0, 3.0)
+    assert math.dist(first.v, v_from) < 1e-9 or math.dist(v_from, v_to) < 1e-6  # continuous in velocity
+    for _, _, _, a in _samples(plan.pieces, plan.t_end_us):
+        assert math.hypot(a[0], a[1]) <= prm.acc_hor_m_s2 + EPS
+        assert (a[2] <= prm.acc_up_m_s2 + EPS) and (-a[2] <= prm.acc_down_m_s2 + EPS)
+    last = plan.pieces[-1]
+    assert math.dist(last.v, v_to) < 1e-9 and last.t_us == plan.t_end_us
+    if len(plan.pieces) == 2:  # the ramp ends at the setpoint's velocity (within one microsecond's worth)
+        _, v_end = first.at(last.t_us)
+        assert math.dist(v_end, v_to) < 1e-4 * (1 + math.dist(v_from, v_to))
+        # yaw turns on at the setpoint's rate through the ramp
+        r = plan.reference(last)
+        assert abs(r.yaw_rad - (0.5 + rate * (last.t_us - 2_000_000) * 1e-6)) < 1e-9 and r.yaw_rate_rad_s == rate

@@ -48,7 +48,8 @@ from .limits import Limits
 from .missions import Mission
 from .offboard import reference_from_setpoint
 from .params import FlightParams
-from .profiles import OFFBOARD_GROUND_M, Plan, brake_plan, goto_plan, land_plan, offboard_plan, rest_point
+from .profiles import (OFFBOARD_GROUND_M, Plan, brake_plan, goto_plan, land_plan, offboard_plan, rest_point,
+                       velocity_ramp_plan)
 from .types import (ACCEPTED, CRITICAL, DENIED, FAILED, INFO, MODES, WARNING, Activity, CommandResult, FlightMode,
                     LandedState, MissionItem, MissionState, RtlStage, Setpoint)
 
@@ -145,7 +146,7 @@ class FlightLogic:
             return
         piece = plan.due(t_us)
         if piece is not None:
-            self._set_ref(piece.reference(plan.yaw_enu_rad))
+            self._set_ref(plan.reference(piece))
 
     def _rest_point(self, t_us: int, snap: Snapshot):
         return rest_point(self._ref, self._plan, t_us, snap.position_enu_m)
@@ -423,6 +424,10 @@ class FlightLogic:
             return
         self._offboard_target = None
         ref = reference_from_setpoint(t_us, sp, self._ref, snap.position_enu_m, self.params.offboard_loss_timeout_s)
+        if all(math.isnan(c) for c in pos) and all(math.isnan(c) for c in sp.acceleration_enu_m_s2):
+            # velocity only: reach it within the acceleration limits (a ramp from the velocity flown now)
+            self._start_plan(t_us, velocity_ramp_plan(t_us, self._ref.at(t_us)[1], ref, self.params), Activity.OFFBOARD)
+            return
         self._plan = None
         self._activity = Activity.OFFBOARD
         self._set_ref(ref)

@@ -32,8 +32,8 @@ class Piece:
         p, v, _ = SegmentReference(self.p, self.v, self.a, t0_us=self.t_us).at(t_us)
         return p, v
 
-    def reference(self, yaw_enu_rad: float) -> SegmentReference:
-        return SegmentReference(self.p, self.v, self.a, yaw_enu_rad, 0.0, self.t_us)
+    def reference(self, yaw_enu_rad: float, yaw_rate_rad_s: float = 0.0) -> SegmentReference:
+        return SegmentReference(self.p, self.v, self.a, yaw_enu_rad, yaw_rate_rad_s, self.t_us)
 
 
 def line_profile(t0_us: int, p0, p1, v_hor: float, v_up: float, v_down: float,
@@ -101,6 +101,14 @@ class Plan:
     yaw_enu_rad: float
     target_enu_m: tuple[float, float, float]
     next_index: int = 0
+    #: a yaw that turns at this rate from ``yaw_enu_rad`` at ``yaw_t0_us`` (a velocity ramp's yaw rate)
+    yaw_rate_rad_s: float = 0.0
+    yaw_t0_us: int = 0
+
+    def reference(self, piece: Piece) -> SegmentReference:
+        """The reference a piece of this plan is flown with (its yaw, turning at the plan's rate)."""
+        yaw = self.yaw_enu_rad + self.yaw_rate_rad_s * (piece.t_us - self.yaw_t0_us) * 1e-6
+        return piece.reference(yaw, self.yaw_rate_rad_s)
 
     def due(self, t_us: int) -> Piece | None:
         """Pass every piece that has started by ``t_us``; the last of them, unless it is a
@@ -190,4 +198,31 @@ def offboard_plan(t_us: int, snap: Snapshot, rest, target, yaw_enu_rad: float, p
         last = plan.pieces[-1]
         plan.pieces[-1] = Piece(last.t_us, last.p, (0.0, 0.0, -prm.land_speed_m_s), ZERO3)
         plan.t_end_us = last.t_us + int(1e6 * (last.p[2] + 1.0) / prm.land_speed_m_s)
+    return plan
+
+
+
+def velocity_ramp_plan(t_us: int, v_from, ref: SegmentReference, prm: FlightParams) -> Plan:
+    """A velocity setpoint (``ref``: the reference offboard.py made of it, from ``t_us``) reached
+    from the velocity flown until now (``v_from``) within MPC_ACC_HOR horizontally and
+    MPC_ACC_UP_MAX / MPC_ACC_DOWN_MAX vertically, along the change: a ramp, then ``ref``'s
+    velocity held, instead of a velocity step."""
+    p0 = np.asarray(ref.position_enu_m, float)
+    v0 = np.asarray(v_from, float)
+    dv = np.asarray(ref.velocity_enu_m_s, float) - v0
+    size = float(np.linalg.norm(dv))
+    plan = Plan([], t_us, ref.yaw_rad, tuple(float(c) for c in p0), yaw_rate_rad_s=ref.yaw_rate_rad_s,
+                yaw_t0_us=ref.t0_us)
+    if size < 1e-6:
+        plan.pieces = [Piece(t_us, tuple(p0), ref.velocity_enu_m_s, ref.acceleration_enu_m_s2)]
+        return plan
+    u = dv / size
+    uh = math.hypot(u[0], u[1])
+    az = prm.acc_up_m_s2 if u[2] > 0 else prm.acc_down_m_s2
+    acc = min(prm.acc_hor_m_s2 / uh if uh > 1e-9 else math.inf, az / abs(u[2]) if abs(u[2]) > 1e-9 else math.inf)
+    ramp = Piece(t_us, tuple(float(c) for c in p0), tuple(float(c) for c in v0), tuple(float(c) for c in acc * u))
+    t1 = t_us + max(1, int(round(size / acc * 1e6)))
+    p1, _ = ramp.at(t1)
+    plan.pieces = [ramp, Piece(t1, p1, ref.velocity_enu_m_s, ref.acceleration_enu_m_s2)]
+    plan.t_end_us = t1
     return plan
