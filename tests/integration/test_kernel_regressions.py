@@ -14,7 +14,7 @@ from pymavlink.dialects.v20 import common as mav
 
 from tiltrotor_sitl.core import frames
 from tiltrotor_sitl.flight.types import ACCEPTED
-from tiltrotor_sitl.mavlink import codec
+from tiltrotor_sitl.mavlink import setpoints
 from tiltrotor_sitl.core.config import config_from_mapping
 from tiltrotor_sitl.core.sim import Simulation
 from tiltrotor_sitl.core.events import CircleReference
@@ -111,7 +111,7 @@ SEQUENCES = {"position-ned-body": LEGS, "ned-body": LEGS[1:], "body": LEGS[9:]}
 def test_mavsdk_offboard_velocity_legs_fly_through_the_core_without_a_crash(start, sequence):
     """The legs that killed the service (the 2 m/s west leg with the 180 deg turn to face east,
     then the body-frame legs), as the service turns them into references: each message resolved
-    by the codec with the vehicle's heading now (codec.setpoint_from_local, in ENU), handed to the flight
+    by the codec with the vehicle's heading now (setpoints.setpoint_from_local, in ENU), handed to the flight
     logic, flown at the next control step.  Before the guard, 4 of these 6 flights raised
     ZeroDivisionError (e.g. takeoff + ned-body in the south leg at 17.2 s)."""
     d = Driver()
@@ -126,7 +126,7 @@ def test_mavsdk_offboard_velocity_legs_fly_through_the_core_without_a_crash(star
     def send(leg):
         _, frame, mask, pos, vel, yaw, rate, _ = leg
         yaw_now = frames.yaw_enu_to_ned(d.snap.euler_rad[2])
-        sp = codec.setpoint_from_local(_message(frame, mask, pos, vel, yaw, rate), d.snap, yaw_now)
+        sp = setpoints.setpoint_from_local(_message(frame, mask, pos, vel, yaw, rate), d.snap, yaw_now)
         assert d.do(d.fl.offboard_setpoint, sp).result == ACCEPTED
 
     send(legs[0])

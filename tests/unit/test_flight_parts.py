@@ -20,7 +20,7 @@ from tiltrotor_sitl.flight.offboard import VELOCITY_REBASE_M, reference_from_set
 from tiltrotor_sitl.flight.params import FlightParams
 from tiltrotor_sitl.flight.types import (DO_CHANGE_SPEED, NAV_LAND, NAV_LOITER_UNLIM, NAV_TAKEOFF, NAV_WAYPOINT,
                                          MissionItem, MissionState, Setpoint)
-from tiltrotor_sitl.mavlink import codec
+from tiltrotor_sitl.mavlink import setpoints
 
 NAN = math.nan
 NAN3 = (NAN,) * 3
@@ -137,7 +137,7 @@ def test_every_local_frame_and_type_mask_group_becomes_the_documented_reference(
     msg = SimpleNamespace(coordinate_frame=frame, type_mask=mask, x=POS[0], y=POS[1], z=POS[2], vx=VEL[0],
                           vy=VEL[1], vz=VEL[2], afx=ACC[0], afy=ACC[1], afz=ACC[2], yaw=YAW_NED, yaw_rate=RATE_NED)
     snap = SimpleNamespace(position_enu_m=HERE, euler_rad=(0.0, 0.0, HEADING_ENU))
-    sp = codec.setpoint_from_local(msg, snap)
+    sp = setpoints.setpoint_from_local(msg, snap)
     ref = reference_from_setpoint(T_US, sp, REF, HERE, PRM.offboard_loss_timeout_s)
     pos, vel, acc = _expected_fields(frame)
     ref_p, ref_v, ref_yaw = REF.at(T_US)
@@ -172,7 +172,7 @@ def test_a_global_setpoint_is_enu_with_its_position_bits_on_north_east_down():
     msg = SimpleNamespace(coordinate_frame=mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, type_mask=0b110111_111_001,
                           lat_int=round(lat * 1e7), lon_int=round(lon * 1e7), alt=5.0, vx=0, vy=0, vz=0,
                           afx=0, afy=0, afz=0, yaw=0, yaw_rate=0)
-    sp = codec.setpoint_from_global(msg, geo, 400.0)  # x (north) ignored: ENU y is unused
+    sp = setpoints.setpoint_from_global(msg, geo, 400.0)  # x (north) ignored: ENU y is unused
     assert math.isnan(sp.position_enu_m[1])
     assert sp.position_enu_m[0] == pytest.approx(10.0, abs=0.02) and sp.position_enu_m[2] == pytest.approx(5.0, abs=0.02)
 

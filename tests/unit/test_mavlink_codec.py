@@ -16,7 +16,7 @@ from tiltrotor_sitl.core import frames
 from tiltrotor_sitl.service import param_table as vehicle_params
 from tiltrotor_sitl.flight.params import FlightParams
 from tiltrotor_sitl.core.geodesy import Home, LocalGeodetic
-from tiltrotor_sitl.mavlink import codec, px4
+from tiltrotor_sitl.mavlink import codec, px4, setpoints
 from tiltrotor_sitl.mavlink.links import FrameSplitter, LinkError, parse_link
 from tiltrotor_sitl.mavlink.streams import PROFILE_RATES_HZ, StreamSchedule
 from tiltrotor_sitl.mavlink.wire import Framer, packer
@@ -164,26 +164,26 @@ def test_setpoint_frames_and_masks():
         coordinate_frame = mav.MAV_FRAME_LOCAL_NED
         type_mask = 0b0000_1001_1100_0000  # position + velocity + yaw (2496)
         x, y, z, vx, vy, vz, afx, afy, afz, yaw, yaw_rate = 1.0, 2.0, -3.0, 0.1, 0.2, 0.0, 0, 0, 0, 0.5, 0
-    sp = codec.setpoint_from_local(Msg, snap, 0.0)  # the codec hands the flight logic ENU (north 1 = y 1)
+    sp = setpoints.setpoint_from_local(Msg, snap, 0.0)  # the codec hands the flight logic ENU (north 1 = y 1)
     assert frames.enu_to_ned(sp.position_enu_m) == (1.0, 2.0, -3.0)
     assert frames.enu_to_ned(sp.velocity_enu_m_s) == (0.1, 0.2, 0.0)
     assert all(math.isnan(c) for c in sp.acceleration_enu_m_s2) and frames.yaw_enu_to_ned(sp.yaw_enu_rad) == 0.5
     assert math.isnan(sp.yaw_rate_enu_rad_s)
     Msg.coordinate_frame = mav.MAV_FRAME_BODY_OFFSET_NED  # 1 m forward with heading east = 1 m east
-    sp = codec.setpoint_from_local(Msg, snap, math.pi / 2)
+    sp = setpoints.setpoint_from_local(Msg, snap, math.pi / 2)
     Msg.x, Msg.y = 1.0, 0.0
-    sp = codec.setpoint_from_local(Msg, snap, math.pi / 2)
+    sp = setpoints.setpoint_from_local(Msg, snap, math.pi / 2)
     north, east, _ = frames.enu_to_ned(sp.position_enu_m)
     assert north == pytest.approx(0.0, abs=1e-12) and east == pytest.approx(1.0)
     Msg.coordinate_frame = mav.MAV_FRAME_GLOBAL
-    with pytest.raises(codec.SetpointError):
-        codec.setpoint_from_local(Msg, snap, 0.0)
+    with pytest.raises(setpoints.SetpointError):
+        setpoints.setpoint_from_local(Msg, snap, 0.0)
     Msg.coordinate_frame = mav.MAV_FRAME_LOCAL_NED
     Msg.x = math.inf
-    with pytest.raises(codec.SetpointError):
-        codec.setpoint_from_local(Msg, snap, 0.0)
+    with pytest.raises(setpoints.SetpointError):
+        setpoints.setpoint_from_local(Msg, snap, 0.0)
     Msg.type_mask |= 0b111  # position ignored: its Inf no longer matters
-    assert all(math.isnan(c) for c in codec.setpoint_from_local(Msg, snap, 0.0).position_enu_m)
+    assert all(math.isnan(c) for c in setpoints.setpoint_from_local(Msg, snap, 0.0).position_enu_m)
 
 
 # ------------------------------------------------------------------ streams

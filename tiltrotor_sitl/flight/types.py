@@ -134,7 +134,7 @@ NAN3 = (math.nan,) * 3
 
 @dataclass(frozen=True)
 class Setpoint:
-    """An offboard setpoint in the local ENU frame (the codec resolved its MAVLink frame).
+    """An offboard setpoint in the local ENU frame (mavlink/setpoints.py resolved its MAVLink frame).
     NaN marks an ignored field (type_mask bit set)."""
 
     position_enu_m: tuple[float, float, float] = NAN3

@@ -30,7 +30,8 @@ from pymavlink.dialects.v20 import common as mav
 
 from ..flight.types import FlightMode, Setpoint, Severity
 from . import codec, px4
-from .codec import P, SetpointError, Telemetry
+from .codec import P, Telemetry
+from .setpoints import SetpointError, setpoint_from_global, setpoint_from_local
 from .commands import CommandProtocol
 from .links import MAX_DATAGRAM, FrameSplitter, Link
 from .missions import MissionProtocol
@@ -324,11 +325,11 @@ class MavlinkEndpoint(StreamRequests):
     # ================================================================ setpoints
     def _setpoint_local(self, ls: LinkState, msg) -> None:
         v = self.vehicle
-        self._fly_setpoint(lambda: codec.setpoint_from_local(msg, v.snapshot))
+        self._fly_setpoint(lambda: setpoint_from_local(msg, v.snapshot))
 
     def _setpoint_global(self, ls: LinkState, msg) -> None:
         v = self.vehicle
-        self._fly_setpoint(lambda: codec.setpoint_from_global(msg, v.geo, v.home.alt_m))
+        self._fly_setpoint(lambda: setpoint_from_global(msg, v.geo, v.home.alt_m))
 
     def _fly_setpoint(self, parse: Callable[[], Setpoint]) -> None:
         """Resolve a setpoint message and hand it to the flight logic; a bad one is rejected
