@@ -21,7 +21,7 @@ How the vehicle is driven (the gait always stays onboard; setpoints choose *wher
   profile (PX4's MPC_* speed and acceleration limits), so the FL controller is never
   handed a position step.  Waypoints are flown stop-and-go (no corner cutting).
 * **OFFBOARD** setpoints become a SegmentReference at the next control step, field by
-  field (offboard.py; type_mask semantics are resolved in mavlink.codec).  PX4's rules: any valid setpoint is
+  field (offboard.py; type_mask semantics are resolved in mavlink/setpoints.py).  PX4's rules: any valid setpoint is
   proof of life in any mode; OFFBOARD needs one within COM_OF_LOSS_T; losing the stream
   for COM_OF_LOSS_T holds (failsafe), and COM_FAIL_ACT_T later lands.
 * **Pre-arm checks** are real: a gait that the sign-fixed saturation cannot hover
@@ -30,7 +30,9 @@ How the vehicle is driven (the gait always stays onboard; setpoints choose *wher
 
 The parts: limits.py (limits and geofence, "" or the reason), offboard.py (setpoint ->
 reference), missions.py (the sequencer: what to fly next), profiles.py (the pieces),
-types.py (modes, states, results).  This class owns the state and flies their decisions.
+types.py (modes, states, results).  FlightLogic's own methods are split by job into
+mixins: reference.py, maneuvers.py, arming.py, offboard_mode.py, failsafe.py.  This class
+owns the state, switches the modes, runs the clock and flies their decisions.
 
 Frames: the core is ENU, and so is everything here; the MAVLink codec resolves every
 MAVLink frame (NED, body, global) before a value reaches the flight logic.
@@ -38,29 +40,33 @@ MAVLink frame (NED, body, global) before a value reaches the flight logic.
 
 from __future__ import annotations
 
-import math
-
-from ..core.events import Arm, Disarm, Event, SegmentReference, SetReference
+from ..core.events import Event, SegmentReference
 from ..core.snapshot import Snapshot
 from . import missions as seq
+from .arming import ArmingMixin
+from .failsafe import FailsafeMixin
 from .land_detector import LandDetector
 from .limits import Limits
+from .maneuvers import ManeuversMixin
 from .missions import Mission
-from .offboard import reference_from_setpoint
+from .offboard_mode import OffboardMixin
 from .params import FlightParams
-from .profiles import (OFFBOARD_GROUND_M, Plan, brake_plan, goto_plan, land_plan, offboard_plan, rest_point,
-                       velocity_ramp_plan)
+from .profiles import OFFBOARD_GROUND_M, Plan
+from .reference import GROUND_PUSH_M, ReferenceMixin
 from .types import (ACCEPTED, CRITICAL, DENIED, FAILED, INFO, MODES, WARNING, Activity, CommandResult, FlightMode,
                     LandedState, MissionItem, MissionState, RtlStage, Setpoint)
 
-#: armed on the ground, the reference sits this far below the ground (see module doc)
-GROUND_PUSH_M = 0.25
+__all__ = ["ACCEPTED", "DENIED", "GROUND_PUSH_M", "CommandResult", "FlightLogic"]  # what the edges import from here
 
 M = FlightMode
 
 
-class FlightLogic:
-    """The mode state machine of one vehicle (see the module doc)."""
+class FlightLogic(ReferenceMixin, ManeuversMixin, ArmingMixin, OffboardMixin, FailsafeMixin):
+    """The mode state machine of one vehicle (see the module doc).  Its parts by job are the
+    mixins: reference.py (the plan and the held reference), maneuvers.py (takeoff, land, RTL,
+    reposition), arming.py (pre-arm checks, arm, disarm), offboard_mode.py (setpoints),
+    failsafe.py (setpoint loss, decoupling margin); this class owns the state, the modes and
+    the clock."""
 
     def __init__(self, params: FlightParams | None = None, *, home_yaw_enu_rad: float = 0.0,
                  gait_predicts_saturation: bool = False, gait_name: str = ""):
@@ -130,126 +136,8 @@ class FlightLogic:
     def _on_ground(self) -> bool:
         return self.land_detector.on_ground
 
-    # ---------------------------------------------------------------- reference plumbing
-    def _set_ref(self, ref: SegmentReference) -> None:
-        self._ref = ref
-        self._events.append(SetReference(ref))
-
-    def _start_plan(self, t_us: int, plan: Plan, activity: Activity) -> None:
-        self._plan = plan
-        self._activity = activity
-        self._advance_plan(t_us)
-
-    def _advance_plan(self, t_us: int) -> None:
-        plan = self._plan
-        if plan is None:
-            return
-        piece = plan.due(t_us)
-        if piece is not None:
-            self._set_ref(plan.reference(piece))
-
-    def _rest_point(self, t_us: int, snap: Snapshot):
-        return rest_point(self._ref, self._plan, t_us, snap.position_enu_m)
-
-    def _ground_idle(self, snap: Snapshot) -> None:
-        x, y, _ = snap.position_enu_m
-        self._plan = None
-        self._activity = Activity.GROUND if self.armed else Activity.IDLE
-        self._set_ref(SegmentReference((x, y, -GROUND_PUSH_M), yaw_rad=snap.euler_rad[2], t0_us=snap.t_us))
-
-    def _goto(self, t_us: int, snap: Snapshot, target, activity: Activity, speed: float | None = None,
-              yaw: float | None = None, vertical_speed: tuple[float, float] | None = None) -> Plan:
-        """Brake if moving, then a straight line to ``target`` (ENU)."""
-        plan = goto_plan(t_us, snap, self._rest_point(t_us, snap), target, self.params, speed or self.cruise_speed_m_s,
-                         yaw, vertical_speed)
-        self._start_plan(t_us, plan, activity)
-        return plan
-
-    def _hold(self, t_us: int, snap: Snapshot) -> None:
-        """Hold: keep a reference that is already at rest (e.g. a takeoff's target), otherwise
-        brake from the vehicle's state and hold where it stops (PX4's Hold)."""
-        if not self.armed or self._on_ground:
-            self._ground_idle(snap)
-        elif self._rest_point(t_us, snap) is not None:
-            self._plan = None
-            self._activity = Activity.HOLD
-        else:
-            self._start_plan(t_us, brake_plan(t_us, snap, self.params), Activity.HOLD)
-
-    def _land(self, t_us: int, snap: Snapshot) -> None:
-        """Descend at MPC_LAND_SPEED from where the vehicle is (after braking)."""
-        if self._on_ground:
-            self._ground_idle(snap)
-        else:
-            self._start_plan(t_us, land_plan(t_us, snap, self._rest_point(t_us, snap), self.params), Activity.LAND)
-
-    # ---------------------------------------------------------------- checks
-    def preflight_failures(self, mode: str | None = None, t_us: int | None = None) -> list[str]:
-        """The pre-arm checks that fail now (empty = armable); also SYS_STATUS' PREARM bit."""
-        mode = M(mode) if mode else self.mode
-        out = []
-        if self.gait_predicts_saturation:
-            out.append(f"gait {self.gait_name} cannot hover under the sign-fixed rotor saturation "
-                       f"(force-arm to fly it anyway)")
-        if not mode.armable:
-            out.append(f"{mode} is not an armable mode")
-        if mode is M.AUTO_MISSION and not self.mission.items:
-            out.append("no mission loaded")
-        if mode is M.OFFBOARD and t_us is not None and not self._offboard_signal(t_us):
-            out.append("no offboard setpoint stream")
-        return out
-
-    def _offboard_signal(self, t_us: int) -> bool:
-        last = self._last_setpoint_us
-        return last is not None and t_us - last <= int(self.params.offboard_loss_timeout_s * 1e6)
-
-    # ---------------------------------------------------------------- arming
-    def arm(self, t_us: int, snap: Snapshot, force: bool = False) -> CommandResult:
-        if self.armed:
-            return CommandResult(ACCEPTED)
-        if not force:
-            fails = self.preflight_failures(self.mode, t_us)
-            if not self._on_ground:
-                fails.append("vehicle is not landed")
-            if fails:
-                text = "Arming denied: " + "; ".join(fails)
-                return CommandResult(DENIED, text[:200], CRITICAL)
-        self.armed = True
-        self.land_detector.armed(t_us)
-        self._events.append(Arm())
-        self._say(INFO, "Armed" + (" (forced)" if force else "") + f" in {self.mode}")
-        # the mode decides what arming means
-        if self.mode is M.AUTO_TAKEOFF:
-            self._start_takeoff(t_us, snap)
-        elif self.mode is M.AUTO_MISSION:
-            why = self._mission_begin(t_us, snap)
-            if why:  # armed for this mission only: disarm again, and stay in AUTO.MISSION (PX4 refuses the arm)
-                self.disarm(t_us, snap, force=True, reason="the mission could not start")
-                return CommandResult(FAILED, f"Arming failed: {why}; disarmed", CRITICAL)
-        elif self.mode is M.OFFBOARD and self._setpoint is not None:
-            self._apply_setpoint(t_us, snap, self._setpoint)
-        else:
-            self._hold(t_us, snap)
-        return CommandResult(ACCEPTED)
-
-    def disarm(self, t_us: int, snap: Snapshot, force: bool = False, reason: str = "") -> CommandResult:
-        if not self.armed:
-            return CommandResult(ACCEPTED)
-        if not force and not self._on_ground:
-            return CommandResult(DENIED, "Disarming denied: not landed (force to disarm in the air)", CRITICAL)
-        self.armed = False
-        self._events.append(Disarm())
-        self._plan = None
-        self._activity = Activity.IDLE
-        self._say(INFO, "Disarmed" + (f" ({reason})" if reason else ""))
-        if self._on_ground:
-            self._ground_idle(snap)
-        if self.mode in (M.AUTO_LAND, M.AUTO_RTL):
-            # the landing is over: back to Hold, so the vehicle can be armed again
-            self.mode = M.AUTO_LOITER
-            self.failsafe = ""
-            self._say(INFO, f"Mode {M.AUTO_LOITER}")
-        return CommandResult(ACCEPTED)
+    # reference plumbing (reference.py), manoeuvres (maneuvers.py), arming (arming.py),
+    # offboard setpoints (offboard_mode.py) and failsafes (failsafe.py) are the mixins above
 
     # ---------------------------------------------------------------- modes
     def set_mode(self, t_us: int, snap: Snapshot, mode: str) -> CommandResult:
@@ -300,138 +188,6 @@ class FlightLogic:
             if self._setpoint is not None:
                 self._apply_setpoint(t_us, snap, self._setpoint)
         return ""
-
-    # ---------------------------------------------------------------- takeoff / land / rtl / reposition
-    def takeoff(self, t_us: int, snap: Snapshot, altitude_m: float | None) -> CommandResult:
-        """NAV_TAKEOFF: ``altitude_m`` above home (None: MIS_TAKEOFF_ALT)."""
-        alt = self.params.takeoff_alt_m if altitude_m is None else altitude_m
-        why = self.limits.target((snap.position_enu_m[0], snap.position_enu_m[1], alt))
-        if why or alt < 0.5:
-            return CommandResult(DENIED, f"Takeoff denied: {why or f'altitude {alt:.2f} m is below 0.5 m'}", WARNING)
-        self._takeoff_target_m = alt
-        self.mode = M.AUTO_TAKEOFF
-        self.failsafe = ""
-        self._say(INFO, f"Mode {M.AUTO_TAKEOFF} (to {alt:.1f} m)")
-        if self.armed:
-            self._start_takeoff(t_us, snap)
-        return CommandResult(ACCEPTED)
-
-    def _start_takeoff(self, t_us: int, snap: Snapshot, announce: bool = True) -> None:
-        alt = self._takeoff_target_m if self._takeoff_target_m is not None else self.params.takeoff_alt_m
-        x, y, z = snap.position_enu_m
-        prm = self.params
-        up = prm.takeoff_speed_m_s if self._on_ground else prm.auto_up_speed_m_s
-        on_ground = self._on_ground
-        self._goto(t_us, snap, (x, y, alt), Activity.TAKEOFF, vertical_speed=(up, prm.auto_down_speed_m_s))
-        if on_ground and announce:
-            self._say(INFO, f"Takeoff to {alt:.1f} m")
-
-    def land(self, t_us: int, snap: Snapshot) -> CommandResult:
-        if not self.armed or self._on_ground:
-            self.mode = M.AUTO_LAND
-            return CommandResult(ACCEPTED)
-        self._enter_mode(t_us, snap, M.AUTO_LAND)
-        return CommandResult(ACCEPTED)
-
-    def rtl(self, t_us: int, snap: Snapshot) -> CommandResult:
-        return self.set_mode(t_us, snap, M.AUTO_RTL)
-
-    def _rtl(self, t_us: int, snap: Snapshot) -> None:
-        """Climb to RTL_RETURN_ALT (if lower), fly home at that altitude, then land."""
-        if self._on_ground:
-            self._ground_idle(snap)
-            return
-        x, y, z = snap.position_enu_m
-        alt = max(z, self.params.rtl_return_alt_m)
-        self._rtl_stage = RtlStage.CLIMB
-        self._goto(t_us, snap, (x, y, alt), Activity.RTL)
-
-    def _rtl_tick(self, t_us: int, snap: Snapshot) -> None:
-        plan = self._plan
-        if plan is None or t_us < plan.t_end_us or self._activity is Activity.LAND:
-            return
-        if self._rtl_stage is RtlStage.CLIMB:
-            self._rtl_stage = RtlStage.HOME
-            self._goto(t_us, snap, (0.0, 0.0, snap.position_enu_m[2]), Activity.RTL)
-        elif self._rtl_stage is RtlStage.HOME:
-            self._rtl_stage = RtlStage.LAND
-            self._say(INFO, "RTL: landing at home")
-            self._land(t_us, snap)
-
-    def reposition(self, t_us: int, snap: Snapshot, target_enu, speed_m_s: float | None,
-                   yaw_enu_rad: float | None) -> CommandResult:
-        """DO_REPOSITION: fly to a point and hold there (mode AUTO.LOITER). NaN axes keep the current value."""
-        if not self.armed or self._on_ground:
-            return CommandResult(DENIED, "Reposition denied: not flying", WARNING)
-        tgt = tuple(snap.position_enu_m[k] if not math.isfinite(target_enu[k]) else float(target_enu[k])
-                    for k in range(3))
-        why = self.limits.target(tgt)
-        if why:
-            return CommandResult(DENIED, f"Reposition denied: {why}", WARNING)
-        if speed_m_s is not None and (not math.isfinite(speed_m_s) or speed_m_s > self.params.xy_vel_max_m_s):
-            return CommandResult(DENIED, f"Reposition denied: speed {speed_m_s} m/s beyond MPC_XY_VEL_MAX", WARNING)
-        if self.mode is not M.AUTO_LOITER:
-            self._say(INFO, f"Mode {M.AUTO_LOITER}")
-        self.mode = M.AUTO_LOITER
-        self.failsafe = ""
-        self._goto(t_us, snap, tgt, Activity.GOTO, speed=speed_m_s, yaw=yaw_enu_rad)
-        return CommandResult(ACCEPTED)
-
-    def change_speed(self, speed_m_s: float) -> CommandResult:
-        why = self.limits.speed(speed_m_s)
-        if why:
-            return CommandResult(DENIED, f"Speed change denied: {why}", WARNING)
-        self.cruise_speed_m_s = speed_m_s
-        return CommandResult(ACCEPTED)
-
-    # ---------------------------------------------------------------- offboard
-    def validate_setpoint(self, sp: Setpoint) -> str:
-        """'' when the setpoint is within the configured limits, else the reason (limits.py)."""
-        return self.limits.setpoint(sp)
-
-    def offboard_setpoint(self, t_us: int, snap: Snapshot, sp: Setpoint) -> CommandResult:
-        """A setpoint message: proof of life in any mode, flown in OFFBOARD at the next control step."""
-        why = self.limits.setpoint(sp)
-        if why:
-            return CommandResult(DENIED, f"Offboard setpoint rejected: {why}; keeping the last good target", WARNING)
-        self._last_setpoint_us = t_us
-        self._setpoint = sp
-        if self.mode is M.AUTO_LOITER and self.failsafe.startswith("offboard") and self._failsafe_action_at_us:
-            # the stream came back during the failsafe hold: return to OFFBOARD (PX4 does)
-            self._say(INFO, "Offboard setpoints regained: back to OFFBOARD")
-            self._enter_mode(t_us, snap, M.OFFBOARD, announce=False)
-        if self.mode is M.OFFBOARD and self.armed:
-            self._apply_setpoint(t_us, snap, sp)
-        return CommandResult(ACCEPTED)
-
-    def _apply_setpoint(self, t_us: int, snap: Snapshot, sp: Setpoint) -> None:
-        """A position-only setpoint is flown as a limited plan (profiles.offboard_plan), re-planned
-        only when its target changes; any setpoint with velocity or acceleration fields is its own
-        feed-forward reference (offboard.py), within the limits limits.setpoint checked."""
-        pos = sp.position_enu_m
-        if all(not math.isnan(c) for c in pos) and all(math.isnan(c) for c in
-                                                       (*sp.velocity_enu_m_s, *sp.acceleration_enu_m_s2)):
-            yaw = self._ref.yaw_rad if math.isnan(sp.yaw_enu_rad) else sp.yaw_enu_rad
-            key = (float(pos[0]), float(pos[1]), float(pos[2]), float(yaw))
-            if key == self._offboard_target and self._activity in (Activity.OFFBOARD, Activity.GROUND):
-                return  # the same target again (a 20 Hz stream): keep flying its plan
-            self._offboard_target = key
-            if self._on_ground and key[2] <= OFFBOARD_GROUND_M:
-                self._ground_idle(snap)  # a target on the ground, from the ground: stay down
-                return
-            plan = offboard_plan(t_us, snap, self._rest_point(t_us, snap), key[:3], key[3], self.params)
-            self._start_plan(t_us, plan, Activity.OFFBOARD)
-            return
-        self._offboard_target = None
-        ref = reference_from_setpoint(t_us, sp, self._ref, snap.position_enu_m, self.params.offboard_loss_timeout_s)
-        if all(math.isnan(c) for c in pos) and all(math.isnan(c) for c in sp.acceleration_enu_m_s2):
-            # velocity only: reach it within the acceleration limits (a ramp from the velocity flown now)
-            self._start_plan(t_us, velocity_ramp_plan(t_us, self._ref.at(t_us)[1], ref, self.params), Activity.OFFBOARD)
-            return
-        self._plan = None
-        self._activity = Activity.OFFBOARD
-        self._set_ref(ref)
-
     # ---------------------------------------------------------------- missions: fly the sequencer's steps
     def set_mission(self, items: list[MissionItem]) -> None:
         self.mission = Mission(items=list(items))
@@ -498,11 +254,6 @@ class FlightLogic:
             self._near(snap, plan.target_enu_m, m.acceptance_radius_m(self.params.acceptance_radius_m))
         self._fly_steps(t_us, snap, m.tick(t_us, arrived, self._on_ground, snap.position_enu_m,
                                            self.params.takeoff_alt_m))
-
-    def _near(self, snap: Snapshot, target, radius_m: float | None = None) -> bool:
-        radius = self.params.acceptance_radius_m if radius_m is None else radius_m
-        d2 = sum((snap.position_enu_m[k] - target[k]) ** 2 for k in range(3))
-        return d2 <= radius * radius
 
     # ---------------------------------------------------------------- parameters, crash
     def set_params(self, params: FlightParams) -> None:
@@ -594,7 +345,6 @@ class FlightLogic:
         return False
 
     def _mode_tick(self, t_us: int, snap: Snapshot) -> None:
-        prm = self.params
         mode = self.mode
         if mode is M.AUTO_TAKEOFF and self._plan is not None and t_us >= self._plan.t_end_us \
                 and self._activity is Activity.TAKEOFF and self._near(snap, self._plan.target_enu_m):
@@ -605,31 +355,7 @@ class FlightLogic:
         elif mode is M.AUTO_MISSION:
             self._mission_tick(t_us, snap)
         elif mode is M.OFFBOARD:
-            last = self._last_setpoint_us
-            if last is None or t_us - last >= int(prm.offboard_loss_timeout_s * 1e6):
-                self.mode = M.AUTO_LOITER
-                self.failsafe = "offboard setpoint loss: hold"
-                self._failsafe_action_at_us = t_us + int(prm.failsafe_action_delay_s * 1e6)
-                self._say(WARNING, f"Failsafe: offboard setpoints lost for COM_OF_LOSS_T = "
-                                   f"{prm.offboard_loss_timeout_s:g} s: hold, land in "
-                                   f"{prm.failsafe_action_delay_s:g} s")
-                self._hold(t_us, snap)
+            self._offboard_loss_check(t_us, snap)
         elif mode is M.AUTO_LOITER and self._activity is Activity.HOLD_PENDING:
             self._hold(t_us, snap)
-        if self._failsafe_action_at_us is not None and t_us >= self._failsafe_action_at_us:
-            self._failsafe_action_at_us = None
-            self.failsafe = "offboard setpoint loss: land"
-            self._say(WARNING, "Failsafe: landing")
-            self.mode = M.AUTO_LAND
-            self._land(t_us, snap)
-
-    def _det_watch(self, snap: Snapshot) -> None:
-        """Decoupling margin watch (with hysteresis: re-arms above twice the threshold)."""
-        prm = self.params
-        if self.armed and not snap.on_ground:
-            if snap.det_ratio < prm.det_warn_ratio and not self._det_warned:
-                self._det_warned = True
-                self._say(WARNING, f"Decoupling margin low: |det D|/|det D_hover| = {snap.det_ratio:.3g} "
-                                   f"(< TR_DET_WARN = {prm.det_warn_ratio:g})")
-            elif snap.det_ratio > 2.0 * prm.det_warn_ratio:
-                self._det_warned = False
+        self._failsafe_action_tick(t_us, snap)
