@@ -86,6 +86,11 @@ def test_offboard_position_ned_steps_are_flown_within_the_mpc_limits(svc):
 
 def test_a_kill_in_the_air_is_a_crash_reported_as_one_and_respawns_at_home(svc):
     c = svc.client
+    # The module's service is shared: the steps test above ends landed in OFFBOARD, where PX4 (and this
+    # vehicle) refuse to arm without an offboard signal. A pilot first switches to a mode that arms.
+    c.wait_type("HEARTBEAT", 10)
+    assert c.set_mode("LOITER").result == M.MAV_RESULT_ACCEPTED
+    c.wait(lambda m: m.get_type() == "HEARTBEAT" and c.mode() == "LOITER", 10, "LOITER before arming")
     arm, takeoff = c.commands((M.MAV_CMD_COMPONENT_ARM_DISARM, 1),
                               (M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, HOME_ALT + 8.0))
     assert arm.result == M.MAV_RESULT_ACCEPTED and takeoff.result == M.MAV_RESULT_ACCEPTED, (arm, takeoff)
