@@ -31,7 +31,9 @@ from pymavlink import mavutil
 from support.service import ServiceProc
 
 M = mavutil.mavlink
-SPEEDUP = 4
+#: a speed-up a loaded 2-core machine sustains for a Python client streaming 20 Hz of vehicle time:
+#: at 4x a starved client once let the default 1 s COM_OF_LOSS_T (250 ms of wall time) expire
+SPEEDUP = 2
 NED_MASK = 0b1001_1100_0111  # ignore x y z, ax ay az, yaw rate (MAVSDK send_velocity_ned)
 BODY_MASK = 0b0101_1100_0111  # ignore x y z, ax ay az, yaw (MAVSDK send_velocity_body)
 SETPOINT_PERIOD_MS = 50  # MAVSDK's 20 Hz resend
