@@ -23,6 +23,31 @@ def positive_float(text: str) -> float:
     return value
 
 
+def int_in_range(lo: int, hi: int, noun: str):
+    """An argparse type for a whole number in [lo, hi]; ``noun`` names it in the refusal
+    ("a port", "a system id")."""
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{noun} is a whole number {lo}..{hi}, got {text!r}") from None
+        if not lo <= value <= hi:
+            raise argparse.ArgumentTypeError(f"{noun} is {lo}..{hi}, got {value}")
+        return value
+
+    return parse
+
+
+port = int_in_range(0, 65535, "a port")
+_system_id = int_in_range(1, 255, "a system id ('*' for all)")
+
+
+def sysid_or_all(text: str) -> int | str:
+    """A MAVLink system id (1..255), or ``*`` for every vehicle."""
+    return "*" if text == "*" else _system_id(text)
+
+
 _ROLE = re.compile(r":(?:class|mod|func|meth|attr|data|exc|obj):`~?([^`]+)`")
 _LITERAL = re.compile(r"``([^`]+)``")
 _EMPHASIS = re.compile(r"(?<![\w*])\*\*?([^*\n]+?)\*\*?(?![\w*])")

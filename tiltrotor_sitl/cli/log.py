@@ -42,7 +42,7 @@ import sys
 import time
 from pathlib import Path
 
-from ..argtypes import plain_text, positive_float as _positive_float
+from ..argtypes import plain_text, positive_float as _positive_float, sysid_or_all
 from ..errors import CliError
 from ..telemetry.log_recorder import Recorder, SequenceTracker, Verdict, sidecar_paths  # noqa: F401  (re-exported)
 from ..telemetry.log_schema import LOG_COLUMN_NAMES, LOG_COLUMNS_TYPED, LOG_SCHEMA  # noqa: F401  (re-exported)
@@ -68,18 +68,6 @@ def _count(text: str) -> int:
     return v
 
 
-def _sysid(text: str) -> int | str:
-    if text == "*":
-        return "*"
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"a system id (1..255) or '*', got {text!r}") from None
-    if not 1 <= v <= 255:
-        raise argparse.ArgumentTypeError(f"a system id is 1..255, got {v}")
-    return v
-
-
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("log", help="record telemetry (Zenoh, MAVLink or a .tlog) into Parquet or CSV",
                        description=plain_text(__doc__), formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -90,7 +78,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     src.add_argument("--mavlink", metavar="URL", help="record a live MAVLink link instead (e.g. udpin:127.0.0.1:14550)")
     src.add_argument("--tlog", metavar="FILE", help="convert a MAVLink .tlog instead")
     p.add_argument("--prefix", default="tiltrotor", help="Zenoh key prefix (default: tiltrotor)")
-    p.add_argument("--sysid", type=_sysid, default=1, help="system id to record, or '*' for all (default: 1)")
+    p.add_argument("--sysid", type=sysid_or_all, default=1, help="system id to record, or '*' for all (default: 1)")
     p.add_argument("--out", type=Path, default=None,
                    help="log file, .parquet, .csv or .mcap (default: runs/telemetry-<time>.parquet); must not exist "
                         "unless --resume")

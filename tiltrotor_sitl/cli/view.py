@@ -21,18 +21,7 @@ from ..errors import CliError
 from ..telemetry.live_view import DEFAULT_PORT, DEFAULT_RATE_HZ, LiveView
 from ..telemetry.log_sources import DEFAULT_CONNECT
 from ..telemetry.zenoh_config import DEFAULT_PREFIX, build_config, check_prefix, open_session
-from ..argtypes import plain_text, positive_float
-from .log import _sysid
-
-
-def _port(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a port number: {text!r}") from None
-    if not 0 <= v <= 65535:
-        raise argparse.ArgumentTypeError(f"a port is 0..65535, got {v}")
-    return v
+from ..argtypes import plain_text, port, positive_float, sysid_or_all
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -42,8 +31,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help=f"Zenoh endpoint of a service or router (default {DEFAULT_CONNECT}; repeatable)")
     p.add_argument("--zenoh-config", metavar="FILE", help="Zenoh's own JSON5 session configuration")
     p.add_argument("--prefix", default=DEFAULT_PREFIX, help=f"Zenoh key prefix (default: {DEFAULT_PREFIX})")
-    p.add_argument("--sysid", type=_sysid, default="*", help="system id to show, or '*' for all (default: '*')")
-    p.add_argument("--port", type=_port, default=DEFAULT_PORT, help=f"WebSocket port (default {DEFAULT_PORT}; 0: any free)")
+    p.add_argument("--sysid", type=sysid_or_all, default="*", help="system id to show, or '*' for all (default: '*')")
+    p.add_argument("--port", type=port, default=DEFAULT_PORT, help=f"WebSocket port (default {DEFAULT_PORT}; 0: any free)")
     p.add_argument("--allow-remote", action="store_true",
                    help="listen on every interface instead of 127.0.0.1 (no authentication: trusted networks only)")
     p.add_argument("--rate-hz", type=positive_float, default=DEFAULT_RATE_HZ, metavar="HZ",
