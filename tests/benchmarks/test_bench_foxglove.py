@@ -18,6 +18,7 @@ import sys
 import threading
 import time
 
+from support.foxglove_ws import messages, open_client
 from support.net import free_port
 from support.service import ROOT
 
@@ -26,28 +27,12 @@ PAIRS = 2
 
 
 def _client(port: int, stop: threading.Event, counts: list[int]) -> None:
-    import json
-
-    from websockets.sync.client import connect
     deadline = time.monotonic() + 60
     while not stop.is_set() and time.monotonic() < deadline:
         try:
-            with connect(f"ws://127.0.0.1:{port}", subprotocols=["foxglove.sdk.v1"], proxy=None,
-                         max_size=1 << 24, open_timeout=5) as ws:
-                n = 0
-                while not stop.is_set():
-                    try:
-                        frame = ws.recv(timeout=0.5)
-                    except TimeoutError:
-                        continue
-                    if isinstance(frame, str):
-                        msg = json.loads(frame)
-                        if msg["op"] == "advertise":
-                            subs = [{"id": n + i, "channelId": c["id"]} for i, c in enumerate(msg["channels"])]
-                            n += len(subs)
-                            ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
-                    else:
-                        counts[0] += 1
+            with open_client(port, open_timeout_s=5) as ws:
+                for ch, _, _ in messages(ws, stop=stop.is_set):
+                    counts[0] += ch is not None
                 return
         except (OSError, Exception):
             time.sleep(0.2)

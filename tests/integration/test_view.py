@@ -8,10 +8,8 @@ them at the same t_us, at the configured rate counted in vehicle time."""
 from __future__ import annotations
 
 import base64
-import json
 import math
 import os
-import struct
 import subprocess
 import sys
 import time
@@ -19,17 +17,14 @@ import time
 import orjson
 import pytest
 import zenoh
-from websockets.sync.client import connect
 
 from support.foxglove_decode import Decoder
+from support.foxglove_ws import SUBPROTOCOL, messages, open_client
 from support.net import free_port
-from support.service import ROOT
+from support.service import ROOT, STARTUP_TIMEOUT_S
 from tiltrotor_sitl.telemetry import zenoh_config as zc
 from tiltrotor_sitl.telemetry.scene import tilt_from_orientation
 
-#: the Foxglove WebSocket protocol (ws-protocol v1 framing) under the subprotocol name the
-#: SDK's server accepts since it renamed it (foxglove-sdk 0.30 refuses foxglove.websocket.v1)
-SUBPROTOCOL = "foxglove.sdk.v1"
 RATE_HZ = 10.0
 SCENES = 30
 
@@ -49,6 +44,16 @@ def _stop(proc):
             proc.wait(10)
 
 
+def _wait_for_line(log, line: str, *procs) -> None:
+    """Wait (bounded: STARTUP_TIMEOUT_S) until ``log`` holds ``line``, while every process lives."""
+    deadline = time.monotonic() + STARTUP_TIMEOUT_S
+    while line not in log.read_text():
+        assert all(p.poll() is None for p in procs), [p.args[3:5] for p in procs if p.poll() is not None] + [
+            log.read_text()[-2000:], *(f.read_text()[-2000:] for f in log.parent.glob("*.log") if f != log)]
+        assert time.monotonic() < deadline, f"{line!r} never appeared in {log.name}"
+        time.sleep(0.1)
+
+
 @pytest.fixture()
 def service_and_view(tmp_path):
     zport, wsport = free_port(), free_port()
@@ -57,14 +62,12 @@ def service_and_view(tmp_path):
                  "--zenoh-listen", f"tcp/127.0.0.1:{zport}", "--out", str(tmp_path / "run"), log=svc_log)
     view = None
     try:
+        # the view connects once: start it only when the service's Zenoh listener is open (the service
+        # says "vehicle sysid" after its sinks are built; a loaded machine can take a minute to get there)
+        _wait_for_line(tmp_path / "svc.log", "tiltrotor-sitl: vehicle sysid", svc)
         view = _spawn("view", "--zenoh-connect", f"tcp/127.0.0.1:{zport}", "--port", str(wsport), "--sysid", "1",
                       "--rate-hz", str(RATE_HZ), log=view_log)
-        deadline = time.monotonic() + 120
-        while "view: ws://" not in (tmp_path / "view.log").read_text():
-            assert view.poll() is None and svc.poll() is None, ((tmp_path / "view.log").read_text(),
-                                                                (tmp_path / "svc.log").read_text()[-2000:])
-            assert time.monotonic() < deadline, "the view never said it serves"
-            time.sleep(0.1)
+        _wait_for_line(tmp_path / "view.log", "view: ws://", view, svc)
         yield zport, wsport
     finally:
         for p in (view, svc):
@@ -116,36 +119,23 @@ def collect(wsport: int, topics: tuple[str, ...], n_scenes: int) -> tuple[dict, 
     """Subscribe to ``topics`` over the Foxglove WebSocket protocol and decode until n_scenes
     /scene messages arrived: (channels advertised, {topic: [(log t_us, message)]})."""
     dec, channels, got = Decoder(), {}, {t: [] for t in topics}
-    with connect(f"ws://127.0.0.1:{wsport}", subprotocols=[SUBPROTOCOL], open_timeout=30,
-                 proxy=None, max_size=1 << 24) as ws:
+
+    def wanted(ch: dict) -> bool:
+        channels[ch["id"]] = ch
+        if ch["topic"] not in topics:
+            return False
+        if ch["encoding"] == "protobuf":
+            dec.register(ch["schemaName"], ch["encoding"], base64.b64decode(ch["schema"]))
+        return True
+
+    with open_client(wsport, open_timeout_s=30) as ws:
         assert ws.subprotocol == SUBPROTOCOL
-        subs: dict[int, dict] = {}
         deadline = time.monotonic() + 180
-        while len(got["/scene"]) < n_scenes:
+        for ch, t_us, payload in messages(ws, wanted, recv_timeout_s=10,
+                                          stop=lambda: len(got["/scene"]) >= n_scenes):
             assert time.monotonic() < deadline, f"{len(got['/scene'])} scenes, channels {channels}"
-            try:
-                frame = ws.recv(timeout=10)
-            except TimeoutError:
-                continue
-            if isinstance(frame, str):
-                msg = json.loads(frame)
-                if msg["op"] == "advertise":
-                    new = []
-                    for ch in msg["channels"]:
-                        channels[ch["id"]] = ch
-                        if ch["topic"] in topics:
-                            if ch["encoding"] == "protobuf":
-                                dec.register(ch["schemaName"], ch["encoding"], base64.b64decode(ch["schema"]))
-                            new.append({"id": len(subs) + len(new), "channelId": ch["id"]})
-                    for sub in new:
-                        subs[sub["id"]] = channels[sub["channelId"]]
-                    if new:
-                        ws.send(json.dumps({"op": "subscribe", "subscriptions": new}))
-                continue
-            assert frame[0] == 0x01  # Message Data
-            sub_id, log_ns = struct.unpack_from("<IQ", frame, 1)
-            ch = subs[sub_id]
-            got[ch["topic"]].append((log_ns // 1000, dec.decode(ch["schemaName"], ch["encoding"], frame[13:])))
+            if ch is not None:
+                got[ch["topic"]].append((t_us, dec.decode(ch["schemaName"], ch["encoding"], payload)))
     return channels, got
 
 
