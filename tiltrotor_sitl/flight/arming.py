@@ -11,28 +11,32 @@ from .types import ACCEPTED, CRITICAL, DENIED, FAILED, INFO, Activity, CommandRe
 M = FlightMode
 
 
+def prearm_failures(mode: FlightMode, *, saturates: bool, gait_name: str, mission_loaded: bool,
+                    offboard_signal: bool | None) -> list[str]:
+    """The pre-arm checks that fail for arming in ``mode`` (empty = armable), one reason each;
+    ``offboard_signal`` None: the setpoint stream is not checked (no time given)."""
+    out = []
+    if saturates:
+        out.append(f"gait {gait_name} cannot hover under the sign-fixed rotor saturation "
+                   f"(force-arm to fly it anyway)")
+    if not mode.armable:
+        out.append(f"{mode} is not an armable mode")
+    if mode is M.AUTO_MISSION and not mission_loaded:
+        out.append("no mission loaded")
+    if mode is M.OFFBOARD and offboard_signal is False:
+        out.append("no offboard setpoint stream")
+    return out
+
+
 class ArmingMixin:
     """A part of :class:`~tiltrotor_sitl.flight.logic.FlightLogic` (a mixin: it uses the logic's state)."""
 
     # ---------------------------------------------------------------- checks
     def preflight_failures(self, mode: str | None = None, t_us: int | None = None) -> list[str]:
         """The pre-arm checks that fail now (empty = armable); also SYS_STATUS' PREARM bit."""
-        mode = M(mode) if mode else self.mode
-        out = []
-        if self.gait_predicts_saturation:
-            out.append(f"gait {self.gait_name} cannot hover under the sign-fixed rotor saturation "
-                       f"(force-arm to fly it anyway)")
-        if not mode.armable:
-            out.append(f"{mode} is not an armable mode")
-        if mode is M.AUTO_MISSION and not self.mission.items:
-            out.append("no mission loaded")
-        if mode is M.OFFBOARD and t_us is not None and not self._offboard_signal(t_us):
-            out.append("no offboard setpoint stream")
-        return out
-
-    def _offboard_signal(self, t_us: int) -> bool:
-        last = self._last_setpoint_us
-        return last is not None and t_us - last <= int(self.params.offboard_loss_timeout_s * 1e6)
+        return prearm_failures(M(mode) if mode else self.mode, saturates=self.gait_predicts_saturation,
+                               gait_name=self.gait_name, mission_loaded=bool(self.mission.items),
+                               offboard_signal=None if t_us is None else self._offboard_signal(t_us))
 
     # ---------------------------------------------------------------- arming
     def arm(self, t_us: int, snap: Snapshot, force: bool = False) -> CommandResult:

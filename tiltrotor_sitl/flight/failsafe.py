@@ -1,22 +1,75 @@
 """The failsafes of the flight logic: offboard setpoint loss (COM_OF_LOSS_T: hold, then after
-COM_FAIL_ACT_T land, as PX4) and the decoupling-margin watch (TR_DET_WARN, with hysteresis)."""
+COM_FAIL_ACT_T land, as PX4) and the decoupling-margin watch (TR_DET_WARN, with hysteresis).
+
+The decisions are pure functions of the state they read (:func:`decide_failsafe`,
+:func:`det_warned`); the mixin only applies what they return (docs/architecture.md,
+"The flight logic's decisions")."""
 
 from __future__ import annotations
 
+import enum
+
 from ..core.snapshot import Snapshot
+from .params import FlightParams
 from .types import WARNING, FlightMode
 
 M = FlightMode
 
 
+class FailsafeAction(enum.Enum):
+    """What a failsafe asks for at one tick."""
+
+    NONE = "none"
+    #: OFFBOARD lost its setpoints for COM_OF_LOSS_T: hold (AUTO.LOITER), land COM_FAIL_ACT_T later
+    HOLD = "hold"
+    #: the failsafe hold has lasted COM_FAIL_ACT_T: land (AUTO.LAND)
+    LAND = "land"
+
+
+def offboard_lost(t_us: int, last_setpoint_us: int | None, prm: FlightParams) -> bool:
+    """No setpoint for COM_OF_LOSS_T (or none ever)."""
+    return last_setpoint_us is None or t_us - last_setpoint_us >= int(prm.offboard_loss_timeout_s * 1e6)
+
+
+def offboard_signal(t_us: int, last_setpoint_us: int | None, prm: FlightParams) -> bool:
+    """A live setpoint stream: the last setpoint is at most COM_OF_LOSS_T old (what arming and
+    the switch to OFFBOARD require)."""
+    return last_setpoint_us is not None and t_us - last_setpoint_us <= int(prm.offboard_loss_timeout_s * 1e6)
+
+
+def decide_failsafe(t_us: int, mode: FlightMode, last_setpoint_us: int | None, action_at_us: int | None,
+                    prm: FlightParams) -> FailsafeAction:
+    """The failsafe decision of an armed vehicle at ``t_us``."""
+    if mode is M.OFFBOARD and offboard_lost(t_us, last_setpoint_us, prm):
+        return FailsafeAction.HOLD
+    if action_at_us is not None and t_us >= action_at_us:
+        return FailsafeAction.LAND
+    return FailsafeAction.NONE
+
+
+def det_warned(in_air: bool, det_ratio: float, warned: bool, prm: FlightParams) -> bool:
+    """The decoupling-margin warning's state after this tick: set below TR_DET_WARN in the air,
+    re-armed above twice the threshold (hysteresis), else kept."""
+    if not in_air:
+        return warned
+    if det_ratio < prm.det_warn_ratio:
+        return True
+    if det_ratio > 2.0 * prm.det_warn_ratio:
+        return False
+    return warned
+
+
 class FailsafeMixin:
     """A part of :class:`~tiltrotor_sitl.flight.logic.FlightLogic` (a mixin: it uses the logic's state)."""
 
-    def _offboard_loss_check(self, t_us: int, snap: Snapshot) -> None:
-        """OFFBOARD without a setpoint for COM_OF_LOSS_T: hold now, land COM_FAIL_ACT_T later (PX4)."""
+    def _offboard_signal(self, t_us: int) -> bool:
+        return offboard_signal(t_us, self._last_setpoint_us, self.params)
+
+    def _failsafe_tick(self, t_us: int, snap: Snapshot) -> None:
+        """Apply what :func:`decide_failsafe` decides (a COM_FAIL_ACT_T of 0 lands in the same tick)."""
         prm = self.params
-        last = self._last_setpoint_us
-        if last is None or t_us - last >= int(prm.offboard_loss_timeout_s * 1e6):
+        action = decide_failsafe(t_us, self.mode, self._last_setpoint_us, self._failsafe_action_at_us, prm)
+        if action is FailsafeAction.HOLD:
             self.mode = M.AUTO_LOITER
             self.failsafe = "offboard setpoint loss: hold"
             self._failsafe_action_at_us = t_us + int(prm.failsafe_action_delay_s * 1e6)
@@ -24,10 +77,8 @@ class FailsafeMixin:
                                f"{prm.offboard_loss_timeout_s:g} s: hold, land in "
                                f"{prm.failsafe_action_delay_s:g} s")
             self._hold(t_us, snap)
-
-    def _failsafe_action_tick(self, t_us: int, snap: Snapshot) -> None:
-        """The failsafe hold has lasted COM_FAIL_ACT_T: land."""
-        if self._failsafe_action_at_us is not None and t_us >= self._failsafe_action_at_us:
+            action = decide_failsafe(t_us, self.mode, self._last_setpoint_us, self._failsafe_action_at_us, prm)
+        if action is FailsafeAction.LAND:
             self._failsafe_action_at_us = None
             self.failsafe = "offboard setpoint loss: land"
             self._say(WARNING, "Failsafe: landing")
@@ -35,12 +86,10 @@ class FailsafeMixin:
             self._land(t_us, snap)
 
     def _det_watch(self, snap: Snapshot) -> None:
-        """Decoupling margin watch (with hysteresis: re-arms above twice the threshold)."""
+        """Decoupling margin watch: say so when :func:`det_warned` sets the warning."""
         prm = self.params
-        if self.armed and not snap.on_ground:
-            if snap.det_ratio < prm.det_warn_ratio and not self._det_warned:
-                self._det_warned = True
-                self._say(WARNING, f"Decoupling margin low: |det D|/|det D_hover| = {snap.det_ratio:.3g} "
-                                   f"(< TR_DET_WARN = {prm.det_warn_ratio:g})")
-            elif snap.det_ratio > 2.0 * prm.det_warn_ratio:
-                self._det_warned = False
+        was = self._det_warned
+        self._det_warned = det_warned(self.armed and not snap.on_ground, snap.det_ratio, was, prm)
+        if self._det_warned and not was:
+            self._say(WARNING, f"Decoupling margin low: |det D|/|det D_hover| = {snap.det_ratio:.3g} "
+                               f"(< TR_DET_WARN = {prm.det_warn_ratio:g})")

@@ -354,8 +354,6 @@ class FlightLogic(ReferenceMixin, ManeuversMixin, ArmingMixin, OffboardMixin, Fa
             self._rtl_tick(t_us, snap)
         elif mode is M.AUTO_MISSION:
             self._mission_tick(t_us, snap)
-        elif mode is M.OFFBOARD:
-            self._offboard_loss_check(t_us, snap)
         elif mode is M.AUTO_LOITER and self._activity is Activity.HOLD_PENDING:
             self._hold(t_us, snap)
-        self._failsafe_action_tick(t_us, snap)
+        self._failsafe_tick(t_us, snap)  # OFFBOARD's setpoint loss and the failsafe's land (failsafe.py)
