@@ -10,8 +10,9 @@ vehicle was left armed in AUTO.MISSION, stuck at item 328.
   switch holds in AUTO.LOITER;
 * the real service over MAVLink (mission upload protocol, pymavlink): the found 600-item
   mission, chains of each kind up to the MAX_MISSION_ITEMS cap, the cap itself (one more is
-  MAV_MISSION_NO_SPACE), empty missions.  DO_JUMP is not supported (an upload with it is refused
-  MAV_MISSION_UNSUPPORTED), so no mission can loop.
+  MAV_MISSION_NO_SPACE), empty missions.  DO_JUMP is supported (PX4's repeat counts, at most
+  MAX_JUMP_REPEAT); a jump to itself is refused MAV_MISSION_INVALID_PARAM1, and a loop over
+  instant items only is cut after MAX_INSTANT_PASSES (the vehicle holds).
 """
 
 from __future__ import annotations
@@ -27,9 +28,10 @@ from pymavlink.dialects.v20 import common as M
 
 from support.flight_driver import Driver
 from support.missions import item, upload
-from tiltrotor_sitl.flight.types import (ACCEPTED, DO_CHANGE_SPEED, FAILED, MissionItem, NAV_LAND, NAV_LOITER_TIME,
+from tiltrotor_sitl.flight.missions import MAX_INSTANT_PASSES
+from tiltrotor_sitl.flight.types import (ACCEPTED, DO_CHANGE_SPEED, DO_JUMP, FAILED, MissionItem, NAV_LAND, NAV_LOITER_TIME,
                                          NAV_RETURN_TO_LAUNCH, NAV_TAKEOFF, NAV_WAYPOINT)
-from tiltrotor_sitl.mavlink.missions import MAX_MISSION_ITEMS
+from tiltrotor_sitl.mavlink.missions import MAX_JUMP_REPEAT, MAX_MISSION_ITEMS
 
 NAN3 = (math.nan,) * 3
 REPORT: list[str] = []
@@ -84,6 +86,17 @@ def test_a_chain_of_land_or_rtl_on_the_ground_ends_at_the_first(command):
     assert d.do(d.fl.set_mode, "AUTO.MISSION").result == ACCEPTED
     assert d.do(d.fl.arm).result == ACCEPTED
     assert _reached(d) == [0] and d.fl.mission.state == "done"
+
+
+def test_a_do_jump_loop_over_instant_items_only_is_cut_and_the_vehicle_holds():
+    d = _driver()
+    # eleven jumps back to a speed change, 1000 repeats each: ~77 000 passes if nothing cut them
+    d.fl.set_mission([_speed(0), *(MissionItem(i, DO_JUMP, NAN3, 0.0, float(MAX_JUMP_REPEAT)) for i in range(1, 12))])
+    assert d.do(d.fl.set_mode, "AUTO.MISSION").result == ACCEPTED
+    assert d.do(d.fl.arm).result == ACCEPTED
+    assert d.fl.mission.state == "done" and any("DO_JUMP loop" in t for _, t in d.texts), d.texts[-3:]
+    assert len(_reached(d)) <= 12 + MAX_INSTANT_PASSES
+    REPORT.append(f"  pure logic: a DO_JUMP loop over DO_CHANGE_SPEED only: cut after {MAX_INSTANT_PASSES} passes")
 
 
 ITEM = st.sampled_from(["speed", "land", "rtl", "waypoint_here", "loiter_time_0"])
@@ -227,7 +240,7 @@ def test_the_cap_and_empty_missions(svc):
     upload(c, [], expect=M.MAV_MISSION_NO_SPACE, count=MAX_MISSION_ITEMS + 1)
     c.wait(lambda m: any("at most" in t for _, _, t in c.texts), 5, "the NO_SPACE reason")
     assert any(f"{MAX_MISSION_ITEMS + 1} items, at most {MAX_MISSION_ITEMS}" in t for _, _, t in c.texts)
-    upload(c, [item(0, M.MAV_CMD_DO_JUMP, p1=1.0)], expect=M.MAV_MISSION_UNSUPPORTED)  # no loops
+    upload(c, [item(0, M.MAV_CMD_DO_JUMP, p1=0.0, p2=1.0)], expect=M.MAV_MISSION_INVALID_PARAM1)  # to itself
     upload(c, [])  # an empty mission: accepted, nothing to fly
     assert c.set_mode("LOITER").result == M.MAV_RESULT_ACCEPTED
     assert c.set_mode("MISSION").result == M.MAV_RESULT_DENIED

@@ -168,6 +168,18 @@ def test_waypoint_mission_reports_each_item(service, tmp_path):
     assert "landed and disarmed" in r.stdout
 
 
+def test_qgc_plan_with_do_items_in_frame_mission_ending_in_rtl_is_flown(service):
+    """A plan as QGroundControl writes it (tests/data/qgc-example-mission.plan): DO_CHANGE_SPEED,
+    camera trigger distance and a gimbal item in MAV_FRAME_MISSION, yaw null (NaN), a fence and a
+    rally point (not flown by this script), and RTL last, also in frame 2 (issue 9)."""
+    path = Path(__file__).parent.parent / "data" / "qgc-example-mission.plan"
+    n = len(json.loads(path.read_text())["mission"]["items"])
+    r = run_mission("waypoints.py", "--url", service["url"], *CONNECT, "--plan", str(path))
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert re.findall(rf"reached item (\d+)/{n}", r.stdout) == [str(i) for i in range(1, n + 1)], r.stdout
+    assert "landed and disarmed" in r.stdout
+
+
 def test_hover_step_reports_rise_and_overshoot(service):
     r = run_mission("hover_step.py", "--url", service["url"], *CONNECT, "--axes", "z", "--settle-s", "4")
     assert r.returncode == 0, r.stdout + r.stderr

@@ -147,7 +147,7 @@ def test_a_setpoint_stamped_with_the_vehicle_clock_extrapolates_from_its_stamp()
     (Setpoint(NAN3, NAN3, (0.0, 9.0, 0.0)), "MPC_ACC_HOR_MAX"),
 ])
 def test_setpoints_beyond_the_limits_are_rejected_and_the_last_good_target_kept(sp, why):
-    d = Driver()
+    d = Driver(params=FlightParams(max_horizontal_m=500.0, max_altitude_m=120.0))  # a fence to cross (PX4: 0 = off)
     x, y, z = _hover_in_offboard(d)
     ref_before = d.fl.reference
     d.events = []

@@ -24,7 +24,8 @@ from tiltrotor_sitl.mavlink import setpoints
 
 NAN = math.nan
 NAN3 = (NAN,) * 3
-PRM = FlightParams()
+#: the geofence set explicitly (PX4's defaults are 0 = off): the checks below need a limit to cross
+PRM = FlightParams(max_horizontal_m=500.0, max_altitude_m=120.0)
 LIMITS = Limits(PRM)
 
 

@@ -2,7 +2,7 @@
 
 Every check answers "" (within the limits) or the one-line reason, which the caller sends as
 STATUSTEXT / COMMAND_ACK text / MISSION_ACK.  The geofence is PX4's cylinder around home
-(GF_MAX_HOR_DIST, GF_MAX_VER_DIST) plus the ground (home altitude); setpoint rates and
+(GF_MAX_HOR_DIST, GF_MAX_VER_DIST; 0 = no limit, PX4's default) plus the ground (home altitude); setpoint rates and
 accelerations are PX4's MPC_* setpoint limits.  The same geofence serves targets (takeoff,
 reposition, mission items: every axis given) and offboard setpoints (NaN axes unused).
 """
@@ -31,11 +31,11 @@ class Limits:
         x, y, z = position_enu_m
         prm = self.params
         horizontal_m = math.hypot(_or0(x), _or0(y))
-        if horizontal_m > prm.max_horizontal_m:
+        if 0 < prm.max_horizontal_m < horizontal_m:  # 0: no limit (PX4's default)
             return f"{what} {horizontal_m:.1f} m from home is beyond GF_MAX_HOR_DIST = {prm.max_horizontal_m:g} m"
         if not math.isnan(z):
             alt = "target altitude" if what == "target" else "altitude"
-            if z > prm.max_altitude_m:
+            if 0 < prm.max_altitude_m < z:
                 return f"{alt} {z:.1f} m is above GF_MAX_VER_DIST = {prm.max_altitude_m:g} m"
             if z < -1e-6:
                 return f"{alt} {z:.2f} m is below the ground (home)"

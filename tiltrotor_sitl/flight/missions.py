@@ -15,11 +15,17 @@ from dataclasses import dataclass, field
 from typing import Union
 
 from ..core import frames
-from .types import (DO_CHANGE_SPEED, INFO, NAV_LAND, NAV_LOITER_TIME, NAV_LOITER_UNLIM, NAV_RETURN_TO_LAUNCH,
-                    NAV_TAKEOFF, NAV_WAYPOINT, CommandResult, DENIED, WARNING, MissionItem, MissionState, ACCEPTED)
+from .types import (DO_CHANGE_SPEED, DO_JUMP, INFO, INSTANT_COMMANDS, NAV_LAND, NAV_LOITER_TIME, NAV_LOITER_UNLIM,
+                    NAV_RETURN_TO_LAUNCH, NAV_TAKEOFF, NAV_WAYPOINT, CommandResult, DENIED, WARNING, MissionItem,
+                    MissionState, ACCEPTED)
 
 #: LOITER_UNLIM waits until this simulation time (never)
 FOREVER_US = 2 ** 62
+#: the passes over items done at once (DO_* items, LAND/RTL on the ground) one start may make
+#: beyond len(items): a bound, since a DO_JUMP can loop over instant items only.  Without jumps a
+#: start passes at most len(items); beyond len(items) + this the mission ends and the vehicle
+#: holds, with a STATUSTEXT (README "Mission items").
+MAX_INSTANT_PASSES = 10_000
 
 
 @dataclass(frozen=True)
@@ -82,6 +88,10 @@ class Mission:
     wait_until_us: int = 0
     #: seq/total/state changed since the service last announced MISSION_CURRENT
     changed: bool = True
+    #: DO_JUMP: jumps taken per DO_JUMP item (seq -> count), as PX4's do_jump_current_count
+    jumps_done: dict[int, int] = field(default_factory=dict)
+    #: the item a DO_JUMP being passed sends the mission to (None: the next one)
+    jump_to: int | None = None
 
     # ---------------------------------------------------------------- views
     @property
@@ -115,6 +125,7 @@ class Mission:
         """Start (or resume) the mission at the current item (from 0 after it finished)."""
         if self.state is MissionState.DONE or self.current >= len(self.items):
             self.current = 0
+            self.jumps_done.clear()  # a mission flown again repeats its jumps (PX4 resets the counters)
         self.state = MissionState.IDLE
         self.changed = True
         return self._start_items(on_ground, here_enu_m, takeoff_alt_m)
@@ -165,14 +176,21 @@ class Mission:
         return [Reached(item.seq)]
 
     def _start_items(self, on_ground: bool, here_enu_m, takeoff_alt_m: float) -> list[Step]:
-        """Start the current item.  Items that are done at once (DO_CHANGE_SPEED; LAND or RTL
-        on the ground) are passed in a loop, never by recursion: 600 DO_CHANGE_SPEED items in
-        a row used to overflow Python's stack (README "Hardening report" class 9).  Each pass moves to a later item,
-        so the loop ends within len(items) passes."""
+        """Start the current item.  Items that are done at once (DO_* items; LAND or RTL on the
+        ground) are passed in a loop, never by recursion: 600 DO_CHANGE_SPEED items in a row
+        used to overflow Python's stack (README "Hardening report" class 9).  Without DO_JUMP each
+        pass moves to a later item; a DO_JUMP may loop over instant items only, so the loop is
+        bounded by MAX_INSTANT_PASSES, after which the mission ends and the vehicle holds."""
         out: list[Step] = []
-        for _ in range(len(self.items)):
+        for _ in range(len(self.items) + MAX_INSTANT_PASSES):
             if not self._start_one(on_ground, here_enu_m, takeoff_alt_m, out) or not self._advance(on_ground, out):
-                break
+                return out
+        self.state = MissionState.DONE
+        self.changed = True
+        out.append(Say(WARNING, f"Mission: {len(self.items) + MAX_INSTANT_PASSES} items passed without a "
+                                "position to fly (a DO_JUMP loop without a waypoint); holding"))
+        if not on_ground:
+            out.append(Hold())
         return out
 
     def _start_one(self, on_ground: bool, here, takeoff_alt_m: float, out: list[Step]) -> bool:
@@ -180,10 +198,16 @@ class Mission:
         item = self.items[self.current]
         self.reached_sent = False
         target = tuple(here[k] if math.isnan(item.position_enu_m[k]) else item.position_enu_m[k] for k in range(3))
-        if item.command == DO_CHANGE_SPEED:
-            if item.param2 > 0:
+        if item.command in INSTANT_COMMANDS:
+            if item.command == DO_CHANGE_SPEED and item.param2 > 0:  # -1 or NaN: no change (MAVLink)
                 out.append(ChangeSpeed(item.param2))
-            out += self._mark_reached(item)
+            elif item.command == DO_JUMP:
+                # param1 the target item, param2 the repeat count (validated: an item, 0..MAX_JUMP_REPEAT)
+                done = self.jumps_done.get(item.seq, 0)
+                if done < int(item.param2):
+                    self.jumps_done[item.seq] = done + 1
+                    self.jump_to = int(item.param1)
+            out += self._mark_reached(item)  # DO_LAND_START and payload items: nothing to do
             return True
         if on_ground and item.command != NAV_TAKEOFF:
             if item.command in (NAV_LAND, NAV_RETURN_TO_LAUNCH):
@@ -215,13 +239,14 @@ class Mission:
         """Move past the current item: True when there is a next one to start; False when
         the mission is finished (after LAND/RTL, or the last item), holding if airborne."""
         item = self.items[self.current]
-        if item.command in (NAV_LAND, NAV_RETURN_TO_LAUNCH) or self.current + 1 >= len(self.items):
+        nxt, self.jump_to = (self.current + 1 if self.jump_to is None else self.jump_to), None
+        if item.command in (NAV_LAND, NAV_RETURN_TO_LAUNCH) or nxt >= len(self.items):
             self.state = MissionState.DONE
             self.changed = True
             out.append(Say(INFO, "Mission finished" + ("" if on_ground else ", holding")))
             if not on_ground:
                 out.append(Hold())
             return False
-        self.current += 1
+        self.current = nxt
         self.changed = True
         return True

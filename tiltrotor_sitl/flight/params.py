@@ -52,9 +52,10 @@ class FlightParams:
     acceptance_radius_m: float = 2.0
     #: RTL_RETURN_ALT: RTL climbs to at least this altitude above home
     rtl_return_alt_m: float = 10.0
-    #: GF_MAX_HOR_DIST, GF_MAX_VER_DIST: targets beyond these are refused
-    max_horizontal_m: float = 500.0
-    max_altitude_m: float = 120.0
+    #: GF_MAX_HOR_DIST, GF_MAX_VER_DIST: targets beyond these are refused, and flying beyond them is
+    #: a geofence breach (GF_ACTION); 0 = no limit, PX4's defaults (README "Geofence")
+    max_horizontal_m: float = 0.0
+    max_altitude_m: float = 0.0
     #: MPC_JERK_AUTO, MPC_JERK_MAX: PX4's jerk limits, held as parameters; the profiles here are
     #: constant-acceleration pieces (jerk unbounded at a piece change), see README "Offboard and auto limits"
     jerk_auto_m_s3: float = 4.0
@@ -70,11 +71,11 @@ class FlightParams:
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
             v = getattr(self, f.name)
-            if f.name in ("disarm_after_land_s", "disarm_preflight_s"):
+            if f.name in ("disarm_after_land_s", "disarm_preflight_s", "max_horizontal_m", "max_altitude_m"):
                 _non_negative(f"flight.{f.name}", v)
             else:
                 _positive(f"flight.{f.name}", v)
         if self.det_warn_ratio >= 1.0:
             raise ConfigError("flight.det_warn_ratio", f"must be < 1, got {self.det_warn_ratio}")
-        if self.takeoff_alt_m > self.max_altitude_m:
+        if 0 < self.max_altitude_m < self.takeoff_alt_m:
             raise ConfigError("flight.takeoff_alt_m", f"must not exceed max_altitude_m ({self.max_altitude_m})")

@@ -30,7 +30,7 @@ EMERGENCY, ALERT, CRITICAL, ERROR, WARNING, NOTICE, INFO = tuple(Severity)[:7]
 
 
 class MissionCommand(enum.IntEnum):
-    """The MAV_CMD values of the mission items this vehicle flies."""
+    """The MAV_CMD values of the mission items this vehicle flies (README "Mission items")."""
 
     NAV_WAYPOINT = 16
     NAV_LOITER_UNLIM = 17
@@ -38,12 +38,46 @@ class MissionCommand(enum.IntEnum):
     NAV_RETURN_TO_LAUNCH = 20
     NAV_LAND = 21
     NAV_TAKEOFF = 22
+    DO_JUMP = 177
     DO_CHANGE_SPEED = 178
+    DO_LAND_START = 189
 
 
 (NAV_WAYPOINT, NAV_LOITER_UNLIM, NAV_LOITER_TIME, NAV_RETURN_TO_LAUNCH, NAV_LAND, NAV_TAKEOFF,
- DO_CHANGE_SPEED) = MissionCommand
+ DO_JUMP, DO_CHANGE_SPEED, DO_LAND_START) = MissionCommand
 MISSION_COMMANDS = tuple(MissionCommand)
+
+
+class PayloadCommand(enum.IntEnum):
+    """Mission items for a camera, a gimbal or a region of interest.  PX4 accepts them and
+    hands them to payload drivers; with no such hardware nothing happens.  The vehicle has no
+    payload, so it accepts them too and passes them at once (MISSION_ITEM_REACHED), as a PX4
+    without a camera does (README "Mission items")."""
+
+    DO_SET_ROI_LOCATION = 195
+    DO_SET_ROI_WPNEXT_OFFSET = 196
+    DO_SET_ROI_NONE = 197
+    DO_SET_ROI = 201
+    DO_DIGICAM_CONTROL = 203
+    DO_MOUNT_CONFIGURE = 204
+    DO_MOUNT_CONTROL = 205
+    DO_SET_CAM_TRIGG_DIST = 206
+    DO_SET_CAM_TRIGG_INTERVAL = 214
+    SET_CAMERA_MODE = 530
+    SET_CAMERA_ZOOM = 531
+    SET_CAMERA_FOCUS = 532
+    DO_GIMBAL_MANAGER_PITCHYAW = 1000
+    DO_GIMBAL_MANAGER_CONFIGURE = 1001
+    IMAGE_START_CAPTURE = 2000
+    IMAGE_STOP_CAPTURE = 2001
+    DO_TRIGGER_CONTROL = 2003
+    VIDEO_START_CAPTURE = 2500
+    VIDEO_STOP_CAPTURE = 2501
+
+
+PAYLOAD_COMMANDS = tuple(PayloadCommand)
+#: items passed at once, without flying (reported reached as they pass)
+INSTANT_COMMANDS = (DO_CHANGE_SPEED, DO_LAND_START, DO_JUMP, *PAYLOAD_COMMANDS)
 
 #: PX4's arming "force" magic number (MAV_CMD_COMPONENT_ARM_DISARM param2)
 FORCE_MAGIC = 21196.0

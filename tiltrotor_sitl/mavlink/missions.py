@@ -26,7 +26,9 @@ from dataclasses import dataclass
 from pymavlink.dialects.v20 import common as mav
 
 from ..flight.severity import Severity
-from ..flight.types import MISSION_COMMANDS, MissionItem
+from ..flight.types import (DO_CHANGE_SPEED, DO_JUMP, DO_LAND_START, MISSION_COMMANDS, NAN3, NAV_LAND,
+                            NAV_LOITER_TIME, NAV_LOITER_UNLIM, NAV_RETURN_TO_LAUNCH, NAV_TAKEOFF, NAV_WAYPOINT,
+                            PAYLOAD_COMMANDS, MissionItem)
 from ..core.geodesy import LocalGeodetic
 
 NAV_FRAMES = (mav.MAV_FRAME_GLOBAL, mav.MAV_FRAME_GLOBAL_INT, mav.MAV_FRAME_GLOBAL_RELATIVE_ALT,
@@ -74,46 +76,109 @@ class MissionError(ValueError):
         super().__init__(text)
 
 
+#: the params (1-based) each item uses; NaN in a used param means "the default" (PX4, MAVLink:
+#: "NaN ... to indicate optional/default values"), an infinite one is refused; the params an
+#: item does not use are ignored whatever they hold (MAVSDK sends NaN there)
+USED_PARAMS = {
+    NAV_WAYPOINT: (1, 2, 4), NAV_LOITER_UNLIM: (4,), NAV_LOITER_TIME: (1, 4), NAV_RETURN_TO_LAUNCH: (),
+    NAV_LAND: (4,), NAV_TAKEOFF: (4,), DO_JUMP: (1, 2), DO_CHANGE_SPEED: (2,), DO_LAND_START: (),
+}
+#: the items flown to a position (param5-7); the others ignore their frame and position
+POSITION_COMMANDS = (NAV_WAYPOINT, NAV_LOITER_UNLIM, NAV_LOITER_TIME, NAV_LAND, NAV_TAKEOFF)
+#: the most repeats one DO_JUMP may ask for (a bound: a mission ends; PX4 counts in uint16)
+MAX_JUMP_REPEAT = 1000
+#: PX4 items the vehicle declines, with the one-line reason (README "Mission items")
+DECLINED = {
+    mav.MAV_CMD_NAV_LOITER_TURNS: "loiter circles are not flown (a multicopter stop-and-go sequencer)",
+    mav.MAV_CMD_NAV_LOITER_TO_ALT: "loiter circles are not flown (a multicopter stop-and-go sequencer)",
+    mav.MAV_CMD_NAV_DELAY: "NAV_DELAY is not supported (use a waypoint's hold time, param1)",
+    mav.MAV_CMD_NAV_VTOL_TAKEOFF: "VTOL items need a fixed-wing mode the vehicle does not have",
+    mav.MAV_CMD_NAV_VTOL_LAND: "VTOL items need a fixed-wing mode the vehicle does not have",
+    mav.MAV_CMD_DO_VTOL_TRANSITION: "VTOL items need a fixed-wing mode the vehicle does not have",
+    mav.MAV_CMD_DO_SET_SERVO: "the vehicle has no servo outputs to set",
+    mav.MAV_CMD_DO_SET_ACTUATOR: "the vehicle has no actuator outputs to set",
+    mav.MAV_CMD_DO_WINCH: "the vehicle has no winch",
+    mav.MAV_CMD_DO_GRIPPER: "the vehicle has no gripper",
+    mav.MAV_CMD_CONDITION_DELAY: "CONDITION_* items are not supported (PX4 does not fly them either)",
+    mav.MAV_CMD_CONDITION_DISTANCE: "CONDITION_* items are not supported (PX4 does not fly them either)",
+}
+
+
+def _command_name(command: int) -> str:
+    """MAVLink's name for a command (``NAV_WAYPOINT``), or "" when it has none."""
+    entry = mav.enums["MAV_CMD"].get(command)
+    return entry.name.removeprefix("MAV_CMD_") if entry is not None and command != mav.MAV_CMD_ENUM_END else ""
+
+
+def _bad_param(where: str, k: int, v: float) -> MissionError:
+    return MissionError(getattr(mav, f"MAV_MISSION_INVALID_PARAM{k}"), f"Mission rejected: {where}: param{k} is {v!r}")
+
+
+def _check_jump(where: str, it: RawItem, count: int) -> None:
+    """DO_JUMP: param1 an item of this mission other than itself, param2 a whole repeat count."""
+    target, repeat = it.param1, it.param2
+    if not (math.isfinite(target) and target == int(target) and 0 <= target < count and target != it.seq):
+        raise MissionError(mav.MAV_MISSION_INVALID_PARAM1, f"Mission rejected: {where}: DO_JUMP to {target!r} "
+                           f"is not another item of the {count}")
+    if not (math.isfinite(repeat) and repeat == int(repeat) and 0 <= repeat <= MAX_JUMP_REPEAT):
+        raise MissionError(mav.MAV_MISSION_INVALID_PARAM2, f"Mission rejected: {where}: DO_JUMP repeat {repeat!r} "
+                           f"is not a whole number in 0..{MAX_JUMP_REPEAT}")
+
+
+def _position(where: str, it: RawItem, geo: LocalGeodetic, home_alt_m: float) -> tuple[float, float, float]:
+    """param5-7 -> ENU; NaN (or 0, 0) lat/lon and NaN altitude keep the vehicle's (PX4)."""
+    if it.frame not in NAV_FRAMES:
+        raise MissionError(mav.MAV_MISSION_UNSUPPORTED_FRAME, f"Mission rejected: {where}: frame {it.frame} is "
+                           f"not supported for {_command_name(it.command)} (use GLOBAL or GLOBAL_RELATIVE_ALT)")
+    lat, lon = it.lat_deg, it.lon_deg
+    keep = (math.isnan(lat) and math.isnan(lon)) or (lat == 0.0 and lon == 0.0)
+    if not keep and not (math.isfinite(lat) and math.isfinite(lon) and abs(lat) <= 90.0 and abs(lon) <= 180.0
+                         and lat != 0.0 and lon != 0.0):
+        raise MissionError(mav.MAV_MISSION_INVALID_PARAM5_X, f"Mission rejected: {where}: bad latitude/longitude "
+                           f"({lat}, {lon})")
+    if math.isinf(it.z) or abs(it.z) > 1e6:
+        raise MissionError(mav.MAV_MISSION_INVALID_PARAM7, f"Mission rejected: {where}: altitude is {it.z!r}")
+    alt = it.z + (home_alt_m if it.frame in RELATIVE_FRAMES else 0.0)
+    if math.isnan(alt):
+        alt = home_alt_m
+    e, n, u = geo.geodetic_to_enu(geo.home.lat_deg if keep else lat, geo.home.lon_deg if keep else lon, alt)
+    return (math.nan if keep else e, math.nan if keep else n, math.nan if math.isnan(it.z) else u)
+
+
 def resolve(items: list[RawItem], geo: LocalGeodetic, home_alt_m: float, limits_check) -> list[MissionItem]:
-    """Validate and convert to the local ENU frame; raises MissionError(MAV_MISSION_RESULT, text)."""
+    """Validate and convert to the local ENU frame; raises MissionError(MAV_MISSION_RESULT, text).
+
+    What is accepted, and why, is README "Mission items": PX4's rules where the vehicle flies
+    the item, a one-line refusal where it declines."""
     out = []
     for it in items:
         where = f"item {it.seq}"
-        if it.command not in MISSION_COMMANDS:
+        if it.command in DECLINED:
             raise MissionError(mav.MAV_MISSION_UNSUPPORTED, f"Mission rejected: {where}: command {it.command} "
-                               f"is not supported")
-        for k, v in enumerate((it.param1, it.param2, it.param3)):
-            if not math.isfinite(v) and not (it.command == mav.MAV_CMD_NAV_TAKEOFF and k == 0):
-                raise MissionError(getattr(mav, f"MAV_MISSION_INVALID_PARAM{k + 1}"),
-                                   f"Mission rejected: {where}: param{k + 1} is {v!r}")
-        if it.command == mav.MAV_CMD_DO_CHANGE_SPEED:
-            out.append(MissionItem(it.seq, it.command, (math.nan,) * 3, it.param1, it.param2, it.param3, it.param4,
-                                   bool(it.autocontinue)))
+                               f"({_command_name(it.command)}): {DECLINED[it.command]}")
+        if it.command in PAYLOAD_COMMANDS:  # accepted and passed: no payload (flight/types.py PayloadCommand)
+            out.append(MissionItem(it.seq, it.command, NAN3, autocontinue=bool(it.autocontinue)))
             continue
-        if it.frame not in NAV_FRAMES:
-            raise MissionError(mav.MAV_MISSION_UNSUPPORTED_FRAME, f"Mission rejected: {where}: frame {it.frame} is "
-                               f"not supported (use GLOBAL or GLOBAL_RELATIVE_ALT)")
-        if not all(math.isfinite(v) for v in (it.lat_deg, it.lon_deg)) or \
-                (it.lat_deg == 0.0) != (it.lon_deg == 0.0):
-            raise MissionError(mav.MAV_MISSION_INVALID_PARAM5_X, f"Mission rejected: {where}: bad latitude/longitude "
-                               f"({it.lat_deg}, {it.lon_deg})")
-        if not math.isfinite(it.z):
-            raise MissionError(mav.MAV_MISSION_INVALID_PARAM7, f"Mission rejected: {where}: altitude is {it.z!r}")
-        alt = it.z + (home_alt_m if it.frame in RELATIVE_FRAMES else 0.0)
-        if it.lat_deg == 0.0 and it.lon_deg == 0.0:  # PX4: no position = where the vehicle is
-            _, _, u = geo.geodetic_to_enu(geo.home.lat_deg, geo.home.lon_deg, alt)
-            enu = (math.nan, math.nan, u)
-        else:
-            enu = geo.geodetic_to_enu(it.lat_deg, it.lon_deg, alt)
-        if it.command in (mav.MAV_CMD_NAV_LAND, mav.MAV_CMD_NAV_RETURN_TO_LAUNCH):
-            enu = (enu[0], enu[1], math.nan)
-        else:
-            check = tuple(0.0 if math.isnan(c) else c for c in enu)
-            why = limits_check(check)
-            if why:
-                raise MissionError(mav.MAV_MISSION_DENIED, f"Mission rejected: {where}: {why}")
-        out.append(MissionItem(it.seq, it.command, enu, it.param1, it.param2, it.param3, it.param4,
-                               bool(it.autocontinue)))
+        if it.command not in MISSION_COMMANDS:
+            name = _command_name(it.command)
+            raise MissionError(mav.MAV_MISSION_UNSUPPORTED, f"Mission rejected: {where}: command {it.command} "
+                               f"is not supported" + (f" ({name})" if name else ""))
+        params = (it.param1, it.param2, it.param3, it.param4)
+        for k in USED_PARAMS[it.command]:
+            if math.isinf(params[k - 1]):
+                raise _bad_param(where, k, params[k - 1])
+        if it.command == DO_JUMP:
+            _check_jump(where, it, len(items))
+        enu = NAN3
+        if it.command in POSITION_COMMANDS:
+            enu = _position(where, it, geo, home_alt_m)
+            if it.command == NAV_LAND:
+                enu = (enu[0], enu[1], math.nan)
+            else:
+                why = limits_check(tuple(0.0 if math.isnan(c) else c for c in enu))
+                if why:
+                    raise MissionError(mav.MAV_MISSION_DENIED, f"Mission rejected: {where}: {why}")
+        out.append(MissionItem(it.seq, it.command, enu, *params, bool(it.autocontinue)))
     return out
 
 
