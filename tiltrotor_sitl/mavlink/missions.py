@@ -7,11 +7,11 @@ MISSION_ITEM_INT/MISSION_ITEM -> the client's MISSION_ACK.  As PX4, home is not 
 Only the MISSION type is stored; FENCE and RALLY lists are empty (count 0) and uploads of
 them are refused with MAV_MISSION_UNSUPPORTED.
 
-The whole upload is validated before the flight logic sees it: supported commands
-(TAKEOFF, WAYPOINT, LOITER_UNLIM, LOITER_TIME, LAND, RETURN_TO_LAUNCH, DO_CHANGE_SPEED),
-global frames (GLOBAL[_INT], GLOBAL_RELATIVE_ALT[_INT]; MISSION for DO items), finite
-coordinates, and targets within GF_MAX_HOR_DIST / GF_MAX_VER_DIST.  A refused upload
-keeps the previous mission.
+The whole upload is validated before the flight logic sees it (:func:`resolve`, README
+"Mission items" is the table): the commands flown, the payload items accepted and passed, the
+declined ones with their reason (DECLINED); NaN = default in used params, unused params
+ignored; global frames for position items, any frame for the others; targets within
+GF_MAX_HOR_DIST / GF_MAX_VER_DIST (0 = off).  A refused upload keeps the previous mission.
 
 Retries are counted in *wall* time: they wait for the client process, which runs in wall
 time; at ``--speedup max`` a simulation-time timeout would expire before any client could
@@ -99,8 +99,8 @@ DECLINED = {
     mav.MAV_CMD_DO_SET_ACTUATOR: "the vehicle has no actuator outputs to set",
     mav.MAV_CMD_DO_WINCH: "the vehicle has no winch",
     mav.MAV_CMD_DO_GRIPPER: "the vehicle has no gripper",
-    mav.MAV_CMD_CONDITION_DELAY: "CONDITION_* items are not supported (PX4 does not fly them either)",
-    mav.MAV_CMD_CONDITION_DISTANCE: "CONDITION_* items are not supported (PX4 does not fly them either)",
+    mav.MAV_CMD_CONDITION_DELAY: "CONDITION_* items are not supported (the sequencer moves on by position and time only)",
+    mav.MAV_CMD_CONDITION_DISTANCE: "CONDITION_* items are not supported (the sequencer moves on by position and time only)",
 }
 
 
