@@ -28,13 +28,6 @@ from ..core.params import VehicleParams
 # --------------------------------------------------------------------- tracking metrics
 
 
-def _sample_interval_s(t_s: np.ndarray) -> float:
-    """The typical sampling interval of a time column (median spacing; 0 for < 2 samples)."""
-    if t_s.size < 2:
-        return 0.0
-    return float(np.median(np.diff(t_s)))
-
-
 def lap_rms(t_s, err_m, lap_s: float) -> list[float]:
     """RMS of ``err_m`` over each complete lap [k lap_s, (k+1) lap_s), k = 0, 1, ..., from t = 0.
 
@@ -52,7 +45,7 @@ def lap_rms(t_s, err_m, lap_s: float) -> list[float]:
     t, e = t[keep], e[keep]
     if t.size == 0:
         return []
-    dt = _sample_interval_s(t)
+    dt = float(np.median(np.diff(t))) if t.size > 1 else 0.0  # the typical sampling interval
     n_complete = int(math.floor((t.max() + dt) / lap_s + 1e-9))
     if n_complete <= 0:
         return []
@@ -76,6 +69,14 @@ def _error_column(cols: Mapping[str, np.ndarray]) -> np.ndarray | None:
     return None
 
 
+#: the keys of :func:`tracking_summary`, in its order
+SUMMARY_KEYS = ("rows", "t_start_s", "t_end_s", "duration_s", "final_error_m", "lap_s", "lap_rms_m",
+                "laps_complete", "last_lap_rms_m", "max_error_m", "max_error_after_first_lap_m", "rms_error_m",
+                "last_lap_max_error_m", "saturated_rows", "saturated_rows_after_10s", "last_saturated_t_s",
+                "min_det_ratio", "max_rotor_speed_rad_s", "min_rotor_speed_abs_rad_s", "max_rotor_step_rad_s",
+                "lowest_z_m", "lowest_z_t_s")
+
+
 def tracking_summary(table_columns: Mapping[str, Any], lap_s: float | None) -> dict[str, Any]:
     """The numbers a reader checks in a tracking run, from a state table by column name.
 
@@ -97,15 +98,8 @@ def tracking_summary(table_columns: Mapping[str, Any], lap_s: float | None) -> d
 
     Plain floats and ints, so the result is JSON-ready."""
     cols = {k: np.asarray(v) for k, v in table_columns.items()}
-    out: dict[str, Any] = {"rows": 0, "t_start_s": None, "t_end_s": None, "duration_s": None,
-                           "final_error_m": None, "lap_s": None if lap_s is None else float(lap_s),
-                           "lap_rms_m": [], "laps_complete": 0, "last_lap_rms_m": None,
-                           "max_error_m": None, "max_error_after_first_lap_m": None,
-                           "rms_error_m": None, "last_lap_max_error_m": None,
-                           "saturated_rows": None, "saturated_rows_after_10s": None,
-                           "last_saturated_t_s": None, "min_det_ratio": None,
-                           "max_rotor_speed_rad_s": None, "min_rotor_speed_abs_rad_s": None,
-                           "max_rotor_step_rad_s": None, "lowest_z_m": None, "lowest_z_t_s": None}
+    out: dict[str, Any] = {**dict.fromkeys(SUMMARY_KEYS), "rows": 0, "lap_rms_m": [], "laps_complete": 0,
+                           "lap_s": None if lap_s is None else float(lap_s)}
     t = np.asarray(cols["t_s"], float) if "t_s" in cols else None
     n = len(t) if t is not None else (len(next(iter(cols.values()))) if cols else 0)
     out["rows"] = int(n)
