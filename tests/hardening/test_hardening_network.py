@@ -188,7 +188,7 @@ def _client_on(port: int) -> Client:
     c.port = port
     c.t_ms = 0
     c.last, c.texts, c.heartbeats, c.sysids = {}, [], [], set()
-    c.target, c.listeners, c._chunks, c.tick = 1, [], {}, None
+    c.target, c.listeners, c._chunks, c.tick, c.streamer = 1, [], {}, None, None
     return c
 
 

@@ -189,6 +189,7 @@ def test_setpoints_for_another_system_are_ignored(svc):
     here = (lpn.x, lpn.y, -3.0)
     next_sp = c.t_ms
     until = c.t_ms + 1000
+    c.stream_setpoints()  # the stream outlives this process's hiccups (support/setpoint_streamer.py)
     while c.t_ms < until:  # a stream, so OFFBOARD is allowed
         if c.t_ms >= next_sp:
             c.send_position_target(*here)
@@ -214,6 +215,7 @@ def test_setpoints_for_another_system_are_ignored(svc):
     REPORT.append(f"  setpoints for other systems/components: {foreign} sent, all ignored (stayed within 5 cm)")
     # back to a hold for what follows
     assert c.set_mode("LOITER").result == M.MAV_RESULT_ACCEPTED
+    c.stop_streaming()
     _no_exception_logged(svc)
 
 

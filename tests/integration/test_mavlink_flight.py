@@ -117,6 +117,9 @@ def test_offboard_circle_tracks_within_5_cm_and_survives_bad_input(svc):
     # circle to second order (p0 + v0 t + a0 t^2 / 2 from its stamp), not along a tangent.
     # PX4's rule: setpoints must be streaming before OFFBOARD is accepted
     assert c.set_mode("OFFBOARD").result == M.MAV_RESULT_DENIED
+    # the stream is kept alive by a process of its own (support/setpoint_streamer.py): this loop
+    # decides the setpoints, the streamer repeats the last one while this process is off the CPU
+    c.stream_setpoints()
     t_start_ms = c.t_ms + 500
     next_sp = c.t_ms
     while c.t_ms < t_start_ms:
@@ -146,10 +149,10 @@ def test_offboard_circle_tracks_within_5_cm_and_survives_bad_input(svc):
         # ---- 4. bad input during the first lap; the second lap shows the flight is unaffected
         if 10 < tau and "nan" not in bad_done:
             bad_done.add("nan")
-            c.send_position_target(math.nan, 0, -3)
+            c.send_position_target(math.nan, 0, -3, stream=False)
         if 12 < tau and "frame" not in bad_done:
             bad_done.add("frame")
-            c.send_position_target(0, 0, -3, frame=M.MAV_FRAME_GLOBAL)
+            c.send_position_target(0, 0, -3, frame=M.MAV_FRAME_GLOBAL, stream=False)
         if 14 < tau and "command" not in bad_done:
             bad_done.add("command")
             c.mav.command_long_send(1, 1, 31999, 0, 0, 0, 0, 0, 0, 0, 0)
@@ -194,6 +197,7 @@ def test_offboard_circle_tracks_within_5_cm_and_survives_bad_input(svc):
 
     # ---- then land and disarm (COM_DISARM_LAND after touchdown)
     assert c.command(M.MAV_CMD_NAV_LAND).result == M.MAV_RESULT_ACCEPTED
+    c.stop_streaming()  # landing: the offboard stream has done its job
     c.wait(lambda m: m.get_type() == "HEARTBEAT" and not c.armed(), 40, "auto-disarm after landing")
     assert c.last["LOCAL_POSITION_NED"].z > -0.01
     assert c.wait_type("EXTENDED_SYS_STATE", 5).landed_state == M.MAV_LANDED_STATE_ON_GROUND

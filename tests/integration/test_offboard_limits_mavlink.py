@@ -58,6 +58,7 @@ def test_offboard_position_ned_steps_are_flown_within_the_mpc_limits(svc):
             assert c.command(M.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == M.MAV_RESULT_ACCEPTED
             state["armed"] = True
 
+    c.stream_setpoints()  # the stream outlives this process's hiccups (support/setpoint_streamer.py)
     _stream(c, (0.0, 0.0, 0.0), 0.0, 1.0, samples, start)
     assert state["armed"]
     flown = []
@@ -66,6 +67,7 @@ def test_offboard_position_ned_steps_are_flown_within_the_mpc_limits(svc):
         leg = []
         _stream(c, (n, e, d), math.radians(yaw_deg), secs, leg)
         flown += leg
+    c.stop_streaming()
     hor = max(math.hypot(m.vx, m.vy) for m in flown)
     up = max(-m.vz for m in flown)
     down = max(m.vz for m in flown)

@@ -10,6 +10,8 @@ import time
 
 from pymavlink import mavutil
 
+from support.setpoint_streamer import PERIOD_S, SetpointStreamer
+
 
 class Client:
     """A pymavlink client that keeps what it has seen: the vehicle's latest simulation time
@@ -31,6 +33,8 @@ class Client:
         self.listeners = []
         #: called before every receive: a setpoint streamer keeps streaming while any wait runs
         self.tick = None
+        #: the setpoint streamer process (stream_setpoints), which repeats the last setpoint sent
+        self.streamer: SetpointStreamer | None = None
         self._chunks: dict[int, dict[int, str]] = {}
 
     @property
@@ -146,11 +150,31 @@ class Client:
         assert ack.result == 0, ack
 
     def send_position_target(self, n, e, d, vn=0.0, ve=0.0, vd=0.0, mask=0b0000_1101_1100_0000,
-                             frame=mavutil.mavlink.MAV_FRAME_LOCAL_NED, yaw=0.0, acc_ned=(0.0, 0.0, 0.0)):
+                             frame=mavutil.mavlink.MAV_FRAME_LOCAL_NED, yaw=0.0, acc_ned=(0.0, 0.0, 0.0),
+                             stream: bool = True):
         """Stamped with the vehicle's clock as this client last saw it (the vehicle extrapolates a
-        late setpoint from its stamp: FlightLogic._setpoint_anchor_us)."""
-        self.mav.set_position_target_local_ned_send(self.t_ms, self.target, 1, frame, mask, n, e, d, vn, ve, vd,
-                                                    *acc_ned, yaw, 0)
+        late setpoint from its stamp: flight/offboard.py setpoint_anchor_us).  With a streamer
+        running, it repeats this setpoint from now on; ``stream=False`` for a setpoint sent once
+        (a bad one the test throws at the vehicle)."""
+        fields = [self.t_ms, self.target, 1, frame, mask, n, e, d, vn, ve, vd, *acc_ned, yaw, 0]
+        self.mav.set_position_target_local_ned_send(*fields)
+        if self.streamer is not None and stream:
+            self.streamer.set(fields)
+
+    def stream_setpoints(self, period_s: float = PERIOD_S) -> SetpointStreamer:
+        """From now on a child process repeats the last setpoint sent every ``period_s`` of wall
+        time, from this client's socket, to the vehicle this client last heard from (the
+        harness rule: support/setpoint_streamer.py).  ``stop_streaming`` ends it."""
+        if self.streamer is None:
+            alive = self.conn.clients_last_alive  # pymavlink's udpin: the peers heard, when last
+            vehicle = max(alive, key=alive.get)
+            self.streamer = SetpointStreamer(self.conn.port, vehicle, self.mav.srcSystem, period_s)
+        return self.streamer
+
+    def stop_streaming(self) -> int:
+        """End the streamer; how many setpoints it sent (0 without one)."""
+        streamer, self.streamer = self.streamer, None
+        return streamer.stop() if streamer is not None else 0
 
     def fetch_params(self, timeout: float = 15.0) -> dict:
         """PARAM_REQUEST_LIST, then PARAM_REQUEST_READ for any index lost on the way (as QGC does)."""
@@ -179,6 +203,7 @@ class Client:
         raise AssertionError(f"parameters incomplete: {len(got)} of {count[0]}")
 
     def close(self) -> None:
+        self.stop_streaming()
         self.conn.close()
 
 

@@ -4,9 +4,11 @@ from it, while the test's main thread throws things at the vehicle.
 
 Only the pilot thread touches the client's connection; the main thread talks to it through
 ``pilot.call(fn)`` (fn(client) runs in the pilot thread; its result or exception comes back).
-The pilot is not a second client: it hooks into the one ``Client`` (its ``tick`` streams the
+The pilot is not a second client: it hooks into the one ``Client`` (its ``tick`` sends the
 setpoints before every receive, so they keep going while a call waits for an answer; a
-listener records the track).
+listener records the track).  The client's streamer process repeats the last setpoint every
+20 ms of wall time, so a pilot thread starved of CPU on a loaded machine does not starve the
+stream (support/setpoint_streamer.py: the harness rule).
 """
 
 from __future__ import annotations
@@ -53,9 +55,12 @@ def arm_and_takeoff(c, alt_m: float = 3.0, timeout: float = 40.0) -> None:
 
 
 def enter_offboard(c, target_ned) -> int:
-    """Stream the setpoint for 0.5 s of simulation time, then switch (PX4's rule).
-    Returns the number of setpoints sent."""
+    """Stream the setpoint for 0.5 s of simulation time, then switch (PX4's rule); from the
+    first setpoint on, the client's streamer process keeps the stream alive while this
+    thread waits (support/setpoint_streamer.py).  Returns the number of setpoints this
+    thread sent (the streamer counts its own: ``Client.stop_streaming``)."""
     n, e, d = target_ned
+    c.stream_setpoints()
     until = c.t_ms + 500
     next_sp = c.t_ms
     sent = 0
@@ -83,7 +88,8 @@ class Pilot(threading.Thread):
         self._errors: list[tuple[int, float]] = []  # (t_ms, |position - target|)
         self._modes: list[tuple[int, str]] = []
         self._next_sp = 0
-        #: setpoints this pilot sent (the tlog must hold every one of them)
+        #: setpoints this pilot sent (the tlog must hold every one of them); after stop(), with
+        #: those its streamer process repeated
         self.sent = 0
         self.exception: BaseException | None = None
 
@@ -95,6 +101,17 @@ class Pilot(threading.Thread):
 
     def move_to(self, target_ned) -> None:
         self.target = tuple(target_ned)
+
+    @property
+    def streaming(self) -> bool:
+        return self._streaming
+
+    @streaming.setter
+    def streaming(self, on: bool) -> None:
+        """Off: no setpoints at all (the streamer pauses too); on: from the next tick."""
+        self._streaming = on
+        if not on and self.c.streamer is not None:
+            self.c.streamer.set(None)
 
     def mark(self) -> int:
         """The vehicle's simulation time as the pilot last saw it."""
@@ -125,7 +142,8 @@ class Pilot(threading.Thread):
 
     def stop(self) -> None:
         self._halt.set()
-        self.join(5)
+        self.join(30)
+        self.sent += self.c.stop_streaming()
 
     # -- the thread ------------------------------------------------------------------------
     def run(self) -> None:
@@ -133,6 +151,7 @@ class Pilot(threading.Thread):
         self._next_sp = c.t_ms
         c.listeners.append(self._note)
         c.tick = self._tick
+        c.stream_setpoints()  # the stream outlives this thread's hiccups (module doc)
         try:
             while not self._halt.is_set():
                 try:
@@ -172,12 +191,14 @@ class Pilot(threading.Thread):
                 self._modes.append((self.c.t_ms, self.c.mode()))
 
 
-def still_answers(pilot: Pilot, timeout: float = 10.0):
-    """REQUEST_MESSAGE(AUTOPILOT_VERSION): the COMMAND_ACK and the message itself."""
+def still_answers(pilot: Pilot, timeout: float = 30.0, resend_s: float = 3.0):
+    """REQUEST_MESSAGE(AUTOPILOT_VERSION): the COMMAND_ACK and the message itself.  Sent again
+    every ``resend_s`` with the confirmation counting up, as MAVSDK and QGC do: right after a
+    flood the vehicle's socket may still be full, and the kernel drops a datagram that finds
+    it so (a lost request is UDP's, not the vehicle's; the answer to one that arrives is what
+    is checked)."""
 
     def ask(c):
-        c.mav.command_long_send(c.target, 1, M.MAV_CMD_REQUEST_MESSAGE, 0,
-                                M.MAVLINK_MSG_ID_AUTOPILOT_VERSION, 0, 0, 0, 0, 0, 0)
         got = {}
 
         def take(m):
@@ -188,7 +209,17 @@ def still_answers(pilot: Pilot, timeout: float = 10.0):
                 got["av"] = m
             return "ack" in got and "av" in got
 
-        c.wait(take, timeout, "ACK + AUTOPILOT_VERSION")
+        end = time.monotonic() + timeout
+        for confirmation in range(max(1, int(timeout / resend_s))):
+            c.mav.command_long_send(c.target, 1, M.MAV_CMD_REQUEST_MESSAGE, confirmation,
+                                    M.MAVLINK_MSG_ID_AUTOPILOT_VERSION, 0, 0, 0, 0, 0, 0)
+            try:
+                c.wait(take, min(resend_s, max(0.01, end - time.monotonic())), "ACK + AUTOPILOT_VERSION")
+                return got["ack"], got["av"]
+            except AssertionError:
+                if time.monotonic() >= end:
+                    raise
+        c.wait(take, max(0.01, end - time.monotonic()), "ACK + AUTOPILOT_VERSION")
         return got["ack"], got["av"]
 
     return pilot.call(ask, timeout + 5)
