@@ -3,13 +3,14 @@
 ``simulate`` runs the paper's scenario by default (docs/model.md §6): Gait 1, the circle
 of eqs. (5)-(7), start at the origin at rest with |varpi| = 300 rad/s, no ground,
 zero reference acceleration, for two laps (4 pi / 0.1 s).  It writes the state table
-(CSV, and Parquet through pyarrow) with one row per logged step and ends with a
-one-screen summary.
+(CSV and Parquet, both by pyarrow from one Arrow table; the CSV's numbers read back to the
+same float64) with one row per logged step and ends with a one-screen summary.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import json
 import math
@@ -51,11 +52,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--log-rate", type=_positive_float, default=100.0, metavar="HZ",
                    help="state-table rows per simulated second (default 100)")
     p.add_argument("--no-parquet", action="store_true", help="write the CSV table only")
+    p.add_argument("--no-csv", action="store_true",
+                   help="write the Parquet table only (for long runs: the CSV is most of their writing time)")
     p.add_argument("--mcap", action="store_true",
                    help="also write state.mcap: the live view's channels (3-D scene, state) for Foxglove/PlotJuggler")
     p.add_argument("--progress", choices=("auto", "always", "never"), default="auto",
                    help="progress bar (auto: only on a terminal)")
-    p.set_defaults(func=simulate_main)
+    p.set_defaults(func=simulate_main, exit_fast=True)  # os._exit once done: cli/main.py
 
     f = sub.add_parser("figures", help="regenerate the paper's figures (PNG) and summary.json")
     f.add_argument("--out", type=Path, default=Path("runs/figures"), help="output folder (default runs/figures)")
@@ -113,6 +116,7 @@ def simulate_main(args: argparse.Namespace) -> int:
     from ..core import kernel
     from ..analysis.metrics import tracking_summary
     from ..core.sim import Simulation
+    from ..telemetry import state_table
 
     if args.list_presets:
         return list_presets()
@@ -130,7 +134,8 @@ def simulate_main(args: argparse.Namespace) -> int:
     out = _prepare_out(args.out)
     try:
         resolve_gait(config.gait)
-        sim = Simulation(config, reference=reference)
+        with _numba_without_scipy_blas():  # the first kernel call initialises numba
+            sim = Simulation(config, reference=reference)
     except GaitError as exc:
         raise CliError(str(exc)) from None
     for w in sim.gait_check.warnings:
@@ -156,15 +161,16 @@ def simulate_main(args: argparse.Namespace) -> int:
         bar.close()
 
     table = result.table
-    columns = {name: table[:, i] for i, name in enumerate(kernel.LOG_COLUMNS)}
-    csv_path = out / "state.csv"
-    header = ",".join(kernel.LOG_COLUMNS)
-    np.savetxt(csv_path, table, delimiter=",", header=header, comments="", fmt="%.9g")
-    written = [csv_path]
+    cols = state_table.contiguous_columns(table)
+    columns = dict(zip(kernel.LOG_COLUMNS, cols))
+    arrow = state_table.arrow_table(cols, kernel.LOG_COLUMNS)
+    written = []
+    if not args.no_csv:
+        state_table.write_csv(arrow, out / "state.csv")
+        written.append(out / "state.csv")
     if not args.no_parquet:
-        import pyarrow as pa
         import pyarrow.parquet as pq
-        pq.write_table(pa.table(columns), out / "state.parquet")
+        pq.write_table(arrow, out / "state.parquet")
         written.append(out / "state.parquet")
     if args.mcap:
         written.append(_write_mcap(out / "state.mcap", columns))
@@ -193,6 +199,33 @@ def simulate_main(args: argparse.Namespace) -> int:
     written.append(out / "summary.json")
     _print_summary(summary, written)
     return 0 if not result.exit_reason.failed else 1
+
+
+#: numba's first use imports this to offer BLAS to np.dot & co. (numba/np/arraymath.py)
+_SCIPY_BLAS = "scipy.linalg.cython_blas"
+
+
+@contextlib.contextmanager
+def _numba_without_scipy_blas():
+    """Hide scipy's BLAS from numba's one-time initialisation, and only from it.
+
+    When numba first loads or compiles a function it imports ``numba.np.arraymath``, which
+    imports ``scipy.linalg.cython_blas`` to see whether BLAS is there; that pulls in all of
+    ``scipy.linalg`` (about 0.17 s, a third of numba's start-up; issue 14).  The kernel calls
+    no BLAS or LAPACK (it solves its 4x4 system itself, ``kernel.solve4``), and numba keeps
+    what it learns only for ``np.correlate``/``np.convolve`` (a plain loop instead of a BLAS
+    dot); ``np.dot`` and ``np.linalg`` ask scipy again when they are compiled, after the block
+    is lifted.  ``sys.modules[name] = None`` is Python's documented way to make an import
+    fail (ModuleNotFoundError); the previous entry is put back.  The table is bit-identical
+    either way (tests/integration/test_cli_startup.py)."""
+    saved = sys.modules.get(_SCIPY_BLAS, _SCIPY_BLAS)
+    if saved is _SCIPY_BLAS:  # not imported yet: hide it
+        sys.modules[_SCIPY_BLAS] = None
+    try:
+        yield
+    finally:
+        if saved is _SCIPY_BLAS and sys.modules.get(_SCIPY_BLAS, _SCIPY_BLAS) is None:
+            del sys.modules[_SCIPY_BLAS]
 
 
 def _fmt(value, unit: str = "", scale: float = 1.0, digits: int = 4) -> str:

@@ -50,6 +50,7 @@ import pyarrow.csv as pacsv
 from ..core import kernel
 from ..core.snapshot import Snapshot
 from ..service.sinks import VehicleStatus
+from . import state_table
 
 _STAMP = struct.Struct(">Q")
 #: run --max-log-mb default: about 5.5 h of a default run (README, resource bounds)
@@ -243,12 +244,11 @@ class StateTableWriter(_Writer):
         super().__init__(path, budget or LogBudget(DEFAULT_MAX_LOG_MB << 20))
         self.interval_us = interval_us
         self.columns = kernel.LOG_COLUMNS
-        self._schema = pa.schema([(c, pa.float64()) for c in self.columns])
+        self._schema = state_table.schema(self.columns)
         self._buf = np.empty((self.BLOCK, kernel.N_LOG))
         self._n = 0
         self.rows = 0
         self.next_us = 0
-        self._options = pacsv.WriteOptions(include_header=False)
         #: written with the first block (so a failure is reported through on_error, set later)
         self._header = self._encode(self._schema.empty_table(), pacsv.WriteOptions(include_header=True))
         self._header_in_block = False
@@ -285,9 +285,8 @@ class StateTableWriter(_Writer):
             self._header = b""
         if not self._n and not (header_only and self._header):
             return
-        cols = np.ascontiguousarray(self._buf[:self._n].T)  # contiguous columns: zero-copy arrays
-        table = pa.Table.from_arrays([pa.array(cols[i]) for i in range(cols.shape[0])], schema=self._schema)
-        data = self._encode(table, self._options) if self._n else b""
+        table = state_table.arrow_table(state_table.contiguous_columns(self._buf[:self._n]), self.columns)
+        data = state_table.csv_rows(table) if self._n else b""
         header, self._header = self._header, b""
         self._header_in_block = bool(header)
         self.budget.used -= len(header)  # no longer reserved: this block carries it
