@@ -161,13 +161,14 @@ def test_gcs_disappears_and_comes_back(tmp_path):
         z0 = c.last["LOCAL_POSITION_NED"].z
         t_gone = c.t_ms
         c.close()  # the GCS is gone: its port is closed, the vehicle's datagrams are refused
-        time.sleep(1.5)  # 15 s of simulation
+        time.sleep(1.5)  # up to 15 s of simulation (fewer on a loaded machine: the pacer re-bases)
         back = _client_on(port)
         svc.client = back
         hb = back.wait_type("HEARTBEAT", 10)
         assert hb.get_srcSystem() == 1
         back.wait_type("LOCAL_POSITION_NED", 5)
-        assert back.t_ms - t_gone >= 10_000  # the vehicle ran on meanwhile
+        assert back.t_ms > t_gone  # the vehicle ran on meanwhile (its clock, not restarted)
+        back.wait_sim(t_gone + 10_000, 60)  # 10 s of vehicle time since the GCS left, on the new client
         back.wait(lambda m: m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 1, 5, "HEARTBEAT")
         assert back.armed() and back.mode() == "LOITER"
         assert abs(back.last["LOCAL_POSITION_NED"].z - z0) < 0.05  # still holding its altitude

@@ -20,6 +20,7 @@ from tiltrotor_sitl.telemetry import zenoh_config as zc
 from tiltrotor_sitl.service.sinks import VehicleStatus
 from tiltrotor_sitl.core.sim import Simulation
 from tiltrotor_sitl.cli.log import SequenceTracker, Verdict
+from support.logger_harness import wait_meta
 from support.net import free_port
 from support.service import SITL, STARTUP_TIMEOUT_S
 
@@ -80,7 +81,9 @@ def test_parquet_log_is_complete_after_a_signal(sink, tmp_path, sig):
     proc = start_logger(sink.port, out, "--flush-s", "0.2")
     sim = Simulation()
     publish(sink, sim, 1500)
-    time.sleep(0.5)
+    # every sample accounted for by the logger before the signal (its sidecar, rewritten at each
+    # flush), not a fixed sleep: a loaded machine delivers late
+    wait_meta(out, lambda m: m["samples_written"] + m["missing_by_sequence"] >= 1500, proc=proc)
     proc.send_signal(sig)
     stdout, stderr = proc.communicate(timeout=20)
     assert proc.returncode == 0, stderr
@@ -101,11 +104,10 @@ def test_csv_log_stops_after_n_samples_and_flushes_while_running(sink, tmp_path)
     proc = start_logger(sink.port, out, "--samples", "800", "--flush-s", "0.1")
     sim = Simulation()
     publish(sink, sim, 300)
-    time.sleep(1.0)
     # written to disk while still recording: a hard kill now would lose at most what is in memory
+    meta = wait_meta(out, lambda m: m["samples_written"] + m["missing_by_sequence"] >= 300, proc=proc)
     with open(out, newline="") as f:
         rows_on_disk = list(csv.DictReader(f))
-    meta = json.loads(out.with_name("t.csv.meta.json").read_text())
     assert len(rows_on_disk) == 300 and meta["status"] == "recording" and meta["rows_in_memory_now"] == 0
     publish(sink, sim, 700)
     stdout, _ = proc.communicate(timeout=20)
@@ -151,7 +153,7 @@ def test_logger_reports_gaps_from_the_stream(sink, tmp_path):
     publish(sink, sim, 100)
     sink._seq["state"] += 7  # seven samples that never went out (as if lost on the way)
     publish(sink, sim, 100)
-    time.sleep(0.5)
+    wait_meta(out, lambda m: m["samples_written"] + m["missing_by_sequence"] >= 207, proc=proc)
     proc.send_signal(signal.SIGTERM)
     stdout, _ = proc.communicate(timeout=20)
     assert "200 samples written" in stdout and "7 missing by sequence in 1 gap(s)" in stdout

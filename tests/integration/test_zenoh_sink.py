@@ -20,10 +20,14 @@ from tiltrotor_sitl.service.sinks import VehicleStatus
 from tiltrotor_sitl.errors import CliError
 from tiltrotor_sitl.core.sim import Simulation
 from support.net import free_port
+from support.service import STARTUP_TIMEOUT_S
 
 
-def drain(sub, settle_s: float = 0.3, want: int | None = None, limit_s: float = 5.0) -> list:
-    """Everything a subscriber received until nothing came for settle_s (or ``want`` arrived)."""
+def drain(sub, settle_s: float = 0.3, want: int | None = None, limit_s: float | None = None) -> list:
+    """Everything a subscriber received until nothing came for settle_s (or ``want`` arrived).
+    ``limit_s`` only bounds a hang: 5 s, or STARTUP_TIMEOUT_S when ``want`` says what to wait for."""
+    if limit_s is None:
+        limit_s = 5.0 if want is None else STARTUP_TIMEOUT_S
     out, quiet_since, t_end = [], time.monotonic(), time.monotonic() + limit_s
     while time.monotonic() < t_end:
         s = sub.try_recv()
@@ -35,6 +39,14 @@ def drain(sub, settle_s: float = 0.3, want: int | None = None, limit_s: float = 
         out.append(s)
         quiet_since = time.monotonic()
     return out
+
+
+def wait_matched(*publishers) -> None:
+    """Until every publisher has a matching subscriber (zenoh's matching status), bounded: a
+    subscription declared on a loaded machine takes its time to reach the publisher, and a
+    sample published before that is not delivered (so no fixed sleep)."""
+    assert wait_until(lambda: all(p.matching_status.matching for p in publishers), STARTUP_TIMEOUT_S), \
+        "the subscription never reached the publisher"
 
 
 def wait_until(pred, timeout_s: float = 5.0) -> bool:
@@ -70,7 +82,7 @@ def test_topics_schema_rates_and_sequence(pair):
     sink, client = pair
     subs = {t: client.declare_subscriber(f"tt/3/{t}", zenoh.handlers.FifoChannel(10000))
             for t in ("state", "status", "gait")}
-    time.sleep(0.3)
+    wait_matched(sink._pub_state, sink._pub_status, sink._pub_gait)
     sim = Simulation()
     # 2 simulated seconds, one publish per 1 ms physics step, as the service loop does
     for _ in range(2000):
@@ -114,7 +126,7 @@ def test_topics_schema_rates_and_sequence(pair):
 def test_status_events_on_mode_and_failsafe_changes(pair):
     sink, client = pair
     sub = client.declare_subscriber("tt/3/status", zenoh.handlers.FifoChannel(100))
-    time.sleep(0.3)
+    wait_matched(sink._pub_status)
     sim = Simulation()
     sink.publish(sim.advance(1), status())
     sink.publish(sim.advance(1), status())  # unchanged: no event
@@ -171,7 +183,7 @@ def test_through_a_router():
     sub_session = zenoh.open(zc.build_config(mode="client", connect=[f"tcp/127.0.0.1:{port}"]))
     try:
         sub = sub_session.declare_subscriber("fleet/a/*/state", zenoh.handlers.FifoChannel(1000))
-        time.sleep(0.5)
+        wait_matched(sink._pub_state)
         sim = Simulation()
         for _ in range(1000):
             sink.publish(sim.advance(1), status())

@@ -89,7 +89,7 @@ class Client:
     def wait_sim(self, t_ms: int, timeout: float = 30.0) -> None:
         self.wait(lambda m: self.t_ms >= t_ms, timeout, f"sim time {t_ms} ms")
 
-    def command(self, cmd: int, *params, timeout: float = 5.0, attempts: int = 3):
+    def command(self, cmd: int, *params, timeout: float = 15.0, attempts: int = 3):
         """COMMAND_LONG with retransmission, as MAVSDK and QGC do (confirmation counts up):
         over UDP an ACK can be lost when this Python client falls behind a fast stream."""
         p = list(params) + [0.0] * (7 - len(params))
@@ -133,7 +133,7 @@ class Client:
                 if time.monotonic() >= end:
                     raise
 
-    def set_mode(self, name: str, timeout: float = 5.0):
+    def set_mode(self, name: str, timeout: float = 15.0):
         base, main, sub = mavutil.px4_map[name]
         return self.command(mavutil.mavlink.MAV_CMD_DO_SET_MODE, base, main, sub, timeout=timeout)
 
