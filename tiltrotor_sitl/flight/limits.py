@@ -22,8 +22,11 @@ def _or0(c: float) -> float:
 class Limits:
     """The configured limits (one :class:`FlightParams`); checks return "" or the reason."""
 
-    def __init__(self, params: FlightParams):
+    def __init__(self, params: FlightParams, fence=None):
         self.params = params
+        #: the uploaded zones (flight/geofence.Fence; None: none), checked for targets as PX4's
+        #: mission feasibility check does
+        self.fence = fence
 
     def geofence(self, position_enu_m, what: str = "target") -> str:
         """The geofence for a position (ENU, metres from home).  A NaN horizontal axis counts
@@ -45,7 +48,11 @@ class Limits:
         """A point to fly to (takeoff, reposition, mission item): every axis finite and inside."""
         if not all(math.isfinite(c) for c in target_enu_m):
             return "target is not finite"
-        return self.geofence(target_enu_m)
+        why = self.geofence(target_enu_m)
+        if not why and self.fence is not None:
+            outside = self.fence.outside(target_enu_m[0], target_enu_m[1])
+            why = f"target is {outside}" if outside else ""
+        return why
 
     def setpoint(self, sp: Setpoint) -> str:
         """An offboard setpoint (ENU; NaN fields unused)."""

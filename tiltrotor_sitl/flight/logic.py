@@ -48,6 +48,7 @@ from .failsafe import FailsafeMixin
 from .land_detector import LandDetector
 from .limits import Limits
 from .maneuvers import ManeuversMixin
+from .geofence import Fence, GeofenceMixin
 from .missions import Mission
 from .offboard_mode import OffboardMixin
 from .params import FlightParams
@@ -61,7 +62,7 @@ __all__ = ["ACCEPTED", "DENIED", "GROUND_PUSH_M", "CommandResult", "FlightLogic"
 M = FlightMode
 
 
-class FlightLogic(ReferenceMixin, ManeuversMixin, ArmingMixin, OffboardMixin, FailsafeMixin):
+class FlightLogic(ReferenceMixin, ManeuversMixin, ArmingMixin, OffboardMixin, FailsafeMixin, GeofenceMixin):
     """The mode state machine of one vehicle (see the module doc).  Its parts by job are the
     mixins: reference.py (the plan and the held reference), maneuvers.py (takeoff, land, RTL,
     reposition), arming.py (pre-arm checks, arm, disarm), offboard_mode.py (setpoints),
@@ -79,6 +80,11 @@ class FlightLogic(ReferenceMixin, ManeuversMixin, ArmingMixin, OffboardMixin, Fa
         self.gait_predicts_saturation = gait_predicts_saturation
         self.gait_name = gait_name
         self.mission = Mission()
+        #: the uploaded geofence zones and rally points (flight/geofence.py), and the breach being acted on
+        self.fence = Fence()
+        self.rally_points_enu_m: tuple[tuple[float, float, float], ...] = ()
+        self._gf_breached = ""
+        self._rtl_rally: int | None = None  # the rally point an RTL flies to (None: home)
         self.cruise_speed_m_s = self.params.cruise_speed_m_s
         self._events: list[Event] = []
         self._texts: list[tuple[int, str]] = []
@@ -260,7 +266,7 @@ class FlightLogic(ReferenceMixin, ManeuversMixin, ArmingMixin, OffboardMixin, Fa
         if params.cruise_speed_m_s != self.params.cruise_speed_m_s:
             self.cruise_speed_m_s = params.cruise_speed_m_s
         self.params = params
-        self.limits = Limits(params)
+        self.limits = Limits(params, self.fence)
 
     def reset(self, snap: Snapshot) -> None:
         """After a crash the service respawns the vehicle landed and disarmed at home."""
@@ -312,6 +318,7 @@ class FlightLogic(ReferenceMixin, ManeuversMixin, ArmingMixin, OffboardMixin, Fa
             return
         if self.armed:
             self._mode_tick(t_us, snap)
+            self._geofence_tick(t_us, snap)
         self._det_watch(snap)
 
     def _land_detector(self, t_us: int, snap: Snapshot) -> bool:

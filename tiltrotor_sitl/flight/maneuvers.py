@@ -7,6 +7,7 @@ from __future__ import annotations
 import math
 
 from ..core.snapshot import Snapshot
+from .geofence import nearest_safe_point
 from .types import ACCEPTED, DENIED, INFO, WARNING, Activity, CommandResult, FlightMode, RtlStage
 
 M = FlightMode
@@ -52,7 +53,8 @@ class ManeuversMixin:
         return self.set_mode(t_us, snap, M.AUTO_RTL)
 
     def _rtl(self, t_us: int, snap: Snapshot) -> None:
-        """Climb to RTL_RETURN_ALT (if lower), fly home at that altitude, then land."""
+        """Climb to RTL_RETURN_ALT (if lower), fly home (or to the closest rally point) at that
+        altitude, then land (flight/geofence.py nearest_safe_point)."""
         if self._on_ground:
             self._ground_idle(snap)
             return
@@ -66,11 +68,14 @@ class ManeuversMixin:
         if plan is None or t_us < plan.t_end_us or self._activity is Activity.LAND:
             return
         if self._rtl_stage is RtlStage.CLIMB:
+            # RTL_TYPE 0 (PX4's multicopter default): the closest of home and the rally points
+            (e, n, _), self._rtl_rally = nearest_safe_point(snap.position_enu_m, self.rally_points_enu_m)
             self._rtl_stage = RtlStage.HOME
-            self._goto(t_us, snap, (0.0, 0.0, snap.position_enu_m[2]), Activity.RTL)
+            self._goto(t_us, snap, (e, n, snap.position_enu_m[2]), Activity.RTL)
         elif self._rtl_stage is RtlStage.HOME:
             self._rtl_stage = RtlStage.LAND
-            self._say(INFO, "RTL: landing at home")
+            k = self._rtl_rally
+            self._say(INFO, "RTL: landing at home" if k is None else f"RTL: landing at rally point {k}")
             self._land(t_us, snap)
 
     def reposition(self, t_us: int, snap: Snapshot, target_enu, speed_m_s: float | None,

@@ -56,6 +56,9 @@ class FlightParams:
     #: a geofence breach (GF_ACTION); 0 = no limit, PX4's defaults (README "Geofence")
     max_horizontal_m: float = 0.0
     max_altitude_m: float = 0.0
+    #: GF_ACTION: what a breach does, PX4's values (flight/geofence.py GeofenceAction: 0 none,
+    #: 1 warning, 2 hold, 3 RTL, 4 flight termination, 5 land); PX4's default 2, hold
+    geofence_action: int = 2
     #: MPC_JERK_AUTO, MPC_JERK_MAX: PX4's jerk limits, held as parameters; the profiles here are
     #: constant-acceleration pieces (jerk unbounded at a piece change), see README "Offboard and auto limits"
     jerk_auto_m_s3: float = 4.0
@@ -71,7 +74,10 @@ class FlightParams:
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
             v = getattr(self, f.name)
-            if f.name in ("disarm_after_land_s", "disarm_preflight_s", "max_horizontal_m", "max_altitude_m"):
+            if f.name == "geofence_action":
+                if v not in range(6):
+                    raise ConfigError("flight.geofence_action", f"must be 0..5 (PX4's GF_ACTION), got {v!r}")
+            elif f.name in ("disarm_after_land_s", "disarm_preflight_s", "max_horizontal_m", "max_altitude_m"):
                 _non_negative(f"flight.{f.name}", v)
             else:
                 _positive(f"flight.{f.name}", v)

@@ -58,6 +58,9 @@ _SENSORS = (mav.MAV_SYS_STATUS_SENSOR_3D_GYRO | mav.MAV_SYS_STATUS_SENSOR_3D_ACC
             | mav.MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL | mav.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL
             | mav.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS | mav.MAV_SYS_STATUS_AHRS | mav.MAV_SYS_STATUS_SENSOR_BATTERY)
 _PREARM = mav.MAV_SYS_STATUS_PREARM_CHECK
+#: present and enabled while a fence is configured (zones or GF_MAX_*), healthy unless breached;
+#: never "present but unhealthy" without a breach (MAVProxy reads that as "fence breach")
+_GEOFENCE = mav.MAV_SYS_STATUS_GEOFENCE
 
 UINT16_MAX = 65535
 INT16_MAX = 32767
@@ -226,10 +229,12 @@ class Telemetry(Px4Messages):
                             px4.custom_mode(st.mode), system_status, 3)
 
     def _sys_status(self) -> bytes:
-        health = _SENSORS | (_PREARM if self.vehicle.prearm_ok else 0)
-        b = self.battery
         v = self.vehicle
-        return P[mav.MAVLINK_MSG_ID_SYS_STATUS].payload(_SENSORS | _PREARM, _SENSORS | _PREARM, health, int(v.load_permille),
+        fence = _GEOFENCE if v.flight.geofence_enabled else 0
+        health = _SENSORS | (_PREARM if v.prearm_ok else 0) | (0 if v.flight.geofence_breached else _GEOFENCE)
+        b = self.battery
+        return P[mav.MAVLINK_MSG_ID_SYS_STATUS].payload(_SENSORS | _PREARM | fence, _SENSORS | _PREARM | fence, health,
+                            int(v.load_permille),
                             int(b.cell_voltage * BATTERY_CELLS * 1000), _clamp_i(b.current_a * 100, -1, 32767),
                             int(round(b.remaining * 100)), 0, min(v.errors_comm, UINT16_MAX), 0, 0, 0, 0, 0, 0, 0)
 

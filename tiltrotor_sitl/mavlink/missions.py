@@ -4,8 +4,9 @@ Upload: MISSION_COUNT -> we send MISSION_REQUEST_INT(0..n-1) -> the client sends
 MISSION_ITEM_INT (MISSION_ITEM is accepted too) -> MISSION_ACK.  Download:
 MISSION_REQUEST_LIST -> MISSION_COUNT -> MISSION_REQUEST_INT/MISSION_REQUEST(seq) ->
 MISSION_ITEM_INT/MISSION_ITEM -> the client's MISSION_ACK.  As PX4, home is not item 0.
-Only the MISSION type is stored; FENCE and RALLY lists are empty (count 0) and uploads of
-them are refused with MAV_MISSION_UNSUPPORTED.
+The MISSION, FENCE and RALLY types are stored and downloadable, each validated whole on
+upload (fence and rally items: ``mavlink/fence_items.py``); another type is refused
+MAV_MISSION_UNSUPPORTED.
 
 The whole upload is validated before the flight logic sees it (:func:`resolve`, README
 "Mission items" is the table): the commands flown, the payload items accepted and passed, the
@@ -30,6 +31,8 @@ from ..flight.types import (DO_CHANGE_SPEED, DO_JUMP, DO_LAND_START, MISSION_COM
                             NAV_LOITER_TIME, NAV_LOITER_UNLIM, NAV_RETURN_TO_LAUNCH, NAV_TAKEOFF, NAV_WAYPOINT,
                             PAYLOAD_COMMANDS, MissionItem)
 from ..core.geodesy import LocalGeodetic
+from ..flight.geofence import Fence
+from .fence_items import MissionError, resolve_fence, resolve_rally
 
 NAV_FRAMES = (mav.MAV_FRAME_GLOBAL, mav.MAV_FRAME_GLOBAL_INT, mav.MAV_FRAME_GLOBAL_RELATIVE_ALT,
               mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)
@@ -68,12 +71,6 @@ class RawItem:
             lat, lon = float(msg.x), float(msg.y)
         return RawItem(msg.seq, msg.frame, msg.command, msg.current, msg.autocontinue, msg.param1, msg.param2,
                        msg.param3, msg.param4, lat, lon, msg.z)
-
-
-class MissionError(ValueError):
-    def __init__(self, result: int, text: str):
-        self.result = result
-        super().__init__(text)
 
 
 #: the params (1-based) each item uses; NaN in a used param means "the default" (PX4, MAVLink:
@@ -182,13 +179,24 @@ def resolve(items: list[RawItem], geo: LocalGeodetic, home_alt_m: float, limits_
     return out
 
 
+#: the mission types stored (MAV_MISSION_TYPE_ALL is only for MISSION_CLEAR_ALL)
+TYPES = (mav.MAV_MISSION_TYPE_MISSION, mav.MAV_MISSION_TYPE_FENCE, mav.MAV_MISSION_TYPE_RALLY)
+NOUN = {mav.MAV_MISSION_TYPE_MISSION: "Mission", mav.MAV_MISSION_TYPE_FENCE: "Fence",
+        mav.MAV_MISSION_TYPE_RALLY: "Rally points"}
+
+
 class MissionProtocol:
-    """One vehicle's mission transfers (one upload at a time, like PX4)."""
+    """One vehicle's mission, fence and rally transfers (one upload at a time, like PX4)."""
 
     def __init__(self, endpoint):
         self.ep = endpoint
-        self.items: list[RawItem] = []
+        #: what a download returns, per mission type (the raw items as the client sent them)
+        self.lists: dict[int, list[RawItem]] = {t: [] for t in TYPES}
         self._upload: dict | None = None
+
+    @property
+    def items(self) -> list[RawItem]:
+        return self.lists[mav.MAV_MISSION_TYPE_MISSION]
 
     # ---------------------------------------------------------------- messages
     def handle(self, link, msg, wall_s: float) -> None:
@@ -196,8 +204,7 @@ class MissionProtocol:
         mtype = getattr(msg, "mission_type", 0)
         src = (msg.get_srcSystem(), msg.get_srcComponent())
         if t == "MISSION_REQUEST_LIST":
-            count = len(self.items) if mtype == mav.MAV_MISSION_TYPE_MISSION else 0
-            self.ep.reply(link, 44, src[0], src[1], count, mtype)
+            self.ep.reply(link, 44, src[0], src[1], len(self.lists.get(mtype, ())), mtype)
         elif t in ("MISSION_REQUEST_INT", "MISSION_REQUEST"):
             self._send_item(link, src, msg.seq, mtype, as_int=(t == "MISSION_REQUEST_INT"))
         elif t == "MISSION_COUNT":
@@ -205,9 +212,12 @@ class MissionProtocol:
         elif t in ("MISSION_ITEM_INT", "MISSION_ITEM"):
             self._item(link, src, msg, wall_s)
         elif t == "MISSION_CLEAR_ALL":
-            if mtype == mav.MAV_MISSION_TYPE_MISSION or mtype == mav.MAV_MISSION_TYPE_ALL:
-                self.items = []
-                self.ep.vehicle.set_mission([])
+            if mtype not in TYPES and mtype != mav.MAV_MISSION_TYPE_ALL:
+                self._ack(link, src, mav.MAV_MISSION_UNSUPPORTED, mtype)
+                return
+            for kind in TYPES:
+                if mtype in (kind, mav.MAV_MISSION_TYPE_ALL):
+                    self._store(kind, [], [] if kind == mav.MAV_MISSION_TYPE_MISSION else None)
             self._ack(link, src, mav.MAV_MISSION_ACCEPTED, mtype)
         elif t == "MISSION_ACK":
             pass  # the end of a download; nothing to release
@@ -220,48 +230,65 @@ class MissionProtocol:
         self.ep.reply(link, 47, src[0], src[1], result, mtype)
 
     def _send_item(self, link, src, seq: int, mtype: int, as_int: bool) -> None:
-        if mtype != mav.MAV_MISSION_TYPE_MISSION or not 0 <= seq < len(self.items):
+        items = self.lists.get(mtype, [])
+        if not 0 <= seq < len(items):
             self._ack(link, src, mav.MAV_MISSION_INVALID_SEQUENCE, mtype)
             return
-        it = self.items[seq]
-        cur = 1 if seq == self.ep.vehicle.mission_seq else 0
+        it = items[seq]
+        cur = 1 if mtype == mav.MAV_MISSION_TYPE_MISSION and seq == self.ep.vehicle.mission_seq else 0
         if as_int:
             self.ep.reply(link, 73, src[0], src[1], it.seq, it.frame, it.command, cur, it.autocontinue, it.param1,
-                          it.param2, it.param3, it.param4, int(round(it.lat_deg * 1e7)), int(round(it.lon_deg * 1e7)),
-                          it.z, mtype)
+                          it.param2, it.param3, it.param4, _deg_e7(it.lat_deg), _deg_e7(it.lon_deg), it.z, mtype)
         else:
             self.ep.reply(link, 39, src[0], src[1], it.seq, it.frame, it.command, cur, it.autocontinue, it.param1,
                           it.param2, it.param3, it.param4, it.lat_deg, it.lon_deg, it.z, mtype)
 
+    def _store(self, mtype: int, raw: list[RawItem], resolved) -> None:
+        """Keep an accepted upload (or a clear) and hand it to the flight logic."""
+        self.lists[mtype] = raw
+        flight = self.ep.vehicle.flight
+        if mtype == mav.MAV_MISSION_TYPE_MISSION:
+            self.ep.vehicle.set_mission(resolved or [])
+        elif mtype == mav.MAV_MISSION_TYPE_FENCE:
+            flight.set_fence(resolved or Fence())
+        else:
+            flight.set_rally_points(resolved or ())
+
     def _start_upload(self, link, src, count: int, mtype: int, wall_s: float) -> None:
-        if mtype != mav.MAV_MISSION_TYPE_MISSION:
-            if count == 0:
-                self._ack(link, src, mav.MAV_MISSION_ACCEPTED, mtype)
-            else:
-                self._ack(link, src, mav.MAV_MISSION_UNSUPPORTED, mtype)
-                self.ep.vehicle.say(Severity.WARNING, "Only MISSION items are supported (no geofence or rally points)")
+        if mtype not in TYPES:
+            self._ack(link, src, mav.MAV_MISSION_UNSUPPORTED, mtype)
+            self.ep.vehicle.say(Severity.WARNING, f"Mission type {mtype} is not supported (MISSION, FENCE, RALLY)")
             return
         if count == 0:
-            self.items = []
-            self.ep.vehicle.set_mission([])
+            self._store(mtype, [], None)
             self._ack(link, src, mav.MAV_MISSION_ACCEPTED, mtype)
             return
         if count > MAX_MISSION_ITEMS:
-            self.ep.vehicle.say(Severity.WARNING, f"Mission rejected: {count} items, at most {MAX_MISSION_ITEMS} fit")
+            self.ep.vehicle.say(Severity.WARNING, f"{NOUN[mtype]} rejected: {count} items, at most "
+                                                  f"{MAX_MISSION_ITEMS} fit")
             self._ack(link, src, mav.MAV_MISSION_NO_SPACE, mtype)
             return
-        self._upload = {"link": link, "src": src, "count": count, "items": [], "wall": wall_s, "retries": 0}
+        self._upload = {"link": link, "src": src, "count": count, "items": [], "wall": wall_s, "retries": 0,
+                        "type": mtype}
         self._request(0)
 
     def _request(self, seq: int) -> None:
         u = self._upload
-        self.ep.reply(u["link"], 51, u["src"][0], u["src"][1], seq, mav.MAV_MISSION_TYPE_MISSION)
+        self.ep.reply(u["link"], 51, u["src"][0], u["src"][1], seq, u["type"])
+
+    def _resolve(self, mtype: int, items: list[RawItem]):
+        v = self.ep.vehicle
+        if mtype == mav.MAV_MISSION_TYPE_MISSION:
+            return resolve(items, v.geo, v.home.alt_m, v.flight.limits.target)
+        if mtype == mav.MAV_MISSION_TYPE_FENCE:
+            return resolve_fence(items, v.geo)
+        return resolve_rally(items, v.geo, v.home.alt_m)
 
     def _item(self, link, src, msg, wall_s: float) -> None:
         u = self._upload
-        if u is None or src != u["src"]:
-            self._ack(link, src, mav.MAV_MISSION_OPERATION_CANCELLED if u is None else mav.MAV_MISSION_DENIED,
-                      getattr(msg, "mission_type", 0))
+        mtype = getattr(msg, "mission_type", 0)
+        if u is None or src != u["src"] or mtype != u["type"]:
+            self._ack(link, src, mav.MAV_MISSION_OPERATION_CANCELLED if u is None else mav.MAV_MISSION_DENIED, mtype)
             return
         expected = len(u["items"])
         if msg.seq != expected:
@@ -275,15 +302,14 @@ class MissionProtocol:
         self._upload = None
         v = self.ep.vehicle
         try:
-            resolved = resolve(u["items"], v.geo, v.home.alt_m, v.flight.limits.target)
+            resolved = self._resolve(mtype, u["items"])
         except MissionError as exc:
             v.say(Severity.WARNING, str(exc))  # the reason first, then the refusal
-            self._ack(link, src, exc.result, mav.MAV_MISSION_TYPE_MISSION)
+            self._ack(link, src, exc.result, mtype)
             return
-        self.items = u["items"]
-        v.set_mission(resolved)
-        self._ack(link, src, mav.MAV_MISSION_ACCEPTED, mav.MAV_MISSION_TYPE_MISSION)
-        v.say(Severity.INFO, f"Mission accepted: {len(resolved)} items")
+        self._store(mtype, u["items"], resolved)
+        self._ack(link, src, mav.MAV_MISSION_ACCEPTED, mtype)
+        v.say(Severity.INFO, f"{NOUN[mtype]} accepted: {len(u['items'])} items")
 
     @property
     def busy(self) -> bool:
@@ -297,9 +323,14 @@ class MissionProtocol:
             return
         if u["retries"] >= MAX_RETRIES:
             self._upload = None
-            self._ack(u["link"], u["src"], mav.MAV_MISSION_OPERATION_CANCELLED, mav.MAV_MISSION_TYPE_MISSION)
-            self.ep.vehicle.say(Severity.WARNING, "Mission upload timed out")
+            self._ack(u["link"], u["src"], mav.MAV_MISSION_OPERATION_CANCELLED, u["type"])
+            self.ep.vehicle.say(Severity.WARNING, f"{NOUN[u['type']]} upload timed out")
             return
         u["retries"] += 1
         u["wall"] = wall_s
         self._request(len(u["items"]))
+
+
+def _deg_e7(deg: float) -> int:
+    """MISSION_ITEM_INT's x/y (degrees * 1e7); a NaN position (keep the current one) goes back as 0."""
+    return int(round(deg * 1e7)) if math.isfinite(deg) else 0

@@ -83,15 +83,17 @@ def _sim_field(name, section, fld, desc, unit="", index=None, kind=float, read_o
     return ParamDef(name, kind in (int, bool), get, put, desc, unit, read_only)
 
 
-def _flight_field(name, fld, desc, unit="", scale=1.0) -> ParamDef:
-    """``scale`` converts the parameter's unit to the field's (e.g. deg/s -> rad/s)."""
+def _flight_field(name, fld, desc, unit="", scale=1.0, kind: type = float) -> ParamDef:
+    """``scale`` converts the parameter's unit to the field's (e.g. deg/s -> rad/s); ``kind``
+    int: an INT32 parameter (scale 1)."""
     def get(s: Settings) -> float:
         return getattr(s.flight, fld) / scale
 
     def put(s: Settings, value: float) -> Settings:
-        return dataclasses.replace(s, flight=dataclasses.replace(s.flight, **{fld: _convert(name, value, float) * scale}))
+        v = _convert(name, value, kind)
+        return dataclasses.replace(s, flight=dataclasses.replace(s.flight, **{fld: v * scale if kind is float else v}))
 
-    return ParamDef(name, False, get, put, desc, unit)
+    return ParamDef(name, kind is int, get, put, desc, unit)
 
 
 def _convert(name: str, value: float, kind: type) -> Any:
@@ -240,8 +242,10 @@ def _build_table() -> list[ParamDef]:
                       scale=math.pi / 180.0),
         _flight_field("NAV_ACC_RAD", "acceptance_radius_m", "waypoint acceptance radius", "m"),
         _flight_field("RTL_RETURN_ALT", "rtl_return_alt_m", "RTL return altitude", "m"),
-        _flight_field("GF_MAX_HOR_DIST", "max_horizontal_m", "targets farther from home are refused", "m"),
-        _flight_field("GF_MAX_VER_DIST", "max_altitude_m", "targets higher above home are refused", "m"),
+        _flight_field("GF_MAX_HOR_DIST", "max_horizontal_m", "geofence: distance from home (0 = off)", "m"),
+        _flight_field("GF_MAX_VER_DIST", "max_altitude_m", "geofence: height above home (0 = off)", "m"),
+        _flight_field("GF_ACTION", "geofence_action", "geofence breach: 0 none, 1 warn, 2 hold, 3 RTL, "
+                      "4 terminate, 5 land", kind=int),
         _flight_field("TR_DET_WARN", "det_warn_ratio", "warn when |det D|/|det D_hover| falls below", ""),
     ]
     return t
