@@ -121,3 +121,28 @@ def test_red_gait_crash_is_reported_and_the_vehicle_respawns(tmp_path):
         assert (lpn.x, lpn.y, lpn.z) == (0.0, 0.0, 0.0)  # landed at home
     finally:
         s.close()
+
+
+def test_a_fence_upload_sets_the_geofence_bits_and_downloads_back(svc):
+    """SYS_STATUS' GEOFENCE: absent without a fence but never "present and unhealthy" (MAVProxy's
+    "fence breach"); present, enabled and healthy once a fence is uploaded (issue 9)."""
+    c = svc.client
+    bit = M.MAV_SYS_STATUS_GEOFENCE
+
+    def sys_status():
+        assert c.command(M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_SYS_STATUS).result == 0
+        return c.wait_type("SYS_STATUS", 5)
+    s = sys_status()
+    assert not s.onboard_control_sensors_present & bit and s.onboard_control_sensors_health & bit
+    lat, lon, _ = pymap3d.enu2geodetic(0, 0, 0, *HOME)
+    fence = [M.MAVLink_mission_item_int_message(1, 1, 0, M.MAV_FRAME_GLOBAL_INT, M.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION,
+                                                0, 1, 50.0, 0, 0, 0, int(lat * 1e7), int(lon * 1e7), 0,
+                                                M.MAV_MISSION_TYPE_FENCE)]
+    upload(c, fence, mission_type=M.MAV_MISSION_TYPE_FENCE)
+    s = sys_status()
+    assert s.onboard_control_sensors_present & s.onboard_control_sensors_enabled & s.onboard_control_sensors_health & bit
+    c.mav.mission_request_list_send(1, 1, M.MAV_MISSION_TYPE_FENCE)
+    assert c.wait_type("MISSION_COUNT", 5, lambda m: m.mission_type == M.MAV_MISSION_TYPE_FENCE).count == 1
+    c.mav.mission_clear_all_send(1, 1, M.MAV_MISSION_TYPE_FENCE)
+    assert c.wait_type("MISSION_ACK", 5).type == M.MAV_MISSION_ACCEPTED
+    assert not sys_status().onboard_control_sensors_present & bit

@@ -23,14 +23,16 @@ def item(seq: int, command: int, lat_deg: float = 0.0, lon_deg: float = 0.0, rel
 
 
 def upload(c, items, *, expect: int | None = M.MAV_MISSION_ACCEPTED, count: int | None = None,
-           stop_after: int | None = None, swap: bool = False, timeout: float = 15.0):
+           stop_after: int | None = None, swap: bool = False, timeout: float = 15.0,
+           mission_type: int = M.MAV_MISSION_TYPE_MISSION):
     """MISSION_COUNT, then answer each request with the item asked for, until the MISSION_ACK.
 
     ``expect``: the ACK type asserted (None: not checked); ``count``: announce another count;
     ``stop_after``: answer only that many requests, then go quiet and wait for the vehicle's
-    verdict; ``swap``: answer the first request with item 1 instead of item 0.
+    verdict; ``swap``: answer the first request with item 1 instead of item 0; ``mission_type``:
+    FENCE or RALLY uploads (the items must carry the same type).
     Returns (the MISSION_ACK, the number of items sent)."""
-    c.mav.mission_count_send(1, 1, len(items) if count is None else count, M.MAV_MISSION_TYPE_MISSION)
+    c.mav.mission_count_send(1, 1, len(items) if count is None else count, mission_type)
     sent = 0
     while True:
         m = c.wait(lambda m: m.get_type() in REQUESTS, timeout, "mission request or ack")
