@@ -1,4 +1,4 @@
-"""End to end: the real service (``tiltrotor-sitl run`` at --speedup 10), the mission scripts
+"""End to end: the real service (``tiltrotor-sitl run`` at --speedup 5), the mission scripts
 over real UDP with pymavlink, ``tiltrotor-sitl log`` over Zenoh, and ``analyze``.
 
 The service and the logger reach each other through a Zenoh router: a Python session in
@@ -30,9 +30,11 @@ from support.net import free_port
 from support.service import SITL, STARTUP_TIMEOUT_S, run_mission
 
 BIN = Path(sys.executable).parent
-#: a speed-up a Python script streaming setpoints sustains on a loaded 2-core machine: COM_OF_LOSS_T
-#: (1 s of vehicle time) is 100 ms of wall time here, at 25x only 40 ms, one scheduler stall
-SPEEDUP = "10"
+#: a speed-up a Python script streaming setpoints sustains on a loaded 2-core machine (beside two
+#: CPU burners): COM_OF_LOSS_T (1 s of vehicle time) is 200 ms of wall time here; at 10x it was
+#: 100 ms, and the script (a user's, in its own process, parsing the API link) can be off the CPU
+#: that long; the scripts cannot hand their stream to the harness's streamer process
+SPEEDUP = "5"
 #: the scripts' wall-clock wait for the first HEARTBEAT: generous (a loaded machine), still bounded
 CONNECT = ("--connect-timeout", "60")
 LAP_S = 2 * math.pi / 0.1
