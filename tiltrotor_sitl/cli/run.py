@@ -36,6 +36,9 @@ API_PORT = 14540
 #: PX4 SITL's local ports for its GCS and API links (+ instance)
 GCS_LOCAL_PORT = 18570
 API_LOCAL_PORT = 14580
+#: PX4 gives instances 0..9 their own API port 14540+N and sends every later one to 14549
+API_MAX_OWN_PORT_INSTANCE = 9
+API_SHARED_PORT = 14549
 #: at --speedup max, telemetry is sent once this much has gathered on a link (< one datagram)
 COALESCE_BYTES = 1000
 
@@ -53,12 +56,12 @@ def _zenoh_module():
     return None
 
 
-def build_extra_sinks(args, system_id: int, instance: int) -> list:
+def build_extra_sinks(args, system_id: int, instance: int, *, zenoh_session=None) -> list:
     """Every TelemetrySink besides MAVLink (the Zenoh publisher when that module is present)."""
     sinks = []
     mod = _zenoh_module()
     if mod is not None:
-        sink = mod.sink_from_args(args, system_id, instance)
+        sink = mod.sink_from_args(args, system_id, instance, session=zenoh_session)
         if sink is not None:
             sinks.append(sink)
     if getattr(args, "foxglove", None) is not None:
@@ -146,6 +149,8 @@ def register(subparsers) -> None:
     mod = _zenoh_module()
     if mod is not None:
         mod.add_zenoh_arguments(p)
+    from .fleet import add_fleet_arguments
+    add_fleet_arguments(p)
     g = p.add_argument_group("Foxglove live view (in-process; tiltrotor-sitl view does the same over Zenoh)")
     g.add_argument("--foxglove", nargs="?", type=int, const=8765, default=None, metavar="PORT",
                    help="serve the 3-D view as a Foxglove WebSocket on 127.0.0.1:(PORT+instance) (default PORT 8765; "
@@ -197,15 +202,21 @@ def _is_loopback(host: str) -> bool:
     return loopback(host)
 
 
-def link_specs(args):
+def api_port(n: int) -> int:
+    """The API (offboard) link's remote port of instance ``n``: 14540+n, and 14549 for every instance above 9,
+    as PX4's ROMFS init.d-posix/px4-rc.mavlink does (14540+10 would be the GCS port 14550)."""
+    return API_PORT + n if n <= API_MAX_OWN_PORT_INSTANCE else API_SHARED_PORT
+
+
+def link_specs(args, n: int | None = None):
     from ..mavlink.links import LinkSpec, parse_link
-    n = args.instance
+    n = args.instance if n is None else n
     specs = []
     if not args.no_default_links:
         specs.append(LinkSpec("udpout", "127.0.0.1", GCS_PORT, "gcs", GCS_LOCAL_PORT + n,
                               text=f"gcs@udpout:127.0.0.1:{GCS_PORT}"))
-        specs.append(LinkSpec("udpout", "127.0.0.1", API_PORT + n, "api", API_LOCAL_PORT + n,
-                              text=f"api@udpout:127.0.0.1:{API_PORT + n}"))
+        specs.append(LinkSpec("udpout", "127.0.0.1", api_port(n), "api", API_LOCAL_PORT + n,
+                              text=f"api@udpout:127.0.0.1:{api_port(n)}"))
     for text in args.mavlink:
         specs.append(parse_link(text, allow_remote=args.allow_remote))
     return specs
@@ -250,21 +261,40 @@ def run_command(args) -> int:
 
 
 def _run(args, console: con.Console, early: list[int]) -> int:
-    from ..mavlink.endpoint import MavlinkEndpoint
-    from ..mavlink.transports import open_link
-    from ..service.pacing import Pacer
-    from ..telemetry.recorder import DEFAULT_MAX_LOG_MB, RunRecorder
-    from ..service.loop import Service
-    from ..service.vehicle import Vehicle
+    if getattr(args, "count", 1) != 1:
+        from .fleet import run_fleet  # several vehicles (README "Fleets")
+        return run_fleet(args, console, early)
+    check_instance(args.instance)
+    home = parse_home(args.home)
+    check_run_options(args)
+    out = Path(args.out) if args.out else default_out(args.instance)
+    built = build_vehicle(args, args.instance, home, out)
+    built.service.stop_requested = bool(early)  # a stop signal during start-up
+    built.service.run()
+    report_vehicle(built, console)
+    return 0
 
-    n = args.instance
+
+def check_instance(n: int) -> int:
     if not 0 <= n <= 254:
         raise CliError(f"--instance {n}: must be 0..254 (system id N+1 must fit 1..255)")
-    system_id = n + 1
+    return n
+
+
+def parse_home(text: str | None) -> Home:
     try:
-        home = Home.parse(args.home) if args.home else Home()
+        return Home.parse(text) if text else Home()
     except ConfigError as exc:
-        raise CliError(f"--home {args.home}: {exc.reason}") from None
+        raise CliError(f"--home {text}: {exc.reason}") from None
+
+
+def default_out(n: int, stamp: datetime | None = None) -> Path:
+    return Path("runs") / f"run-{stamp or datetime.now():%Y%m%d-%H%M%S}-i{n}"
+
+
+def check_run_options(args) -> None:
+    """The options every vehicle of a run shares, refused before anything opens."""
+    from ..telemetry.recorder import DEFAULT_MAX_LOG_MB
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
         raise CliError(f"--duration {args.duration}: must be > 0 simulated seconds")
     if not (math.isfinite(args.state_rate) and args.state_rate >= 0):
@@ -272,15 +302,40 @@ def _run(args, console: con.Console, early: list[int]) -> int:
     max_log_mb = DEFAULT_MAX_LOG_MB if args.max_log_mb is None else args.max_log_mb
     if not (math.isfinite(max_log_mb) and max_log_mb > 0):
         raise CliError(f"--max-log-mb {args.max_log_mb}: must be > 0 (MB)")
+
+
+@dataclasses.dataclass
+class BuiltVehicle:
+    """One vehicle ready to run: its loop and what its stop report reads."""
+    service: object
+    vehicle: object
+    recorder: object
+    links: list
+    policy: SigningPolicy
+    out: Path
+
+
+def build_vehicle(args, n: int, home: Home, out: Path, *, zenoh_session=None) -> BuiltVehicle:
+    """Everything one vehicle needs (instance ``n``, system id n+1), opened and announced; the caller runs
+    ``built.service.run()``.  ``zenoh_session``: a session shared by a fleet (cli/fleet.py), else the sink
+    opens its own."""
+    from ..mavlink.endpoint import MavlinkEndpoint
+    from ..mavlink.transports import open_link
+    from ..service.pacing import Pacer
+    from ..telemetry.recorder import DEFAULT_MAX_LOG_MB, RunRecorder
+    from ..service.loop import Service
+    from ..service.vehicle import Vehicle
+
+    system_id = n + 1
+    max_log_mb = DEFAULT_MAX_LOG_MB if args.max_log_mb is None else args.max_log_mb
     settings = load_settings(args.config, args.gait, args.preset)
     settings = apply_params(settings, args.param, system_id)
-    specs = link_specs(args)
+    specs = link_specs(args, n)
     if not specs:
         raise CliError("no MAVLink link: drop --no-default-links or add --mavlink URL")
     key = load_key(args.signing_key_file)
     policy = SigningPolicy(key, timestamp=timestamp_from_unix(time.time()),
                            allow_setup_without_key=args.allow_setup_signing)
-    out = Path(args.out) if args.out else Path("runs") / f"run-{datetime.now():%Y%m%d-%H%M%S}-i{n}"
     check_run_folder(out, args.overwrite)
 
     links = []
@@ -317,7 +372,7 @@ def _run(args, console: con.Console, early: list[int]) -> int:
         # as fast as possible: fill datagrams across loop iterations (endpoint.flush)
         endpoint.coalesce_bytes = COALESCE_BYTES
     try:
-        extra = build_extra_sinks(args, system_id, n)
+        extra = build_extra_sinks(args, system_id, n, zenoh_session=zenoh_session)
     except CliError:
         endpoint.close()
         recorder.close()
@@ -343,8 +398,13 @@ def _run(args, console: con.Console, early: list[int]) -> int:
     duration_us = None if args.duration is None else int(round(args.duration * 1e6))
     service = Service(vehicle, endpoint, Pacer(args.speedup), recorder=recorder, extra_sinks=extra,
                       duration_us=duration_us)
-    service.stop_requested = bool(early)  # a stop signal during start-up
-    service.run()
+    return BuiltVehicle(service, vehicle, recorder, links, policy, out)
+
+
+def report_vehicle(built: BuiltVehicle, console: con.Console) -> None:
+    """The stop lines of one vehicle (after its loop ended)."""
+    service, vehicle, recorder, links, policy, out = (built.service, built.vehicle, built.recorder, built.links,
+                                                      built.policy, built.out)
     sim_s = (vehicle.t_us - service.sim_start_us) * 1e-6
     wall_s = max(1e-9, service.wall_end - service.wall_start)
     tl = vehicle.texts
@@ -363,4 +423,3 @@ def _run(args, console: con.Console, early: list[int]) -> int:
                       f"(HEARTBEAT/RADIO_STATUS) accepted; dropped {c.dropped_unsigned} unsigned, "
                       f"{c.dropped_bad_signature} badly signed, {c.dropped_replay} replayed, {c.dropped_future} too "
                       f"far ahead; {c.key_changes} key changes, {c.key_changes_refused} refused")
-    return 0

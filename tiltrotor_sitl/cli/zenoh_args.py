@@ -34,14 +34,15 @@ def add_zenoh_arguments(parser: argparse.ArgumentParser) -> None:
                    help=f"gait rate in simulation time (default: {DEFAULT_GAIT_HZ:g})")
 
 
-def sink_from_args(args: argparse.Namespace, system_id: int, instance: int) -> TelemetrySink | None:
-    """The Zenoh sink the ``run`` options ask for (None with ``--no-zenoh``)."""
+def sink_from_args(args: argparse.Namespace, system_id: int, instance: int, *, session=None) -> TelemetrySink | None:
+    """The Zenoh sink the ``run`` options ask for (None with ``--no-zenoh``); ``session``: a fleet's shared
+    session (``run --count``), else the sink opens its own."""
     if getattr(args, "no_zenoh", False):
         return None
     prefix = check_prefix(getattr(args, "zenoh_prefix", DEFAULT_PREFIX))
     config = service_config(args, instance)
     sink = ZenohTelemetrySink(config, system_id, prefix=prefix,
                               state_hz=getattr(args, "zenoh_state_hz", DEFAULT_STATE_HZ),
-                              gait_hz=getattr(args, "zenoh_gait_hz", DEFAULT_GAIT_HZ))
+                              gait_hz=getattr(args, "zenoh_gait_hz", DEFAULT_GAIT_HZ), session=session)
     con.out(f"zenoh: {sink.describe()}")
     return sink

@@ -77,7 +77,8 @@ class ZenohTelemetrySink:
     counted in :attr:`errors`."""
 
     def __init__(self, config: zenoh.Config, system_id: int, *, prefix: str = DEFAULT_PREFIX,
-                 state_hz: float = DEFAULT_STATE_HZ, gait_hz: float = DEFAULT_GAIT_HZ):
+                 state_hz: float = DEFAULT_STATE_HZ, gait_hz: float = DEFAULT_GAIT_HZ,
+                 session: zenoh.Session | None = None):
         self.system_id = int(system_id)
         self.prefix = prefix
         self.base = f"{prefix}/{self.system_id}"
@@ -95,7 +96,9 @@ class ZenohTelemetrySink:
         self._latest_state: bytes | None = None
         self._params: Mapping[str, float] = {}
         self._config = config
-        self.session = open_session(config, "telemetry")
+        # a fleet's vehicles may share one session (README "Fleets"): its owner closes it, not the sink
+        self._owns_session = session is None
+        self.session = open_session(config, "telemetry") if session is None else session
         try:
             s = self.session
             self._pub_state = s.declare_publisher(f"{self.base}/state", encoding=encoding_for(STATE_SCHEMA))
@@ -105,10 +108,14 @@ class ZenohTelemetrySink:
             self._q_state = s.declare_queryable(f"{self.base}/state", self._answer_state)
             self._token = s.liveliness().declare_token(f"{self.base}/alive")
         except Exception:
-            self.session.close()
+            if self._owns_session:
+                self.session.close()
             raise
 
     def describe(self) -> str:
+        if not self._owns_session:
+            return (f"on the fleet's shared session; publishing {self.base}/{{state,status,gait}} "
+                    f"(state {1e6 / self.state_period_us:g} Hz, gait {1e6 / self.gait_period_us:g} Hz of simulation time)")
         listen = ", ".join(endpoints_of(self._config, "listen")) or "no listener"
         connect = ", ".join(endpoints_of(self._config, "connect"))
         where = f"listening on {listen}" + (f", connecting to {connect}" if connect else "")
@@ -167,10 +174,11 @@ class ZenohTelemetrySink:
                 getattr(self, entity).undeclare()
             except Exception:
                 pass
-        try:
-            self.session.close()
-        except Exception:
-            pass
+        if self._owns_session:
+            try:
+                self.session.close()
+            except Exception:
+                pass
 
     # -------------------------------------------------------------- internals
     def _status_change(self, t_us: int, key: tuple) -> None:
