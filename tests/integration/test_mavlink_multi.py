@@ -58,14 +58,17 @@ def test_two_instances_have_distinct_ids_and_their_telemetry_does_not_mix(tmp_pa
 
 
 def test_default_links_use_px4_ports(tmp_path):
-    # instance N: API link to 14540+N from local 14580+N, GCS link to 14550 from local 18570+N
+    # instance N: API link to 14540+N (14549 above instance 9, as PX4) from local 14580+N, GCS link to 14550
+    # from local 18570+N
     n = random.randint(100, 254)
+    api_port = service_cli.api_port(n)
+    assert api_port == 14549
     try:
         api = Client()
         api.conn.close()
-        api.conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{14540 + n}", source_system=255, dialect="common")
+        api.conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{api_port}", source_system=255, dialect="common")
     except OSError:
-        pytest.skip(f"port {14540 + n} is taken on this machine")
+        pytest.skip(f"port {api_port} is taken on this machine")
     s = ServiceProc(tmp_path, speedup=5, profile="minimal", instance=n, default_links=True)
     try:
         hb = api.wait_type("HEARTBEAT", 10)
@@ -73,7 +76,7 @@ def test_default_links_use_px4_ports(tmp_path):
         assert next(iter(api.conn.clients)) == ("127.0.0.1", 14580 + n)
         log = s.log()
         assert f"udpout -> 127.0.0.1:14550 (local 127.0.0.1:{18570 + n}" in log
-        assert f"udpout -> 127.0.0.1:{14540 + n} (local 127.0.0.1:{14580 + n}" in log
+        assert f"udpout -> 127.0.0.1:{api_port} (local 127.0.0.1:{14580 + n}" in log
         # the API link streams PX4's onboard set: HIGHRES_IMU arrives unasked
         api.wait_type("HIGHRES_IMU", 10)
     finally:
@@ -157,3 +160,6 @@ def test_link_specs_follow_the_instance():
     specs = service_cli.link_specs(ns)
     assert [(s.scheme, s.port, s.local_port, s.profile) for s in specs] == [
         ("udpout", 14550, 18577, "gcs"), ("udpout", 14547, 14587, "api"), ("udpin", 0, 0, "api")]
+    # PX4's px4-rc.mavlink sends every instance above 9 to 14549 (14540+10 would be the GCS port)
+    assert [service_cli.api_port(n) for n in (0, 9, 10, 254)] == [14540, 14549, 14549, 14549]
+    assert [s.port for s in service_cli.link_specs(ns, 10)][:2] == [14550, 14549]

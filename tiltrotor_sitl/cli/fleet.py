@@ -33,10 +33,12 @@ import sys
 import threading
 from datetime import datetime
 from pathlib import Path
+from typing import Callable
 
 from ..core.geodesy import Home, LocalGeodetic
 from ..errors import CliError
 from ..service import console as con
+from .run_vehicle import build_vehicle, check_run_options, default_out, parse_home, report_vehicle
 
 #: system ids are 1..255 and instance i has id i+1, so a fleet ends at instance 254
 MAX_INSTANCE = 254
@@ -55,23 +57,30 @@ FDS_BASE = 64
 JOIN_POLL_S = 0.2
 
 
-def spacing_m(text: str) -> float:
-    """``--spacing``: metres between neighbouring homes, > 0 and finite."""
+def parse_fleet_size(count: str | None, spacing: str | None) -> tuple[int, float]:
+    """``--count`` and ``--spacing`` as numbers, or one CLI line (they are parsed here, not by argparse,
+    so that a bad value is one line and exit 2 like every other refusal)."""
     try:
-        v = float(text)
+        n = int(count) if count is not None else 1
     except ValueError:
-        raise argparse.ArgumentTypeError(f"must be metres > 0, got {text!r}") from None
-    if not (math.isfinite(v) and 0 < v <= MAX_GRID_EXTENT_M):
-        raise argparse.ArgumentTypeError(f"must be metres in (0, {MAX_GRID_EXTENT_M:g}], got {text!r}")
-    return v
+        raise CliError(f"--count {count!r}: must be a whole number of vehicles 1..{MAX_INSTANCE + 1}") from None
+    try:
+        m = float(spacing) if spacing is not None else DEFAULT_SPACING_M
+    except ValueError:
+        raise CliError(f"--spacing {spacing!r}: must be metres > 0") from None
+    if not 1 <= n <= MAX_INSTANCE + 1:
+        raise CliError(f"--count {n}: must be 1..{MAX_INSTANCE + 1} (system ids 1..255)")
+    if not (math.isfinite(m) and 0 < m <= MAX_GRID_EXTENT_M):
+        raise CliError(f"--spacing {spacing}: must be metres in (0, {MAX_GRID_EXTENT_M:g}]")
+    return n, m
 
 
 def add_fleet_arguments(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("Fleets (README \"Fleets\")")
-    g.add_argument("--count", type=int, default=1, metavar="N",
+    g.add_argument("--count", default=None, metavar="N",
                    help="run N vehicles: instances --instance .. --instance+N-1, system ids instance+1, PX4's "
                         "ports per instance (default 1)")
-    g.add_argument("--spacing", type=spacing_m, default=DEFAULT_SPACING_M, metavar="M",
+    g.add_argument("--spacing", default=None, metavar="M",
                    help=f"metres between neighbouring homes on the fleet's square grid, east then north of --home "
                         f"(default {DEFAULT_SPACING_M:g})")
     g.add_argument("--processes", action="store_true",
@@ -98,8 +107,6 @@ def fleet_homes(home: Home, count: int, spacing: float) -> list[Home]:
 def check_fleet(args) -> None:
     """Refuse a fleet that cannot start, before anything opens (one line each)."""
     n, base = args.count, args.instance
-    if not 1 <= n <= MAX_INSTANCE + 1:
-        raise CliError(f"--count {n}: must be 1..{MAX_INSTANCE + 1} (system ids 1..255)")
     if not 0 <= base <= MAX_INSTANCE or base + n - 1 > MAX_INSTANCE:
         raise CliError(f"--instance {base} --count {n}: the last instance {base + n - 1} must be <= {MAX_INSTANCE} "
                        f"(system id = instance + 1 <= 255)")
@@ -123,29 +130,32 @@ def check_fleet(args) -> None:
             raise CliError(f"--count {n}: needs about {need} file descriptors, the limit (ulimit -n) is {soft}")
 
 
-def vehicle_args(args, k: int, home: Home, stamp: datetime):
-    """The ``run`` options of fleet vehicle k (its instance, home and run folder; count 1)."""
+def vehicle_args(args, k: int, home: Home, out: Path):
+    """The ``run`` options of fleet vehicle k (its instance, home and run folder; no --count)."""
     a = copy.copy(args)
     a.instance = args.instance + k
-    a.count = 1
+    a.count = a.spacing = None
     a.home = f"{home.lat_deg!r},{home.lon_deg!r},{home.alt_m!r}"
-    from .run import default_out
-    a.out = str(Path(args.out) / f"i{a.instance}") if args.out else str(default_out(a.instance, stamp))
+    a.out = str(out)
     return a
 
 
-def run_fleet(args, console: con.Console, early: list[int]) -> int:
-    from .run import check_run_options, parse_home
+def run_fleet(args, console: con.Console, early: list[int], *, run_one: Callable) -> int:
+    """``run --count``: ``run_one`` is ``run``'s own command (cli/run.py, passed in: it imports this module),
+    what each process of ``--processes`` runs for its instance."""
+    args = copy.copy(args)
+    args.count, args.spacing = parse_fleet_size(args.count, args.spacing)
     check_fleet(args)
     check_run_options(args)
     homes = fleet_homes(parse_home(args.home), args.count, args.spacing)
     stamp = datetime.now()
-    per = [vehicle_args(args, k, h, stamp) for k, h in enumerate(homes)]
+    per = [vehicle_args(args, k, h, Path(args.out) / f"i{args.instance + k}" if args.out
+                        else default_out(args.instance + k, stamp)) for k, h in enumerate(homes)]
     con.out(f"tiltrotor-sitl: fleet of {args.count} (instances {args.instance}..{args.instance + args.count - 1}), "
             f"homes {args.spacing:g} m apart on a {math.ceil(math.sqrt(args.count))}-column grid east/north of "
             f"--home, {'one process per vehicle' if args.processes else 'one process'}")
     if args.processes:
-        return _run_processes(per, early)
+        return _run_processes(per, early, run_one)
     return _run_threads(args, per, console, early)
 
 
@@ -158,12 +168,11 @@ def _shared_session(args):
 
 
 def _run_threads(args, per: list, console: con.Console, early: list[int]) -> int:
-    from .run import build_vehicle, report_vehicle
     session = _shared_session(args)
     built = []
     try:
         for a in per:
-            built.append(build_vehicle(a, a.instance, _home_of(a), Path(a.out), zenoh_session=session))
+            built.append(build_vehicle(a, a.instance, parse_home(a.home), Path(a.out), zenoh_session=session))
     except BaseException:
         for b in built:
             b.service.close()
@@ -219,15 +228,9 @@ def _fly(built) -> None:
         con.err(f"vehicle sysid {built.vehicle.system_id}: its loop ended:", exc)
 
 
-def _home_of(a) -> Home:
-    from .run import parse_home
-    return parse_home(a.home)
-
-
 # ---------------------------------------------------------------- a process per vehicle
-def _child(a) -> None:
+def _child(a, run_command) -> None:
     """A fleet vehicle's process: ``run`` for one instance (errors as the CLI gives them, exit 2)."""
-    from .run import run_command
     try:
         sys.exit(run_command(a))
     except CliError as exc:
@@ -235,9 +238,9 @@ def _child(a) -> None:
         sys.exit(2)
 
 
-def _run_processes(per: list, early: list[int]) -> int:
+def _run_processes(per: list, early: list[int], run_one: Callable) -> int:
     ctx = multiprocessing.get_context("spawn")  # no fork of a process holding numba/Zenoh threads
-    procs = [ctx.Process(target=_child, args=(a,), name=f"vehicle-i{a.instance}") for a in per]
+    procs = [ctx.Process(target=_child, args=(a, run_one), name=f"vehicle-i{a.instance}") for a in per]
     stop = threading.Event()
 
     def stop_all(*_args) -> None:
