@@ -58,51 +58,7 @@ def main(argv: list[str] | None = None) -> int:
 def fly(args: argparse.Namespace) -> int:
     with connect(args.url, wall_s=args.connect_timeout) as v:
         m.lift_off(v, args.altitude, keep_streams=args.keep_streams)
-
-        # the circle starts where we hover: the centre is one radius west of us
-        start = v.position
-        centre_ne = (start.x, start.y - args.radius)
-        lap_s = 2.0 * math.pi / abs(args.omega)
-        total_s = args.laps * lap_s
-        t0_ms: list[int] = []  # vehicle time at which the circle starts (set once OFFBOARD is on)
-
-        def setpoint(now_ms: int) -> Setpoint:
-            tau = 0.0 if not t0_ms else (now_ms - t0_ms[0]) / 1000.0
-            sp = circle_setpoint(centre_ne, args.radius, args.omega, args.altitude, min(tau, total_s))
-            if not t0_ms or tau >= total_s:  # before and after the circle: hold still
-                sp.vx = sp.vy = 0.0
-            return sp
-
-        # PX4 accepts OFFBOARD only once setpoints are streaming: stream the start point first
-        m.say(f"streaming setpoints at 20 Hz (vehicle clock), circle r = {args.radius:g} m, "
-              f"w = {args.omega:g} rad/s, lap {lap_s:.2f} s, {args.laps} lap(s)")
-        v.setpoint_source = setpoint
-        v.fly_for(1.0)
-        m.set_mode(v, "OFFBOARD")
-        t0_ms.append(v.now_ms)
-
-        # fly, and compare every position report with the circle at the same vehicle time
-        errors: list[list[float]] = [[] for _ in range(args.laps)]
-
-        def on_message(msg) -> None:
-            if msg.get_type() != "LOCAL_POSITION_NED" or msg.time_boot_ms < t0_ms[0]:
-                return
-            tau = (msg.time_boot_ms - t0_ms[0]) / 1000.0
-            lap = int(tau // lap_s)
-            if lap < args.laps:
-                ref = circle_setpoint(centre_ne, args.radius, args.omega, args.altitude, tau)
-                errors[lap].append(math.dist((msg.x, msg.y, msg.z), (ref.x, ref.y, ref.z)))
-
-        v.listeners.append(on_message)
-        for lap in range(args.laps):
-            v.fly_for(lap_s - (v.now_ms - t0_ms[0]) / 1000.0 + lap * lap_s)
-            if v.mode != "OFFBOARD":
-                raise m.MissionError(f"the vehicle left OFFBOARD during lap {lap + 1} (now {v.mode})")
-            m.say(f"lap {lap + 1}/{args.laps}: RMS {m.rms(errors[lap]) * 100:.2f} cm, "
-                  f"max {max(errors[lap], default=math.nan) * 100:.2f} cm ({len(errors[lap])} samples)")
-        v.listeners.remove(on_message)
-        v.fly_for(1.0)  # hold the end point a moment in OFFBOARD, so a log holds every full lap
-
+        errors = fly_laps(v, args.radius, args.omega, args.altitude, args.laps)
         m.stop_streaming(v, land_after=not args.no_land)
 
         m.say("tracking error per lap (LOCAL_POSITION_NED against the circle):")
@@ -115,6 +71,71 @@ def fly(args: argparse.Namespace) -> int:
             return m.EXIT_CHECK
         m.say("mission complete")
         return m.EXIT_OK
+
+
+#: the vehicle holds its start point this close (m) before the circle starts (fleet_circle.py's transit)
+START_TOLERANCE_M = 0.2
+
+
+def fly_laps(v, radius_m: float, omega_rad_s: float, altitude_m: float, laps: int, *, phase_rad: float = 0.0,
+             centre_ne: tuple[float, float] | None = None, before_start=None,
+             label: str = "") -> list[list[float]]:
+    """From a hover: the circle in OFFBOARD for ``laps`` laps from the angle ``phase_rad`` of the circle
+    (0: east of the centre; fleet_circle.py gives vehicle k 2πk/N), then a moment's hold in OFFBOARD.
+    ``centre_ne``: the centre in the vehicle's local frame (north, east; m); None puts the start point where
+    the vehicle hovers.  The vehicle first holds the start point in OFFBOARD (START_TOLERANCE_M), then
+    ``before_start()`` runs (a fleet's common start; it must keep pumping ``v``).  Returns the tracking error
+    samples (m) of each lap."""
+    tau0 = phase_rad / omega_rad_s  # the circle's instant at the angle phase_rad
+    if centre_ne is None:
+        start, at0 = v.position, circle_setpoint((0.0, 0.0), radius_m, omega_rad_s, altitude_m, tau0)
+        centre_ne = (start.x - at0.x, start.y - at0.y)
+    lap_s = 2.0 * math.pi / abs(omega_rad_s)
+    total_s = laps * lap_s
+    t0_ms: list[int] = []  # vehicle time at which the circle starts (set once OFFBOARD is on)
+
+    def setpoint(now_ms: int) -> Setpoint:
+        tau = 0.0 if not t0_ms else (now_ms - t0_ms[0]) / 1000.0
+        sp = circle_setpoint(centre_ne, radius_m, omega_rad_s, altitude_m, tau0 + min(tau, total_s))
+        if not t0_ms or tau >= total_s:  # before and after the circle: hold still
+            sp.vx = sp.vy = 0.0
+        return sp
+
+    # PX4 accepts OFFBOARD only once setpoints are streaming: stream the start point first
+    m.say(f"{label}streaming setpoints at 20 Hz (vehicle clock), circle r = {radius_m:g} m, "
+          f"w = {omega_rad_s:g} rad/s, lap {lap_s:.2f} s, {laps} lap(s)")
+    v.setpoint_source = setpoint
+    v.fly_for(1.0)
+    m.set_mode(v, "OFFBOARD")
+    first = setpoint(v.now_ms)
+    v.wait_for(lambda: math.dist((v.position.x, v.position.y, v.position.z), (first.x, first.y, first.z))
+               < START_TOLERANCE_M, "the start point of the circle", vehicle_s=60.0)
+    if before_start is not None:
+        before_start()
+    t0_ms.append(v.now_ms)
+
+    # fly, and compare every position report with the circle at the same vehicle time
+    errors: list[list[float]] = [[] for _ in range(laps)]
+
+    def on_message(msg) -> None:
+        if msg.get_type() != "LOCAL_POSITION_NED" or msg.time_boot_ms < t0_ms[0]:
+            return
+        tau = (msg.time_boot_ms - t0_ms[0]) / 1000.0
+        lap = int(tau // lap_s)
+        if lap < laps:
+            ref = circle_setpoint(centre_ne, radius_m, omega_rad_s, altitude_m, tau0 + tau)
+            errors[lap].append(math.dist((msg.x, msg.y, msg.z), (ref.x, ref.y, ref.z)))
+
+    v.listeners.append(on_message)
+    for lap in range(laps):
+        v.fly_for(lap_s - (v.now_ms - t0_ms[0]) / 1000.0 + lap * lap_s)
+        if v.mode != "OFFBOARD":
+            raise m.MissionError(f"{label}the vehicle left OFFBOARD during lap {lap + 1} (now {v.mode})")
+        m.say(f"{label}lap {lap + 1}/{laps}: RMS {m.rms(errors[lap]) * 100:.2f} cm, "
+              f"max {max(errors[lap], default=math.nan) * 100:.2f} cm ({len(errors[lap])} samples)")
+    v.listeners.remove(on_message)
+    v.fly_for(1.0)  # hold the end point a moment in OFFBOARD, so a log holds every full lap
+    return errors
 
 
 if __name__ == "__main__":
