@@ -8,59 +8,19 @@ from __future__ import annotations
 
 import asyncio
 import math
-import os
-import signal
-import socket
-import subprocess
-import sys
 
 import pytest
-from pymavlink import mavutil
 
+from support.fleet import Fleet, client_on
 from support.mavlink_client import Client
 from support.pilot import arm_and_takeoff
-from support.service import ROOT, STARTUP_TIMEOUT_S, run_cli
+from support.service import STARTUP_TIMEOUT_S, run_cli
 from tiltrotor_sitl.cli import run as service_cli
 from tiltrotor_sitl.core.geodesy import Home, LocalGeodetic
 
 from pymavlink.dialects.v20 import common as M  # noqa: E402  (the dialect the service speaks)
 
-SPEEDUP = 4
 SPACING_M = 7.0
-
-
-def _client_on(port: int) -> Client:
-    c = Client()
-    c.conn.close()
-    try:
-        c.conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=255, dialect="common")
-    except OSError:
-        pytest.skip(f"UDP port {port} (PX4's API port of a fleet instance) is taken on this machine")
-    c.conn.port.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 23)
-    return c
-
-
-class Fleet:
-    def __init__(self, tmp, *args: str):
-        self.log_path = tmp / "fleet.log"
-        self.out = tmp / "fleet"
-        self.proc = subprocess.Popen(
-            [sys.executable, "-m", "tiltrotor_sitl.cli", "run", "--speedup", str(SPEEDUP), "--out", str(self.out),
-             *args], cwd=ROOT, stdout=open(self.log_path, "w"), stderr=subprocess.STDOUT,
-            env={**os.environ, "PYTHONUNBUFFERED": "1"})
-
-    def log(self) -> str:
-        return self.log_path.read_text()
-
-    def stop(self) -> int:
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGINT)
-            try:
-                self.proc.wait(60)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait(5)
-        return self.proc.returncode
 
 
 def _landed_and_disarmed(c: Client, since_ms: int) -> None:
@@ -74,7 +34,7 @@ def _landed_and_disarmed(c: Client, since_ms: int) -> None:
 
 
 def test_count_3_on_px4_ports_each_flies_alone(tmp_path):
-    clients = [_client_on(14540 + i) for i in range(3)]
+    clients = [client_on(14540 + i) for i in range(3)]
     fleet = Fleet(tmp_path, "--count", "3", "--spacing", str(SPACING_M), "--no-zenoh", "--state-rate", "10")
     try:
         for i, c in enumerate(clients):
@@ -117,7 +77,7 @@ def test_count_3_on_px4_ports_each_flies_alone(tmp_path):
 def test_garbage_to_one_vehicle_leaves_the_others_flying(tmp_path):
     """Nothing in one vehicle stops the others: vehicle 1 gets random bytes and nonsense commands."""
     base = 5  # instances 5, 6: API ports 14545, 14546
-    clients = [_client_on(14540 + base + i) for i in range(2)]
+    clients = [client_on(14540 + base + i) for i in range(2)]
     fleet = Fleet(tmp_path, "--count", "2", "--instance", str(base), "--no-zenoh", "--state-rate", "0")
     try:
         for i, c in enumerate(clients):
@@ -161,7 +121,7 @@ def test_mavsdk_connects_to_instance_2_of_a_fleet(tmp_path):
     from mavsdk import System
     from support.net import free_port
 
-    probe = _client_on(14542)  # the port must be free for MAVSDK: take and release it
+    probe = client_on(14542)  # the port must be free for MAVSDK: take and release it
     probe.close()
     fleet = Fleet(tmp_path, "--count", "3", "--no-zenoh", "--state-rate", "0")
 
