@@ -41,18 +41,24 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     m.add_common_arguments(p)
     m.add_stream_argument(p)
+    args = parse_circle_arguments(p, argv, laps=2, rms_of="the last lap's RMS error")
+    return m.run_mission(lambda: fly(args))
+
+
+def parse_circle_arguments(p: argparse.ArgumentParser, argv, *, laps: int, rms_of: str) -> argparse.Namespace:
+    """The circle's options (circle.py, fleet_circle.py), parsed and checked."""
     p.add_argument("--radius", type=positive_float, default=5.0, metavar="M", help="circle radius (default 5 m)")
     p.add_argument("--omega", type=float, default=0.1, metavar="RAD_S",
                    help="angular rate, negative for clockwise (default 0.1 rad/s)")
     p.add_argument("--altitude", type=positive_float, default=3.0, metavar="M", help="above home (default 3 m)")
-    p.add_argument("--laps", type=int, default=2, help="number of laps (default 2)")
+    p.add_argument("--laps", type=int, default=laps, help=f"number of laps (default {laps})")
     p.add_argument("--max-rms-m", type=positive_float, default=None, metavar="M",
-                   help="exit 3 if the last lap's RMS error is above this")
+                   help=f"exit 3 if {rms_of} is above this")
     p.add_argument("--no-land", action="store_true", help="hold at the end instead of landing")
     args = p.parse_args(argv)
     if args.laps < 1 or not math.isfinite(args.omega) or args.omega == 0.0:
         p.error("--laps must be >= 1 and --omega a non-zero number")
-    return m.run_mission(lambda: fly(args))
+    return args
 
 
 def fly(args: argparse.Namespace) -> int:

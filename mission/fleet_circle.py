@@ -36,8 +36,8 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import _common as m  # noqa: E402
 from _vehicle import connect  # noqa: E402
-from circle import fly_laps  # noqa: E402  (the one circle flight, with a phase and a given centre)
-from tiltrotor_sitl.argtypes import int_in_range, positive_float  # noqa: E402
+from circle import fly_laps, parse_circle_arguments  # noqa: E402  (the one circle flight and its options)
+from tiltrotor_sitl.argtypes import int_in_range  # noqa: E402
 
 #: PX4's own API ports are 14540+i for instances 0..9 (px4-rc.mavlink)
 MAX_COUNT = 10
@@ -132,17 +132,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--connect-timeout", type=float, default=10.0, metavar="S",
                    help="wall seconds to wait for each vehicle's first HEARTBEAT (default 10)")
     m.add_stream_argument(p)
-    p.add_argument("--radius", type=positive_float, default=5.0, metavar="M", help="circle radius (default 5 m)")
-    p.add_argument("--omega", type=float, default=0.1, metavar="RAD_S",
-                   help="angular rate, negative for clockwise (default 0.1 rad/s)")
-    p.add_argument("--altitude", type=positive_float, default=3.0, metavar="M", help="above home (default 3 m)")
-    p.add_argument("--laps", type=int, default=1, help="number of laps (default 1)")
-    p.add_argument("--max-rms-m", type=positive_float, default=None, metavar="M",
-                   help="exit 3 if any vehicle's last-lap RMS error is above this")
-    p.add_argument("--no-land", action="store_true", help="hold at the end instead of landing")
-    args = p.parse_args(argv)
-    if args.laps < 1 or not math.isfinite(args.omega) or args.omega == 0.0:
-        p.error("--laps must be >= 1 and --omega a non-zero number")
+    args = parse_circle_arguments(p, argv, laps=1, rms_of="any vehicle's last-lap RMS error")
     if args.count > 1 and 2.0 * args.radius * math.sin(math.pi / args.count) < MIN_SEPARATION_M:
         p.error(f"--radius {args.radius:g}: {args.count} vehicles on it would be closer than "
                 f"{MIN_SEPARATION_M:g} m; give a larger radius")
