@@ -16,6 +16,7 @@ import statistics
 import subprocess
 import sys
 import threading
+import tempfile
 import time
 from pathlib import Path
 
@@ -25,6 +26,11 @@ from support.service import ROOT  # noqa: E402
 from tiltrotor_sitl.mavlink.streams import PROFILE_RATES_HZ  # noqa: E402
 
 from pymavlink.dialects.v20 import common as M  # noqa: E402  (the dialect the service speaks)
+
+
+def _out(name: str) -> str:
+    """A fresh run folder (a folder holding an earlier run is refused without --overwrite)."""
+    return str(Path(tempfile.mkdtemp(prefix=f"bench-service-{name}-")) / "run")
 
 
 def _sink():
@@ -84,7 +90,7 @@ def test_speedup_max_with_default_streams_on_both_links():
         gcs, api = _sink(), _sink()
         stop = threading.Event()
         counts = {}
-        p, _ = _hovering_service(["--speedup", "max", "--duration", "300", "--out", "/tmp/bench-service-max",
+        p, _ = _hovering_service(["--speedup", "max", "--duration", "300", "--out", _out("max"),
                                   "--state-rate", "50"], gcs, api)
         th = threading.Thread(target=_drain, args=([gcs, api], stop, counts), daemon=True)
         th.start()
@@ -111,7 +117,7 @@ def test_speedup_1_uses_at_most_10_percent_of_a_core():
     gcs, api = _sink(), _sink()
     stop = threading.Event()
     counts = {}
-    p, _ = _hovering_service(["--speedup", "1", "--out", "/tmp/bench-service-rt"], gcs, api)
+    p, _ = _hovering_service(["--speedup", "1", "--out", _out("rt")], gcs, api)
     th = threading.Thread(target=_drain, args=([gcs, api], stop, counts), daemon=True)
     th.start()
     try:
@@ -143,7 +149,7 @@ def test_stream_rates_within_2_percent_over_60_s():
     ports = {k: c.port.getsockname()[1] for k, c in clients.items()}
     cmd = [sys.executable, "-m", "tiltrotor_sitl.cli", "run", "--no-zenoh", "--no-default-links", "--speedup", "10",
            "--mavlink", f"gcs@udpout:127.0.0.1:{ports['gcs']}", "--mavlink", f"api@udpout:127.0.0.1:{ports['api']}",
-           "--duration", "75", "--out", "/tmp/bench-service-rates"]
+           "--duration", "75", "--out", _out("rates")]
     p = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT)
     t_lo, t_hi = 10_000, 70_000  # ms of simulation time
     counts = {k: {} for k in clients}
@@ -227,15 +233,17 @@ def test_setpoint_to_control_latency():
         return res
     ep.poll = poll
     v.flight.offboard_setpoint = setpoint
-    orig_advance = v.sim.advance
+    orig_apply = v.sim.apply
 
-    def advance(n, events=()):
+    def apply(events):
+        # the loop applies each event just before the advance whose first control step (at
+        # v.sim.t_us) uses it (service/loop.py _advance_to)
         for e in events:
             a = arrival_of.pop(id(e), None)
-            if a is not None:  # this advance's first control step (at v.sim.t_us) uses it
+            if a is not None:
                 steps.append((v.sim.t_us - (int(a) // dt) * dt) / dt)
-        return orig_advance(n, events)
-    v.sim.advance = advance
+        return orig_apply(events)
+    v.sim.apply = apply
     th = threading.Thread(target=svc.run, daemon=True)
     th.start()
     client.recv_match(type="HEARTBEAT", blocking=True, timeout=10)
