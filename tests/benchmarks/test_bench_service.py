@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 import os
 import re
+import resource
 import socket
 import statistics
 import subprocess
@@ -54,11 +55,18 @@ def _drain(socks, stop, counts):
                 pass
 
 
-def _start(args, gcs, api):
+#: a checkout of the baseline (e.g. ``git archive main | tar -x -C /tmp/base``): with it, the
+#: speed benchmarks alternate runs of the baseline and of this tree and print both medians and
+#: their ratio (the machine is shared: only figures from the same run compare)
+BASELINE = os.environ.get("TILTROTOR_BENCH_BASELINE")
+
+
+def _start(args, gcs, api, root: Path = ROOT):
     cmd = [sys.executable, "-m", "tiltrotor_sitl.cli", "run", "--no-zenoh", "--no-default-links",
            "--mavlink", f"gcs@udpout:127.0.0.1:{gcs.getsockname()[1]}",
            "--mavlink", f"api@udpout:127.0.0.1:{api.getsockname()[1]}", *args]
-    return subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    return subprocess.Popen(cmd, cwd=root, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            env={**os.environ, "PYTHONPATH": str(root)})
 
 
 def _arm_takeoff_packets():
@@ -69,12 +77,12 @@ def _arm_takeoff_packets():
     return arm, tko
 
 
-def _hovering_service(args, gcs, api):
+def _hovering_service(args, gcs, api, root: Path = ROOT):
     """Start a service, arm it and take off over the API link as soon as it speaks."""
     for s in (gcs, api):
         s.setblocking(True)
-        s.settimeout(10)
-    p = _start(args, gcs, api)
+        s.settimeout(60)  # a loaded machine, or numba compiling a fresh tree's cache
+    p = _start(args, gcs, api, root)
     _, addr = api.recvfrom(65535)
     arm, tko = _arm_takeoff_packets()
     api.sendto(arm, addr)
@@ -84,28 +92,58 @@ def _hovering_service(args, gcs, api):
     return p, addr
 
 
+def _speedup_max_figure(root: Path) -> float:
+    gcs, api = _sink(), _sink()
+    stop = threading.Event()
+    counts = {}
+    p, _ = _hovering_service(["--speedup", "max", "--duration", "300", "--out", _out("max"),
+                              "--state-rate", "50"], gcs, api, root)
+    th = threading.Thread(target=_drain, args=([gcs, api], stop, counts), daemon=True)
+    th.start()
+    cpu0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    out, _ = p.communicate(timeout=300)
+    cpu1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    stop.set()
+    th.join()
+    gcs.close()
+    api.close()
+    m = re.search(r"([\d.]+) s simulated in ([\d.]+) s, ([\d.]+)x real time", out)
+    assert m, out
+    assert "Armed" in out and "Takeoff complete" in out, out
+    cpu_s = (cpu1.ru_utime + cpu1.ru_stime) - (cpu0.ru_utime + cpu0.ru_stime)  # start-up included
+    return float(m.group(3)), float(m.group(1)) / cpu_s
+
+
+def _alternated(figure, runs: int) -> tuple[list[float], list[float]]:
+    """``figure(root)`` for this tree and (with TILTROTOR_BENCH_BASELINE) the baseline, alternated."""
+    mine, base = [], []
+    for _ in range(runs):
+        mine.append(figure(ROOT))
+        if BASELINE:
+            base.append(figure(Path(BASELINE)))
+    return mine, base
+
+
+def _runs(figs: list[float], fmt: str) -> str:
+    return ", ".join(fmt.format(f) for f in figs)
+
+
 def test_speedup_max_with_default_streams_on_both_links():
-    figures = []
-    for _ in range(3):
-        gcs, api = _sink(), _sink()
-        stop = threading.Event()
-        counts = {}
-        p, _ = _hovering_service(["--speedup", "max", "--duration", "300", "--out", _out("max"),
-                                  "--state-rate", "50"], gcs, api)
-        th = threading.Thread(target=_drain, args=([gcs, api], stop, counts), daemon=True)
-        th.start()
-        out, _ = p.communicate(timeout=300)
-        stop.set()
-        th.join()
-        m = re.search(r"simulated in ([\d.]+) s, ([\d.]+)x real time", out)
-        assert m, out
-        figures.append(float(m.group(2)))
-        assert "Armed" in out and "Takeoff complete" in out, out
-        gcs.close()
-        api.close()
-    med = statistics.median(figures)
-    print(f"\n[bench] --speedup max, hovering, GCS + API default streams, state table 50 Hz, tlog: "
-          f"{med:.0f}x real time (runs: {', '.join(f'{f:.0f}' for f in figures)}); target >= 100x")
+    """The stop line's figure (wall clock: what a user sees, but it moves with the machine's other
+    load) and simulated seconds per CPU second of the service (start-up included; steadier
+    on a shared machine)."""
+    mine, base = _alternated(_speedup_max_figure, int(os.environ.get("TILTROTOR_BENCH_RUNS", "3")))
+    lines = []
+    for what, k in (("x real time", 0), ("x per CPU second", 1)):
+        med = statistics.median(f[k] for f in mine)
+        line = (f"\n[bench] --speedup max, hovering, GCS + API default streams, state table 50 Hz, tlog: "
+                f"{med:.0f}{what} (runs: {_runs([f[k] for f in mine], '{:.0f}')}); target >= 200x real time")
+        if base:
+            bmed = statistics.median(f[k] for f in base)
+            line += (f"\n[bench]   baseline {BASELINE}: {bmed:.0f}{what} (runs: {_runs([f[k] for f in base], '{:.0f}')});"
+                     f" ratio {med / bmed:.2f}")
+        lines.append(line)
+    print("".join(lines))
 
 
 def _cpu_seconds(pid: int) -> float:

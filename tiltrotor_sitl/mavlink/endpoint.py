@@ -180,7 +180,7 @@ class MavlinkEndpoint(StreamRequests):
                 continue
             if out:
                 ls.pending.extend(out)
-                ls.pending_size += sum(len(f) for f in out)
+                ls.pending_size += sum(map(len, out))
             if not ls.pending or ls.pending_size < hold:
                 continue
             chunk: list[bytes] = []

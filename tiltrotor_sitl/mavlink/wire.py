@@ -20,7 +20,6 @@ every packer against pymavlink's own encoder, byte for byte.
 from __future__ import annotations
 
 import struct
-from operator import itemgetter
 from typing import Callable
 
 from fastcrc.crc16 import mcrf4xx
@@ -48,32 +47,25 @@ class Packer:
         decl_at_wire = [0] * n
         for i, w in enumerate(cls.orders):
             decl_at_wire[w] = i
-        self._get = itemgetter(*decl_at_wire) if n > 1 else (lambda v: (v[decl_at_wire[0]],))
-        # numeric arrays are flattened; char arrays are one bytes value ("50s")
-        fmt = self._struct.format
-        self._arrays = []
+        # numeric arrays are flattened into the struct's arguments; char arrays are one bytes
+        # value ("50s")
+        args = []
         for w, length in enumerate(cls.array_lengths):
             name = cls.ordered_fieldnames[w]
-            if length and cls.fieldtypes[cls.fieldnames.index(name)] != "char":
-                self._arrays.append(w)
-        self._has_arrays = bool(self._arrays)
-        self._plan = tuple(w in self._arrays for w in range(n))
-        del fmt
-
-    def payload(self, *values) -> bytes:
-        """The MAVLink 2 payload, trailing zeros trimmed (at least one byte kept)."""
-        wire = self._get(values)
-        if self._has_arrays:
-            flat: list = []
-            for v, is_array in zip(wire, self._plan):
-                if is_array:
-                    flat.extend(v)
-                else:
-                    flat.append(v)
-            raw = self._struct.pack(*flat)
-        else:
-            raw = self._struct.pack(*wire)
-        return raw.rstrip(b"\x00") or b"\x00"
+            is_array = length and cls.fieldtypes[cls.fieldnames.index(name)] != "char"
+            args.append(("*" if is_array else "") + f"v{decl_at_wire[w]}")
+        # The payload function is generated once per message type from pymavlink's own
+        # definition (as collections.namedtuple generates its class): one call that packs the
+        # declared-order values in wire order, with no reordering tuple or flattening loop at
+        # run time (telemetry packs ~770 payloads per simulated second).
+        params = ", ".join(f"v{i}" for i in range(n))
+        src = (f"def payload({params}):\n"
+               f"    return _pack({', '.join(args)}).rstrip(b'\\x00') or b'\\x00'\n")
+        scope = {"_pack": self._struct.pack}
+        exec(src, scope)  # noqa: S102  (source built above from pymavlink's field names only)
+        #: ``payload(*values)``: the MAVLink 2 payload, trailing zeros trimmed (at least one
+        #: byte kept), from values in declared order
+        self.payload: Callable[..., bytes] = scope["payload"]
 
 
 _PACKERS: dict[int, Packer] = {}
@@ -99,19 +91,23 @@ class Framer:
         self.system_id = system_id
         self.component_id = component_id
         self.seq = 0
+        self._tails: dict[int, bytes] = {}
         #: signing hook (docs/mavlink.md "Signing"): frame-with-signed-flag -> 13-byte signature, or None
         self.sign: Callable[[bytes], bytes] | None = None
 
     def frame(self, msgid: int, crc_extra: int, payload: bytes) -> bytes:
         seq = self.seq
         self.seq = (seq + 1) & 0xFF
+        # the header after the magic byte: len, incompat, compat, seq, then the 5 bytes that
+        # are the same for every frame of a message id on this framer (sysid, compid, msgid)
+        tail = self._tails.get(msgid)
+        if tail is None:
+            tail = self._tails[msgid] = _HDR9.pack(0, 0, 0, 0, self.system_id, self.component_id,
+                                                   msgid & 0xFFFF, msgid >> 16)[4:]
         if self.sign is None:
-            head = _HDR9.pack(len(payload), 0, 0, seq, self.system_id, self.component_id, msgid & 0xFFFF, msgid >> 16)
-            body = head + payload
+            body = bytes((len(payload), 0, 0, seq)) + tail + payload
             return b"\xfd" + body + _CRC.pack(mcrf4xx(_EXTRA[crc_extra], mcrf4xx(body)))
-        head = _HDR9.pack(len(payload), INCOMPAT_SIGNED, 0, seq, self.system_id, self.component_id,
-                          msgid & 0xFFFF, msgid >> 16)
-        body = head + payload
+        body = bytes((len(payload), INCOMPAT_SIGNED, 0, seq)) + tail + payload
         out = b"\xfd" + body + _CRC.pack(mcrf4xx(_EXTRA[crc_extra], mcrf4xx(body)))
         return out + self.sign(out)
 

@@ -301,6 +301,14 @@ class StateTableWriter(_Writer):
             self._close_fd()
 
 
+#: the state table is written on every STATE_FLUSH_EVERY-th flush of the run folder (the
+#: service flushes every 0.25 s of wall time, so once a wall second): encoding a block costs
+#: about 0.6 ms whatever its length up to ~50 rows, and four encodes a second were a seventh
+#: of the service's CPU at --speedup 1.  The tlog is still written at every flush, and both at
+#: exit; a kill -9 loses at most a wall second of state rows.
+STATE_FLUSH_EVERY = 4
+
+
 class RunRecorder:
     """The run folder's writers, under one size cap."""
 
@@ -314,6 +322,7 @@ class RunRecorder:
                       if state_interval_us > 0 else None)
         self._report = lambda text: None
         self._cap_reported = False
+        self._flushes = 0
 
     # the sink contract (service/sinks.py): the state table is due in simulation time
     def publish(self, snapshot: Snapshot, status: VehicleStatus) -> None:
@@ -351,8 +360,12 @@ class RunRecorder:
         return out
 
     def flush(self) -> None:
-        for w in self.writers:
-            w.flush()
+        """Write what is buffered: the tlog every call, the state table every
+        ``STATE_FLUSH_EVERY`` calls (README "Logs")."""
+        self._flushes += 1
+        self.tlog.flush()
+        if self.state is not None and self._flushes % STATE_FLUSH_EVERY == 0:
+            self.state.flush()
         self._check_cap()
 
     def close(self) -> None:
