@@ -304,8 +304,9 @@ class StateTableWriter(_Writer):
 #: the state table is written on every STATE_FLUSH_EVERY-th flush of the run folder (the
 #: service flushes every 0.25 s of wall time, so once a wall second): encoding a block costs
 #: about 0.6 ms whatever its length up to ~50 rows, and four encodes a second were a seventh
-#: of the service's CPU at --speedup 1.  The tlog is still written at every flush, and both at
-#: exit; a kill -9 loses at most a wall second of state rows.
+#: of the service's CPU at --speedup 1.  The first flush writes it (its header lands early, as
+#: before, should the disk fill up later), the tlog is still written at every flush, and both
+#: at exit; a kill -9 loses at most a wall second of state rows.
 STATE_FLUSH_EVERY = 4
 
 
@@ -364,7 +365,7 @@ class RunRecorder:
         ``STATE_FLUSH_EVERY`` calls (README "Logs")."""
         self._flushes += 1
         self.tlog.flush()
-        if self.state is not None and self._flushes % STATE_FLUSH_EVERY == 0:
+        if self.state is not None and self._flushes % STATE_FLUSH_EVERY == 1 % STATE_FLUSH_EVERY:
             self.state.flush()
         self._check_cap()
 
