@@ -146,3 +146,32 @@ def test_a_fence_upload_sets_the_geofence_bits_and_downloads_back(svc):
     c.mav.mission_clear_all_send(1, 1, M.MAV_MISSION_TYPE_FENCE)
     assert c.wait_type("MISSION_ACK", 5).type == M.MAV_MISSION_ACCEPTED
     assert not sys_status().onboard_control_sensors_present & bit
+
+
+def test_do_land_start_flies_the_missions_landing_sequence(svc):
+    """MAVProxy's ``land`` sends MAV_CMD_DO_LAND_START: PX4 jumps to the mission's landing
+    sequence in AUTO.MISSION; without one it is denied with the reason (issue 9)."""
+    c = svc.client
+    c.texts.clear()
+    upload(c, [item(0, M.MAV_CMD_NAV_TAKEOFF, rel_alt_m=4.0)])
+    ack = c.command(M.MAV_CMD_DO_LAND_START)
+    assert ack.result == M.MAV_RESULT_DENIED
+    c.wait(lambda m: any("no landing sequence" in t for _, _, t in c.texts), 5, "the reason")
+    far = pymap3d.enu2geodetic(0, 40, 0, *HOME)[:2]
+    near = pymap3d.enu2geodetic(3, 0, 0, *HOME)[:2]
+    items = [item(0, M.MAV_CMD_NAV_TAKEOFF, rel_alt_m=4.0), item(1, M.MAV_CMD_NAV_WAYPOINT, *far, 4.0),
+             item(2, M.MAV_CMD_DO_LAND_START, frame=M.MAV_FRAME_MISSION), item(3, M.MAV_CMD_NAV_WAYPOINT, *near, 4.0),
+             item(4, M.MAV_CMD_NAV_LAND, *near, 0.0)]
+    upload(c, items)
+    assert c.set_mode("LOITER").result == M.MAV_RESULT_ACCEPTED
+    arm, takeoff = c.commands((M.MAV_CMD_COMPONENT_ARM_DISARM, 1),
+                              (M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, math.nan, math.nan, math.nan, HOME[2] + 4))
+    assert arm.result == M.MAV_RESULT_ACCEPTED and takeoff.result == M.MAV_RESULT_ACCEPTED
+    c.wait(lambda m: m.get_type() == "HEARTBEAT" and c.mode() == "LOITER", 30, "hold after takeoff")
+    reached = []
+    c.listeners.append(lambda m: m.get_type() == "MISSION_ITEM_REACHED" and reached.append(m.seq))
+    assert c.command(M.MAV_CMD_DO_LAND_START).result == M.MAV_RESULT_ACCEPTED
+    c.wait(lambda m: m.get_type() == "HEARTBEAT" and not c.armed(), 90, "the landing sequence flown and disarmed")
+    assert reached and reached[0] == 2 and reached[-1] == 4 and 1 not in reached, reached  # the far one skipped
+    lpn = c.last["LOCAL_POSITION_NED"]
+    assert math.hypot(lpn.x - 0.0, lpn.y - 3.0) < 0.5, lpn  # landed at the sequence's LAND (3 m east)

@@ -35,7 +35,9 @@ def upload(c, items, *, expect: int | None = M.MAV_MISSION_ACCEPTED, count: int 
     c.mav.mission_count_send(1, 1, len(items) if count is None else count, mission_type)
     sent = 0
     while True:
-        m = c.wait(lambda m: m.get_type() in REQUESTS, timeout, "mission request or ack")
+        # this type's requests and ACK only: a late ACK of an earlier upload of another type is not ours
+        m = c.wait(lambda m: m.get_type() in REQUESTS and getattr(m, "mission_type", 0) == mission_type, timeout,
+                   "mission request or ack")
         if m.get_type() == "MISSION_ACK":
             assert expect is None or m.type == expect, (m.type, c.texts[-3:])
             return m, sent

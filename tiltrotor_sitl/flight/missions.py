@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 from typing import Union
 
 from ..core import frames
-from .types import (DO_CHANGE_SPEED, DO_JUMP, INFO, INSTANT_COMMANDS, NAV_LAND, NAV_LOITER_TIME, NAV_LOITER_UNLIM,
+from .types import (DO_CHANGE_SPEED, DO_JUMP, DO_LAND_START, INFO, INSTANT_COMMANDS, NAV_LAND, NAV_LOITER_TIME, NAV_LOITER_UNLIM,
                     NAV_RETURN_TO_LAUNCH, NAV_TAKEOFF, NAV_WAYPOINT, CommandResult, DENIED, WARNING, MissionItem,
                     MissionState, ACCEPTED)
 
@@ -107,6 +107,10 @@ class Mission:
         if flying_it:
             return 3
         return 2 if self.current == 0 and self.state is MissionState.IDLE else 4
+
+    def land_start_index(self) -> int | None:
+        """The first DO_LAND_START item (the mission's landing sequence, PX4), None without one."""
+        return next((it.seq for it in self.items if it.command == DO_LAND_START), None)
 
     def acceptance_radius_m(self, default_m: float) -> float:
         item = self.items[self.current]

@@ -71,6 +71,7 @@ class CommandProtocol:
             mav.MAV_CMD_DO_REPOSITION: self._reposition,
             mav.MAV_CMD_DO_CHANGE_SPEED: lambda ls, c: self._fl.change_speed(c.params[1]),
             mav.MAV_CMD_MISSION_START: self._mission_start,
+            mav.MAV_CMD_DO_LAND_START: self._land_start,
             mav.MAV_CMD_DO_SET_MISSION_CURRENT: self._set_mission_current,
             mav.MAV_CMD_SET_MESSAGE_INTERVAL: lambda ls, c: self.ep._set_interval(ls, c.params[0], c.params[1]),
             mav.MAV_CMD_GET_MESSAGE_INTERVAL: self._get_interval,
@@ -182,14 +183,22 @@ class CommandProtocol:
         return v.flight.reposition(v.t_us, v.snapshot, target, speed, yaw)
 
     def _mission_start(self, ls, c: Command) -> Answer:
-        fl = self._fl
         first = small_int(c.params[0], 65535)
-        if not fl.mission.items:
-            res = CommandResult(DENIED, "Mission start denied: no mission loaded", _WARN)
-        elif first is None:
-            res = CommandResult(DENIED, f"Mission start denied: first item {c.params[0]} is not valid", _WARN)
-        else:
-            res = fl.set_mission_current(first)
+        if first is None and self._fl.mission.items:
+            return CommandResult(DENIED, f"Mission start denied: first item {c.params[0]} is not valid", _WARN)
+        return self._start_mission_at(first, "Mission start denied: no mission loaded")
+
+    def _land_start(self, ls, c: Command) -> Answer:
+        """DO_LAND_START (MAVProxy's ``land``): fly the mission from its landing sequence, as PX4
+        (the first DO_LAND_START item, in AUTO.MISSION); denied without one."""
+        return self._start_mission_at(self._fl.mission.land_start_index(),
+                                      "Land start denied: the mission has no landing sequence (DO_LAND_START item)")
+
+    def _start_mission_at(self, first: int | None, why_not: str) -> Answer:
+        fl = self._fl
+        if not fl.mission.items or first is None:
+            return CommandResult(DENIED, why_not, _WARN)
+        res = fl.set_mission_current(first)
         if res.ok:
             res = fl.set_mode(*self._now, FlightMode.AUTO_MISSION)
         return res

@@ -193,6 +193,9 @@ class MissionProtocol:
         #: what a download returns, per mission type (the raw items as the client sent them)
         self.lists: dict[int, list[RawItem]] = {t: [] for t in TYPES}
         self._upload: dict | None = None
+        #: the last finished upload (src, mission type, count, result): a repeat of its last item
+        #: (the client answered a retried request twice) gets that ACK again, as PX4 does
+        self._done: tuple | None = None
 
     @property
     def items(self) -> list[RawItem]:
@@ -268,6 +271,7 @@ class MissionProtocol:
                                                   f"{MAX_MISSION_ITEMS} fit")
             self._ack(link, src, mav.MAV_MISSION_NO_SPACE, mtype)
             return
+        self._done = None
         self._upload = {"link": link, "src": src, "count": count, "items": [], "wall": wall_s, "retries": 0,
                         "type": mtype}
         self._request(0)
@@ -287,6 +291,10 @@ class MissionProtocol:
     def _item(self, link, src, msg, wall_s: float) -> None:
         u = self._upload
         mtype = getattr(msg, "mission_type", 0)
+        done = self._done
+        if u is None and done is not None and done[:2] == (src, mtype) and msg.seq == done[2] - 1:
+            self._ack(link, src, done[3], mtype)  # a duplicate of the last item: the same verdict
+            return
         if u is None or src != u["src"] or mtype != u["type"]:
             self._ack(link, src, mav.MAV_MISSION_OPERATION_CANCELLED if u is None else mav.MAV_MISSION_DENIED, mtype)
             return
@@ -305,8 +313,10 @@ class MissionProtocol:
             resolved = self._resolve(mtype, u["items"])
         except MissionError as exc:
             v.say(Severity.WARNING, str(exc))  # the reason first, then the refusal
+            self._done = (src, mtype, u["count"], exc.result)
             self._ack(link, src, exc.result, mtype)
             return
+        self._done = (src, mtype, u["count"], mav.MAV_MISSION_ACCEPTED)
         self._store(mtype, u["items"], resolved)
         self._ack(link, src, mav.MAV_MISSION_ACCEPTED, mtype)
         v.say(Severity.INFO, f"{NOUN[mtype]} accepted: {len(u['items'])} items")
