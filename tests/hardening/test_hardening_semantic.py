@@ -290,6 +290,7 @@ def test_mode_changes_in_every_order(svc):
         switch(b)
     # SET_MODE (the message QGC sends, no ACK) changes the mode as well
     base, main, sub = mavutil.px4_map["POSCTL"]
+    c.mav.manual_control_send(1, 0, 0, 500, 0, 0)  # POSCTL needs manual control (centred sticks), as PX4 needs RC
     c.mav.set_mode_send(1, base, main << 16 | sub << 24)
     # SET_MODE has no answer: a command sent behind it on the same socket is handled after it, so
     # the HEARTBEAT after that command's ACK shows the new mode, however far this client lags

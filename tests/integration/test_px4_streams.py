@@ -46,6 +46,7 @@ def test_table_is_one_definition_and_every_message_is_built_or_declined():
             assert names[msg] == want, (profile, stream)
     every_px4 = set(px4_streams.PX4_NORMAL) | set(px4_streams.PX4_ONBOARD) | set(px4_streams.PX4_SITL_GCS_OVERRIDES)
     assert set(px4_streams.DECLINED) <= every_px4  # no stale reasons
+    assert not set(px4_streams.WHILE_ACTIVE) & set(px4_streams.DECLINED)
     assert all(len(r.splitlines()) == 1 and r for r in px4_streams.DECLINED.values())
     api = _expected("api")  # what MAVSDK's telemetry needs on the API link (docs/mavlink.md "Streams")
     for name in ("GPS_RAW_INT", "BATTERY_STATUS", "VFR_HUD", "ALTITUDE", "POSITION_TARGET_LOCAL_NED",
@@ -117,7 +118,8 @@ def test_every_link_streams_px4s_table_in_vehicle_time(tmp_path):
     for profile in ("gcs", "api"):
         c = counters[profile]
         assert c.clock_ms >= (T0_S + WINDOW_S) * 1000, (profile, c.clock_ms)
-        want = _expected(profile)
+        # what goes out only while its source exists (an orbit): absent on an idle vehicle
+        want = {k: hz for k, hz in _expected(profile).items() if k not in px4_streams.WHILE_ACTIVE}
         got = {k.split(":")[0] for k in c.counts}
         assert got - EVENTS == set(want), (profile, sorted(got - EVENTS - set(want)), sorted(set(want) - got))
         for name, hz in want.items():

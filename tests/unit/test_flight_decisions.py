@@ -22,8 +22,20 @@ def test_offboard_setpoint_loss_holds_at_com_of_loss_t_and_only_in_offboard():
     assert decide_failsafe(t, M.OFFBOARD, t - LOSS_US + 1, None, PRM) is FailsafeAction.NONE
     assert decide_failsafe(t, M.OFFBOARD, t - LOSS_US, None, PRM) is FailsafeAction.HOLD
     assert decide_failsafe(t, M.OFFBOARD, None, None, PRM) is FailsafeAction.HOLD
-    for mode in (M.AUTO_LOITER, M.AUTO_MISSION, M.POSCTL):
-        assert decide_failsafe(t, mode, None, None, PRM) is FailsafeAction.NONE
+    for mode in (M.AUTO_LOITER, M.AUTO_MISSION, M.POSCTL):  # (POSCTL with live manual control)
+        assert decide_failsafe(t, mode, None, None, PRM, last_manual_us=t) is FailsafeAction.NONE
+
+
+def test_manual_control_loss_holds_at_com_rc_loss_t_only_in_the_stick_modes_then_nav_rcl_act():
+    t, rc_us = 50_000_000, int(PRM.rc_loss_timeout_s * 1e6)
+    for mode in (M.POSCTL, M.ALTCTL):
+        assert decide_failsafe(t, mode, None, None, PRM, last_manual_us=t - rc_us) is FailsafeAction.NONE
+        assert decide_failsafe(t, mode, None, None, PRM, last_manual_us=t - rc_us - 1) is FailsafeAction.RC_HOLD
+    for mode in (M.AUTO_LOITER, M.AUTO_MISSION, M.ORBIT):
+        assert decide_failsafe(t, mode, None, None, PRM, last_manual_us=None) is FailsafeAction.NONE
+    for act, want in ((1, FailsafeAction.STAY), (2, FailsafeAction.RETURN), (3, FailsafeAction.LAND)):
+        prm = FlightParams(rc_loss_action=act)
+        assert decide_failsafe(t, M.AUTO_LOITER, None, t, prm, None, "manual control loss: hold") is want
 
 
 def test_the_failsafe_hold_lands_when_its_com_fail_act_t_is_due():

@@ -75,7 +75,7 @@ def test_frame_splitter_resynchronises_on_garbage():
 
 
 # ------------------------------------------------------------------ PX4 modes
-@pytest.mark.parametrize("mode, pymav", [("POSCTL", "POSCTL"), ("OFFBOARD", "OFFBOARD"), ("AUTO.LOITER", "LOITER"),
+@pytest.mark.parametrize("mode, pymav", [("POSCTL", "POSCTL"), ("ALTCTL", "ALTCTL"), ("OFFBOARD", "OFFBOARD"), ("AUTO.LOITER", "LOITER"),
                                          ("AUTO.MISSION", "MISSION"), ("AUTO.RTL", "RTL"), ("AUTO.LAND", "LAND"),
                                          ("AUTO.TAKEOFF", "TAKEOFF")])
 def test_px4_custom_mode_encoding_is_what_pymavlink_decodes(mode, pymav):

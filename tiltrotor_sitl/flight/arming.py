@@ -1,6 +1,7 @@
 """Arming and the pre-arm checks of the flight logic (PX4's rules: a gait the sign-fixed saturation
 cannot hover is refused unless forced, OFFBOARD needs a live setpoint stream, MISSION needs a
-mission, LAND/RTL are not armable, the vehicle must be landed)."""
+mission, POSCTL/ALTCTL need live manual control, LAND/RTL/ORBIT are not armable, the vehicle must
+be landed)."""
 
 from __future__ import annotations
 
@@ -12,9 +13,10 @@ M = FlightMode
 
 
 def prearm_failures(mode: FlightMode, *, saturates: bool, gait_name: str, mission_loaded: bool,
-                    offboard_signal: bool | None) -> list[str]:
+                    offboard_signal: bool | None, manual_signal: bool | None = None) -> list[str]:
     """The pre-arm checks that fail for arming in ``mode`` (empty = armable), one reason each;
-    ``offboard_signal`` None: the setpoint stream is not checked (no time given)."""
+    ``offboard_signal`` / ``manual_signal`` None: the setpoint stream / MANUAL_CONTROL is not
+    checked (no time given)."""
     out = []
     if saturates:
         out.append(f"gait {gait_name} cannot hover under the sign-fixed rotor saturation "
@@ -25,6 +27,8 @@ def prearm_failures(mode: FlightMode, *, saturates: bool, gait_name: str, missio
         out.append("no mission loaded")
     if mode is M.OFFBOARD and offboard_signal is False:
         out.append("no offboard setpoint stream")
+    if mode.needs_manual_control and manual_signal is False:
+        out.append("no manual control input (MANUAL_CONTROL)")
     return out
 
 
@@ -36,7 +40,8 @@ class ArmingMixin:
         """The pre-arm checks that fail now (empty = armable); also SYS_STATUS' PREARM bit."""
         return prearm_failures(M(mode) if mode else self.mode, saturates=self.gait_predicts_saturation,
                                gait_name=self.gait_name, mission_loaded=bool(self.mission.items),
-                               offboard_signal=None if t_us is None else self._offboard_signal(t_us))
+                               offboard_signal=None if t_us is None else self._offboard_signal(t_us),
+                               manual_signal=None if t_us is None else self.manual_signal(t_us))
 
     # ---------------------------------------------------------------- arming
     def arm(self, t_us: int, snap: Snapshot, force: bool = False) -> CommandResult:

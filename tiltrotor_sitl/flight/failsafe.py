@@ -1,5 +1,7 @@
 """The failsafes of the flight logic: offboard setpoint loss (COM_OF_LOSS_T: hold, then after
-COM_FAIL_ACT_T land, as PX4) and the decoupling-margin watch (TR_DET_WARN, with hysteresis).
+COM_FAIL_ACT_T land, as PX4), manual-control loss in the stick modes (COM_RC_LOSS_T: hold, then
+after COM_FAIL_ACT_T NAV_RCL_ACT: 1 hold, 2 return, 3 land; flight/manual.py) and the
+decoupling-margin watch (TR_DET_WARN, with hysteresis).
 
 The decisions are pure functions of the state they read (:func:`decide_failsafe`,
 :func:`det_warned`); the mixin only applies what they return (docs/architecture.md,
@@ -24,6 +26,18 @@ class FailsafeAction(enum.Enum):
     HOLD = "hold"
     #: the failsafe hold has lasted COM_FAIL_ACT_T: land (AUTO.LAND)
     LAND = "land"
+    #: a stick mode lost MANUAL_CONTROL for COM_RC_LOSS_T: hold, NAV_RCL_ACT COM_FAIL_ACT_T later
+    RC_HOLD = "rc_hold"
+    #: the manual-control hold has lasted COM_FAIL_ACT_T: NAV_RCL_ACT 2, return (AUTO.RTL)
+    RETURN = "return"
+    #: ... NAV_RCL_ACT 1: the hold is the action (it stays)
+    STAY = "stay"
+
+
+#: NAV_RCL_ACT's values -> the action after the hold
+RCL_ACTIONS = {1: FailsafeAction.STAY, 2: FailsafeAction.RETURN, 3: FailsafeAction.LAND}
+#: the failsafe text's prefix of a manual-control loss
+MANUAL_LOSS = "manual control loss"
 
 
 def offboard_lost(t_us: int, last_setpoint_us: int | None, prm: FlightParams) -> bool:
@@ -37,13 +51,20 @@ def offboard_signal(t_us: int, last_setpoint_us: int | None, prm: FlightParams) 
     return last_setpoint_us is not None and t_us - last_setpoint_us <= int(prm.offboard_loss_timeout_s * 1e6)
 
 
+def manual_signal(t_us: int, last_manual_us: int | None, prm: FlightParams) -> bool:
+    """Live manual control: the last MANUAL_CONTROL is at most COM_RC_LOSS_T old."""
+    return last_manual_us is not None and t_us - last_manual_us <= int(prm.rc_loss_timeout_s * 1e6)
+
+
 def decide_failsafe(t_us: int, mode: FlightMode, last_setpoint_us: int | None, action_at_us: int | None,
-                    prm: FlightParams) -> FailsafeAction:
-    """The failsafe decision of an armed vehicle at ``t_us``."""
+                    prm: FlightParams, last_manual_us: int | None = None, cause: str = "") -> FailsafeAction:
+    """The failsafe decision of an armed vehicle at ``t_us`` (``cause``: the failsafe now on, "" none)."""
     if mode is M.OFFBOARD and offboard_lost(t_us, last_setpoint_us, prm):
         return FailsafeAction.HOLD
+    if mode.needs_manual_control and not manual_signal(t_us, last_manual_us, prm):
+        return FailsafeAction.RC_HOLD
     if action_at_us is not None and t_us >= action_at_us:
-        return FailsafeAction.LAND
+        return RCL_ACTIONS[prm.rc_loss_action] if cause.startswith(MANUAL_LOSS) else FailsafeAction.LAND
     return FailsafeAction.NONE
 
 
@@ -65,10 +86,32 @@ class FailsafeMixin:
     def _offboard_signal(self, t_us: int) -> bool:
         return offboard_signal(t_us, self._last_setpoint_us, self.params)
 
+    def _decide_failsafe(self, t_us: int) -> FailsafeAction:
+        return decide_failsafe(t_us, self.mode, self._last_setpoint_us, self._failsafe_action_at_us, self.params,
+                               self._last_manual_us, self.failsafe)
+
     def _failsafe_tick(self, t_us: int, snap: Snapshot) -> None:
-        """Apply what :func:`decide_failsafe` decides (a COM_FAIL_ACT_T of 0 lands in the same tick)."""
+        """Apply what :func:`decide_failsafe` decides (a COM_FAIL_ACT_T of 0 acts in the same tick)."""
         prm = self.params
-        action = decide_failsafe(t_us, self.mode, self._last_setpoint_us, self._failsafe_action_at_us, prm)
+        action = self._decide_failsafe(t_us)
+        if action is FailsafeAction.RC_HOLD:
+            self._stick_mode = self.mode
+            self.mode = M.AUTO_LOITER
+            self.failsafe = f"{MANUAL_LOSS}: hold"
+            self._failsafe_action_at_us = t_us + int(prm.failsafe_action_delay_s * 1e6)
+            act = {1: "hold", 2: "return", 3: "land"}[prm.rc_loss_action]
+            self._say(WARNING, f"Failsafe: manual control lost for COM_RC_LOSS_T = {prm.rc_loss_timeout_s:g} s: "
+                               f"hold, NAV_RCL_ACT = {prm.rc_loss_action} ({act}) in {prm.failsafe_action_delay_s:g} s")
+            self._hold(t_us, snap)
+            action = self._decide_failsafe(t_us)
+        if action is FailsafeAction.STAY:
+            self._failsafe_action_at_us = None
+        if action is FailsafeAction.RETURN:
+            self._failsafe_action_at_us = None
+            self.failsafe = f"{MANUAL_LOSS}: return"
+            self._say(WARNING, "Failsafe: returning (NAV_RCL_ACT 2)")
+            self.mode = M.AUTO_RTL
+            self._rtl(t_us, snap)
         if action is FailsafeAction.HOLD:
             self.mode = M.AUTO_LOITER
             self.failsafe = "offboard setpoint loss: hold"
@@ -77,10 +120,10 @@ class FailsafeMixin:
                                f"{prm.offboard_loss_timeout_s:g} s: hold, land in "
                                f"{prm.failsafe_action_delay_s:g} s")
             self._hold(t_us, snap)
-            action = decide_failsafe(t_us, self.mode, self._last_setpoint_us, self._failsafe_action_at_us, prm)
+            action = self._decide_failsafe(t_us)
         if action is FailsafeAction.LAND:
             self._failsafe_action_at_us = None
-            self.failsafe = "offboard setpoint loss: land"
+            self.failsafe = f"{self.failsafe.split(':')[0]}: land"
             self._say(WARNING, "Failsafe: landing")
             self.mode = M.AUTO_LAND
             self._land(t_us, snap)

@@ -49,8 +49,10 @@ from .land_detector import LandDetector
 from .limits import Limits
 from .maneuvers import ManeuversMixin
 from .geofence import Fence, GeofenceMixin
+from .manual import ManualMixin
 from .missions import Mission
 from .offboard_mode import OffboardMixin
+from .orbit import OrbitMixin
 from .params import FlightParams
 from .profiles import OFFBOARD_GROUND_M, Plan
 from .reference import GROUND_PUSH_M, ReferenceMixin
@@ -62,12 +64,13 @@ __all__ = ["ACCEPTED", "DENIED", "GROUND_PUSH_M", "CommandResult", "FlightLogic"
 M = FlightMode
 
 
-class FlightLogic(ReferenceMixin, ManeuversMixin, ArmingMixin, OffboardMixin, FailsafeMixin, GeofenceMixin):
+class FlightLogic(ReferenceMixin, ManeuversMixin, ArmingMixin, OffboardMixin, FailsafeMixin, GeofenceMixin,
+                  OrbitMixin, ManualMixin):
     """The mode state machine of one vehicle (see the module doc).  Its parts by job are the
     mixins: reference.py (the plan and the held reference), maneuvers.py (takeoff, land, RTL,
     reposition), arming.py (pre-arm checks, arm, disarm), offboard_mode.py (setpoints),
-    failsafe.py (setpoint loss, decoupling margin); this class owns the state, the modes and
-    the clock."""
+    failsafe.py (setpoint loss, decoupling margin), orbit.py (MAV_CMD_DO_ORBIT), manual.py
+    (MANUAL_CONTROL sticks, RC loss); this class owns the state, the modes and the clock."""
 
     def __init__(self, params: FlightParams | None = None, *, home_yaw_enu_rad: float = 0.0,
                  gait_predicts_saturation: bool = False, gait_name: str = ""):
@@ -158,6 +161,13 @@ class FlightLogic(ReferenceMixin, ManeuversMixin, ArmingMixin, OffboardMixin, Fa
                                          f"{self.params.offboard_loss_timeout_s:g} s)", WARNING)
         if mode is M.AUTO_MISSION and not self.mission.items:
             return CommandResult(DENIED, "Switching to AUTO.MISSION is not possible: no mission loaded", WARNING)
+        if mode is M.ORBIT:
+            return CommandResult(DENIED, "ORBIT is entered with MAV_CMD_DO_ORBIT (it needs a centre and radius)",
+                                 WARNING)
+        if mode.needs_manual_control and not self.manual_signal(t_us):
+            return CommandResult(DENIED, f"Switching to {mode} is not possible: no manual control input "
+                                         f"(send MANUAL_CONTROL first; lost after COM_RC_LOSS_T = "
+                                         f"{self.params.rc_loss_timeout_s:g} s)", WARNING)
         if mode is M.AUTO_RTL and self.armed and self._on_ground:
             return CommandResult(DENIED, "RTL denied: landed", WARNING)
         why = self._enter_mode(t_us, snap, mode)
@@ -180,8 +190,10 @@ class FlightLogic(ReferenceMixin, ManeuversMixin, ArmingMixin, OffboardMixin, Fa
         if not self.armed:
             self._plan = None
             return ""
-        if mode in (M.AUTO_LOITER, M.POSCTL):
+        if mode in (M.AUTO_LOITER, M.POSCTL, M.ALTCTL):
             self._hold(t_us, snap)
+            if mode.needs_manual_control and self._sticks is not None:
+                self._fly_sticks(t_us, snap, self._sticks)
         elif mode is M.AUTO_LAND:
             self._land(t_us, snap)
         elif mode is M.AUTO_RTL:
@@ -282,6 +294,7 @@ class FlightLogic(ReferenceMixin, ManeuversMixin, ArmingMixin, OffboardMixin, Fa
             self.mission.state = MissionState.IDLE
         self._ref = SegmentReference((0.0, 0.0, -GROUND_PUSH_M), yaw_rad=self.home_yaw_enu_rad, t0_us=snap.t_us)
         self._offboard_target = None
+        self._orbit = None
         self._crash = ""
 
     def take_crash(self) -> str:
@@ -303,6 +316,9 @@ class FlightLogic(ReferenceMixin, ManeuversMixin, ArmingMixin, OffboardMixin, Fa
             cands.append(self._last_setpoint_us + int(self.params.offboard_loss_timeout_s * 1e6))
         if self._failsafe_action_at_us is not None:
             cands.append(self._failsafe_action_at_us)
+        manual_loss_us = self.manual_loss_deadline_us()
+        if manual_loss_us is not None:
+            cands.append(manual_loss_us)
         if self.mission.state is MissionState.WAIT and self.mode is M.AUTO_MISSION:
             cands.append(self.mission.wait_until_us)
         disarm_us = self.land_detector.disarm_deadline_us(self.params)
@@ -339,7 +355,8 @@ class FlightLogic(ReferenceMixin, ManeuversMixin, ArmingMixin, OffboardMixin, Fa
             if self.mode is M.OFFBOARD and tgt is not None and tgt[2] <= OFFBOARD_GROUND_M:
                 self._ground_idle(snap)  # an offboard landing: stay down (the target stays, no re-plan)
             # a landing that was meant: keep the vehicle down (OFFBOARD keeps its own target)
-            if self._activity is Activity.LAND or self.mode in (M.AUTO_LAND, M.AUTO_RTL) or self.failsafe:
+            if self._activity is Activity.LAND or self.mode in (M.AUTO_LAND, M.AUTO_RTL) or self.failsafe \
+                    or self.mode.needs_manual_control:  # the sticks put it down: stay down
                 self._ground_idle(snap)
             if self.mode is M.AUTO_MISSION and self.mission.state in (MissionState.LAND, MissionState.RTL):
                 self._ground_idle(snap)
@@ -361,6 +378,9 @@ class FlightLogic(ReferenceMixin, ManeuversMixin, ArmingMixin, OffboardMixin, Fa
             self._rtl_tick(t_us, snap)
         elif mode is M.AUTO_MISSION:
             self._mission_tick(t_us, snap)
+        elif mode is M.ORBIT:
+            self._orbit_tick(t_us, snap)
         elif mode is M.AUTO_LOITER and self._activity is Activity.HOLD_PENDING:
             self._hold(t_us, snap)
-        self._failsafe_tick(t_us, snap)  # OFFBOARD's setpoint loss and the failsafe's land (failsafe.py)
+        # OFFBOARD's setpoint loss, the stick modes' manual-control loss and the failsafe's action (failsafe.py)
+        self._failsafe_tick(t_us, snap)

@@ -20,6 +20,18 @@ class FlightParams:
 
     #: COM_OF_LOSS_T: offboard setpoint stream considered lost after this
     offboard_loss_timeout_s: float = 1.0
+    #: COM_RC_LOSS_T: manual control (MANUAL_CONTROL, the only stick input here) lost after this
+    rc_loss_timeout_s: float = 0.5
+    #: NAV_RCL_ACT: what manual control loss does after the COM_FAIL_ACT_T hold (PX4's values:
+    #: 1 hold, 2 return, 3 land; PX4's default 2); see flight/manual.py
+    rc_loss_action: int = 2
+    #: MPC_VEL_MANUAL: POSCTL horizontal speed at full stick; MPC_MAN_Y_MAX: yaw rate at full stick;
+    #: MPC_MAN_TILT_MAX: ALTCTL tilt at full stick (PX4's defaults)
+    vel_manual_m_s: float = 10.0
+    man_yaw_rate_rad_s: float = math.radians(150.0)
+    man_tilt_max_rad: float = math.radians(35.0)
+    #: MC_ORBIT_RAD_MAX: the largest orbit radius (flight/orbit.py)
+    orbit_radius_max_m: float = 1000.0
     #: COM_FAIL_ACT_T: hold this long after a failsafe triggers, then act (land)
     failsafe_action_delay_s: float = 5.0
     #: COM_DISARM_LAND: auto-disarm this long after landing (0 = never)
@@ -81,6 +93,9 @@ class FlightParams:
                 _non_negative(f"flight.{f.name}", v)
             else:
                 _positive(f"flight.{f.name}", v)
+        if self.rc_loss_action not in (1, 2, 3):
+            raise ConfigError("flight.rc_loss_action", f"must be 1 (hold), 2 (return) or 3 (land) "
+                                                       f"(NAV_RCL_ACT), got {self.rc_loss_action}")
         if self.det_warn_ratio >= 1.0:
             raise ConfigError("flight.det_warn_ratio", f"must be < 1, got {self.det_warn_ratio}")
         if 0 < self.max_altitude_m < self.takeoff_alt_m:

@@ -26,6 +26,9 @@ class Piece:
     p: tuple[float, float, float]
     v: tuple[float, float, float]
     a: tuple[float, float, float]
+    #: this piece's own yaw and yaw rate (ENU; None: the plan's, Plan.reference), e.g. an orbit's
+    yaw_rad: float | None = None
+    yaw_rate_rad_s: float = 0.0
 
     def at(self, t_us: int):
         """(position, velocity) of this piece at ``t_us`` (the segment polynomial, core/events.py)."""
@@ -106,7 +109,10 @@ class Plan:
     yaw_t0_us: int = 0
 
     def reference(self, piece: Piece) -> SegmentReference:
-        """The reference a piece of this plan is flown with (its yaw, turning at the plan's rate)."""
+        """The reference a piece of this plan is flown with (its yaw, turning at the plan's rate),
+        or the piece's own yaw when it has one."""
+        if piece.yaw_rad is not None:
+            return piece.reference(piece.yaw_rad, piece.yaw_rate_rad_s)
         yaw = self.yaw_enu_rad + self.yaw_rate_rad_s * (piece.t_us - self.yaw_t0_us) * 1e-6
         return piece.reference(yaw, self.yaw_rate_rad_s)
 

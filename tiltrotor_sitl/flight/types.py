@@ -91,6 +91,9 @@ class FlightMode(enum.StrEnum):
     holds every PX4 mode; px4.MODES, the ones flown, is derived from this enum)."""
 
     POSCTL = "POSCTL"
+    ALTCTL = "ALTCTL"
+    #: PX4's NAVIGATION_STATE_ORBIT (entered with MAV_CMD_DO_ORBIT only; flight/orbit.py)
+    ORBIT = "ORBIT"
     OFFBOARD = "OFFBOARD"
     AUTO_TAKEOFF = "AUTO.TAKEOFF"
     AUTO_LOITER = "AUTO.LOITER"
@@ -101,7 +104,12 @@ class FlightMode(enum.StrEnum):
     @property
     def armable(self) -> bool:
         """PX4 refuses to arm in LAND and RTL."""
-        return self not in (FlightMode.AUTO_RTL, FlightMode.AUTO_LAND)
+        return self not in (FlightMode.AUTO_RTL, FlightMode.AUTO_LAND, FlightMode.ORBIT)
+
+    @property
+    def needs_manual_control(self) -> bool:
+        """PX4's modes flown with the sticks (MANUAL_CONTROL here; flight/manual.py)."""
+        return self in (FlightMode.POSCTL, FlightMode.ALTCTL)
 
 
 MODES = tuple(m.value for m in FlightMode)
@@ -119,6 +127,8 @@ class Activity(enum.StrEnum):
     RTL = "rtl"
     LAND = "land"
     OFFBOARD = "offboard"
+    ORBIT = "orbit"
+    MANUAL = "manual"
 
 
 class MissionState(enum.StrEnum):

@@ -12,6 +12,7 @@ A handler that raises is answered FAILED with the exception's one-line text: the
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from typing import Callable
@@ -69,6 +70,7 @@ class CommandProtocol:
             mav.MAV_CMD_NAV_RETURN_TO_LAUNCH: lambda ls, c: self._fl.rtl(*self._now),
             mav.MAV_CMD_DO_SET_MODE: self._do_set_mode,
             mav.MAV_CMD_DO_REPOSITION: self._reposition,
+            mav.MAV_CMD_DO_ORBIT: self._orbit,
             mav.MAV_CMD_DO_CHANGE_SPEED: lambda ls, c: self._fl.change_speed(c.params[1]),
             mav.MAV_CMD_MISSION_START: self._mission_start,
             mav.MAV_CMD_DO_LAND_START: self._land_start,
@@ -157,27 +159,48 @@ class CommandProtocol:
                                          f"(it flies {', '.join(px4.MODES)})", _WARN)
         return v.flight.set_mode(v.t_us, v.snapshot, name)
 
-    def _reposition(self, ls, c: Command) -> Answer:
+    def _position(self, c: Command, what: str) -> tuple[float, float, float] | CommandResult:
+        """The command's lat/lon/alt as ENU (NaN axes: not given), or the refusal."""
         v = self.ep.vehicle
-        p, lat, lon, alt, frame = c.params, c.lat_deg, c.lon_deg, c.alt_m, c.frame
+        lat, lon, alt, frame = c.lat_deg, c.lon_deg, c.alt_m, c.frame
         if frame not in (mav.MAV_FRAME_GLOBAL, mav.MAV_FRAME_GLOBAL_INT, *GLOBAL_REL):
-            return CommandResult(DENIED, f"Reposition denied: frame {frame} is not supported", _WARN)
+            return CommandResult(DENIED, f"{what} denied: frame {frame} is not supported", _WARN)
         if any(math.isinf(x) for x in (lat, lon, alt)):  # NaN: "keep the current value"; inf: nonsense
-            return CommandResult(DENIED, f"Reposition denied: latitude/longitude/altitude {lat}, {lon}, {alt} "
+            return CommandResult(DENIED, f"{what} denied: latitude/longitude/altitude {lat}, {lon}, {alt} "
                                          f"(NaN keeps the current value; infinity is not a position)", _WARN)
-        if any(math.isinf(x) for x in (p[0], p[3])):
-            return CommandResult(DENIED, f"Reposition denied: speed {p[0]} / yaw {p[3]} is infinite", _WARN)
         if not (math.isnan(lat) or -90.0 <= lat <= 90.0) or not (math.isnan(lon) or -180.0 <= lon <= 180.0):
-            return CommandResult(DENIED, f"Reposition denied: latitude/longitude ({lat}, {lon}) out of range", _WARN)
-        here = v.snapshot.position_enu_m
+            return CommandResult(DENIED, f"{what} denied: latitude/longitude ({lat}, {lon}) out of range", _WARN)
         if math.isfinite(alt):
             alt_amsl = alt + v.home.alt_m if frame in GLOBAL_REL else alt
         else:
-            alt_amsl = v.home.alt_m + here[2]
+            alt_amsl = v.home.alt_m + v.snapshot.position_enu_m[2]
         if math.isfinite(lat) and math.isfinite(lon):
-            target = v.geo.geodetic_to_enu(lat, lon, alt_amsl)
+            e, n, u = v.geo.geodetic_to_enu(lat, lon, alt_amsl)
         else:
-            target = (math.nan, math.nan, alt_amsl - v.home.alt_m)
+            e, n, u = math.nan, math.nan, alt_amsl - v.home.alt_m
+        return e, n, u if math.isfinite(alt) else math.nan
+
+    def _orbit(self, ls, c: Command) -> Answer:
+        """MAV_CMD_DO_ORBIT: radius, velocity, yaw behaviour, centre (flight/orbit.py).  The
+        altitude is AMSL whatever the frame: PX4's FlightTaskOrbit reads param7 as AMSL (MAVSDK's
+        do_orbit sends absolute_altitude_m in a COMMAND_INT whose frame says relative)."""
+        pos = self._position(dataclasses.replace(c, frame=mav.MAV_FRAME_GLOBAL), "Orbit")
+        if isinstance(pos, CommandResult):
+            return pos
+        p = c.params
+        if any(math.isinf(x) for x in p[:3]):
+            return CommandResult(DENIED, f"Orbit denied: radius/velocity/yaw behaviour {p[:3]} is infinite", _WARN)
+        return self._fl.orbit(*self._now, p[0], p[1], p[2], pos[:2], pos[2])
+
+    def _reposition(self, ls, c: Command) -> Answer:
+        v = self.ep.vehicle
+        p = c.params
+        pos = self._position(c, "Reposition")
+        if isinstance(pos, CommandResult):
+            return pos
+        if any(math.isinf(x) for x in (p[0], p[3])):
+            return CommandResult(DENIED, f"Reposition denied: speed {p[0]} / yaw {p[3]} is infinite", _WARN)
+        target = pos  # NaN axes keep the vehicle's (FlightLogic.reposition)
         speed = p[0] if math.isfinite(p[0]) and p[0] > 0 else None
         yaw = frames.yaw_ned_to_enu(math.radians(p[3])) if math.isfinite(p[3]) else None
         return v.flight.reposition(v.t_us, v.snapshot, target, speed, yaw)

@@ -28,6 +28,7 @@ from typing import Callable
 
 from pymavlink.dialects.v20 import common as mav
 
+from ..flight.manual import Sticks
 from ..flight.types import FlightMode, Setpoint, Severity
 from . import codec, px4
 from .codec import P, Telemetry
@@ -40,6 +41,9 @@ from .signing import MSG_ID_SETUP_SIGNING, SigningPolicy, Verdict, redact_setup_
 from .rates import StreamRequests
 from .streams import DEFAULT_BUDGET_B_S, StreamSchedule
 from .wire import Framer
+
+#: MANUAL_CONTROL's "this axis is unused"
+INT16_MAX = 32767
 
 #: refused signing frames are reported at most this often (simulation time)
 SIGNING_REPORT_US = 5_000_000
@@ -116,6 +120,7 @@ class MavlinkEndpoint(StreamRequests):
             mav.MAVLINK_MSG_ID_PARAM_SET: self.param_protocol.set,
             mav.MAVLINK_MSG_ID_SET_POSITION_TARGET_LOCAL_NED: self._setpoint_local,
             mav.MAVLINK_MSG_ID_SET_POSITION_TARGET_GLOBAL_INT: self._setpoint_global,
+            mav.MAVLINK_MSG_ID_MANUAL_CONTROL: self._manual_control,
             mav.MAVLINK_MSG_ID_REQUEST_DATA_STREAM: self._request_data_stream,
             mav.MAVLINK_MSG_ID_TIMESYNC: self._timesync,
             mav.MAVLINK_MSG_ID_SETUP_SIGNING: self._setup_signing,
@@ -343,6 +348,20 @@ class MavlinkEndpoint(StreamRequests):
         res = v.flight.offboard_setpoint(v.t_us, v.snapshot, sp)
         if res.text:
             v.say(res.severity, res.text)
+
+    def _manual_control(self, ls: LinkState, msg) -> None:
+        """MANUAL_CONTROL, scaled as PX4's mavlink_receiver does: x, y, r / 1000 and the throttle
+        z in [0, 1000] as (z / 1000) * 2 - 1; INT16_MAX marks an unused axis (centred)."""
+        if msg.target not in (0, self.system_id):
+            return
+        v = self.vehicle
+
+        def axis(raw: int, throttle: bool = False) -> float:
+            if raw == INT16_MAX:
+                return 0.0
+            u = raw / 1000.0
+            return max(-1.0, min(1.0, u * 2.0 - 1.0 if throttle else u))
+        v.flight.manual_input(v.t_us, v.snapshot, Sticks(axis(msg.x), axis(msg.y), axis(msg.z, True), axis(msg.r)))
 
     # ================================================================ signing
     def _apply_signing(self) -> None:

@@ -41,6 +41,7 @@ PACKERS = {cls.id: packer(cls) for cls in (
     mav.MAVLink_altitude_message, mav.MAVLink_estimator_status_message, mav.MAVLink_gps_global_origin_message,
     mav.MAVLink_position_target_global_int_message, mav.MAVLink_scaled_pressure_message,
     mav.MAVLink_wind_cov_message, mav.MAVLink_ping_message, mav.MAVLink_autopilot_version_message,
+    mav.MAVLink_orbit_execution_status_message,
 )}
 P = PACKERS
 
@@ -84,7 +85,7 @@ FLIGHT_CUSTOM_VERSION = bytes((product_version()[2] & 0xFF, product_version()[1]
 
 class Px4Messages:
     """ALTITUDE, ESTIMATOR_STATUS, GPS_GLOBAL_ORIGIN, POSITION_TARGET_GLOBAL_INT, SCALED_PRESSURE,
-    WIND_COV, PING and AUTOPILOT_VERSION over :class:`.codec.Telemetry`'s shared values."""
+    WIND_COV, PING, ORBIT_EXECUTION_STATUS and AUTOPILOT_VERSION over :class:`.codec.Telemetry`'s shared values."""
 
     _ping_seq = 0
 
@@ -97,6 +98,7 @@ class Px4Messages:
             mav.MAVLINK_MSG_ID_SCALED_PRESSURE: self._scaled_pressure,
             mav.MAVLINK_MSG_ID_WIND_COV: self._wind_cov,
             mav.MAVLINK_MSG_ID_PING: self._ping,
+            mav.MAVLINK_MSG_ID_ORBIT_EXECUTION_STATUS: self._orbit_execution_status,
             mav.MAVLINK_MSG_ID_AUTOPILOT_VERSION: self._autopilot_version,
         }
 
@@ -135,6 +137,17 @@ class Px4Messages:
         wn, we, wd = frames.enu_to_ned(self.vehicle.config.plant.wind_enu_m_s)
         _, _, amsl = self.geo_fix()
         return P[mav.MAVLINK_MSG_ID_WIND_COV].payload(self.snap.t_us, float(wn), float(we), float(wd), 0.0, 0.0, amsl, 0.0, 0.0)
+
+    def _orbit_execution_status(self) -> list[bytes]:
+        """While an orbit runs (px4_streams.WHILE_ACTIVE), as PX4's FlightTaskOrbit reports it:
+        the signed radius (+ clockwise), MAV_FRAME_GLOBAL, the centre's lat/lon * 1e7 and its AMSL
+        altitude."""
+        orbit = self.vehicle.flight.orbit_status
+        if orbit is None:
+            return []
+        lat, lon, alt = self.geo.enu_to_geodetic(*orbit.centre_enu_m, orbit.alt_m)
+        return [P[mav.MAVLINK_MSG_ID_ORBIT_EXECUTION_STATUS].payload(
+            self.snap.t_us, orbit.radius_m, mav.MAV_FRAME_GLOBAL, int(round(lat * 1e7)), int(round(lon * 1e7)), alt)]
 
     def _ping(self) -> bytes:
         self._ping_seq = (self._ping_seq + 1) & 0xFFFFFFFF

@@ -119,11 +119,16 @@ DECLINED: dict[str, str] = {
     "OPEN_DRONE_ID_ARM_STATUS": _NO_SOURCE + "Remote ID module", "OPEN_DRONE_ID_LOCATION": _NO_SOURCE + "Remote ID module",
     "OPEN_DRONE_ID_SYSTEM": _NO_SOURCE + "Remote ID module",
     "OPTICAL_FLOW_RAD": _NO_SOURCE + "optical-flow sensor",
-    "ORBIT_EXECUTION_STATUS": "sent by PX4 only while an orbit runs; MAV_CMD_DO_ORBIT is not supported yet",
     "RAW_RPM": _NO_SOURCE + "RPM sensor",
     "RC_CHANNELS": _NO_SOURCE + "RC receiver (PX4 SITL without a joystick sends none either)",
     "TIME_ESTIMATE_TO_TARGET": _NOT_IN_DIALECT,
     "VIBRATION": "the IMU model has white noise only (no vibration, no clipping): a metric would be made up",
+}
+
+#: streams in the table that go out only while their source exists (PX4 publishes the topic only
+#: then): why, in one line.  A link's schedule holds them at the table's rate; idle, nothing is sent
+WHILE_ACTIVE: dict[str, str] = {
+    "ORBIT_EXECUTION_STATUS": "only while an orbit runs (MAV_CMD_DO_ORBIT), as PX4's orbit_status topic",
 }
 
 #: this product's streams outside PX4's lists, Hz, per profile: HEARTBEAT (PX4 sends it at 1 Hz
