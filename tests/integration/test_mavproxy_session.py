@@ -157,6 +157,8 @@ def test_mavproxy_loads_a_mission_flies_it_and_lands_with_land(tmp_path):
         assert c.armed() and c.mode() == "MISSION" and LAND_SEQ not in reached
         lpn = c.last["LOCAL_POSITION_NED"]
         assert math.hypot(lpn.x - 12.0, lpn.y) < 2.0 and abs(lpn.z + ALT_M) < 1.0, lpn
+        # no fence is configured: the GEOFENCE health bit is absent, so MAVProxy reports no breach
+        assert "fence breach" not in mp.text(), mp.text()[-3000:]
 
         mp.send("land")  # MAV_CMD_DO_LAND_START: the mission's landing sequence
         _wait(c, mp, lambda: "DO_LAND_START: " in mp.text(), "MAVProxy's DO_LAND_START ACK")

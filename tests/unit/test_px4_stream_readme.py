@@ -13,7 +13,7 @@ README = Path(__file__).resolve().parents[2] / "README.md"
 
 def _section() -> str:
     text = README.read_text()
-    return text[text.index("### Streams\n"):text.index("## Using it with MAVSDK-Python")]
+    return text[text.index("### Streams\n"):text.index("\n## Using it with ")]
 
 
 def test_readme_rate_table_is_the_profiles():

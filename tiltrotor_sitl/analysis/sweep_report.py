@@ -8,7 +8,12 @@
 * ``attitudes_closed_loop.png`` when gait, initial roll and initial pitch are swept: the
   closed-loop counterpart of Figs. 5-7, each gait's open-loop unacceptable attitudes beside the
   starting attitudes it recovered from;
-* ``summary.json``: counts by exit reason, success rate overall, by gait and per heat-map cell.
+* ``tracking_error_by_case.png`` when the sweep kept its state tables (``--keep-tables``:
+  Parquet; ``--mcap``: MCAP logs; each read by :func:`analysis.logs.read_log`, Parquet first):
+  the tracking error over time of up to :data:`MAX_TRACES` cases, coloured by exit reason;
+* ``summary.json``: counts by exit reason, success rate overall, by gait and per heat-map cell,
+  and ``tables``: how many cases kept a table in which format, and the largest error each
+  plotted table holds.
 
 An axis with at most :data:`MAX_LEVELS` distinct values is shown value by value; a continuous
 one (random samples) is cut into :data:`BINS` quantile bins.
@@ -28,7 +33,11 @@ from ..errors import CliError
 SWEEP_JSON = "sweep.json"
 RESULTS_DIR = "results"
 TABLES_DIR = "tables"
+#: with ``sweep --mcap``: each case's state table as an MCAP log, ``mcap/<case id>.mcap``
+MCAP_DIR = "mcap"
 SUCCESS = "COMPLETED"
+#: the most kept tables the report reads and draws (a sweep may keep thousands)
+MAX_TRACES = 40
 MAX_LEVELS = 12
 BINS = 8
 
@@ -191,6 +200,47 @@ def _by_gait(table, path: Path) -> dict[str, float]:
     return rates
 
 
+def kept_table(root: Path, case_id: str) -> Path | None:
+    """A case's kept state table: its Parquet table, else its MCAP log, else None."""
+    for path in (Path(root) / TABLES_DIR / f"case_id={case_id}" / "state.parquet", Path(root) / MCAP_DIR /
+                 f"{case_id}.mcap"):
+        if path.is_file():
+            return path
+    return None
+
+
+def _error_traces(root: Path, table, path: Path) -> dict[str, Any] | None:
+    """The kept tables' tracking error over time (up to MAX_TRACES cases, by case id)."""
+    from matplotlib.figure import Figure
+
+    from .logs import read_log
+
+    ids, reasons = table.column("case_id").to_pylist(), table.column("exit_reason").to_pylist()
+    kept = sorted((cid, reason, p) for cid, reason in zip(ids, reasons) if (p := kept_table(root, cid)) is not None)
+    if not kept:
+        return None
+    formats = {"parquet": sum(p.suffix == ".parquet" for _, _, p in kept),
+               "mcap": sum(p.suffix == ".mcap" for _, _, p in kept)}
+    fig = Figure(figsize=(7.0, 3.6), dpi=110)
+    ax = fig.add_subplot()
+    colours = {r: f"C{i}" for i, r in enumerate(sorted(set(r for _, r, _ in kept[:MAX_TRACES])))}
+    max_error: dict[str, float] = {}
+    for cid, reason, p in kept[:MAX_TRACES]:
+        cols = read_log(p)
+        max_error[cid] = float(np.nanmax(cols["err_m"]))
+        ax.plot(cols["t_s"], cols["err_m"], lw=0.8, color=colours[reason], alpha=0.8)
+    for reason, colour in colours.items():
+        ax.plot([], [], color=colour, label=reason)
+    ax.set_yscale("log")
+    ax.set_xlabel("t (s)")
+    ax.set_ylabel("tracking error |p - p_ref| (m)")
+    ax.set_title(f"tracking error of {len(max_error)} of {len(kept)} kept cases", fontsize=9)
+    ax.legend(fontsize=7, loc="best")
+    fig.tight_layout()
+    fig.savefig(path)
+    return {"kept": len(kept), "formats": formats, "plotted": len(max_error), "max_error_m": max_error}
+
+
 def _safe(name: str) -> str:
     return "".join(c if c.isalnum() or c in "-_" else "_" for c in name)
 
@@ -227,5 +277,9 @@ def report(root: Path, out: Path, x: str | None = None, y: str | None = None) ->
             _heat_panels(table, x, y, out / f"success_by_gait_{stem}.png")
             summary["plots"].append(f"success_by_gait_{stem}.png")
         summary["heatmap"] = {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in cells.items()}
+    tables = _error_traces(root, table, out / "tracking_error_by_case.png")
+    if tables is not None:
+        summary["tables"] = tables
+        summary["plots"].append("tracking_error_by_case.png")
     (out / "summary.json").write_text(json.dumps(summary, indent=2, allow_nan=True, default=str) + "\n")
     return summary

@@ -173,7 +173,11 @@ def simulate_main(args: argparse.Namespace) -> int:
         pq.write_table(arrow, out / "state.parquet")
         written.append(out / "state.parquet")
     if args.mcap:
-        written.append(_write_mcap(out / "state.mcap", columns))
+        from ..telemetry.log_mcap import write_table_mcap
+        mcap_path = out / "state.mcap"
+        mcap_path.unlink(missing_ok=True)  # simulate rewrites its outputs, as it does state.csv
+        write_table_mcap(mcap_path, columns, source="simulate")
+        written.append(mcap_path)
 
     summary = tracking_summary(columns, lap_s)
     summary.update({
@@ -282,22 +286,3 @@ def warmup_main(args: argparse.Namespace) -> int:
     print(f"numba kernels ready ({time.perf_counter() - t0:.1f} s; cache: "
           f"{os.environ.get('NUMBA_CACHE_DIR', 'next to the package')})")
     return 0
-
-
-def _write_mcap(path: Path, columns: dict[str, np.ndarray]) -> Path:
-    """The table as an MCAP log (``telemetry.log_mcap``): one row per table row, t_us from t_s,
-    seq its index, system id 1; the columns the logger knows (a headless run has no mode)."""
-    from ..telemetry.log_mcap import McapWriter
-    path.unlink(missing_ok=True)  # simulate rewrites its outputs, as it does state.csv
-    writer = McapWriter(path)
-    names = list(columns)
-    t_s = columns["t_s"]
-    for i in range(len(t_s)):
-        row = {n: float(columns[n][i]) for n in names}
-        row.update(t_us=int(round(t_s[i] * 1e6)), seq=i, sysid=1)
-        writer.append(row)
-        if len(writer.rows) >= 10_000:
-            writer.flush()
-    writer.close({"source": "simulate", "rows": len(t_s)})
-    return path
-

@@ -40,6 +40,14 @@ def _interrupt(signum, frame):
     raise KeyboardInterrupt
 
 
+def _mcap_writer():
+    """The MCAP table writer of ``simulate --mcap`` (one writer: telemetry.log_mcap)."""
+    import functools
+
+    from ..telemetry.log_mcap import write_table_mcap
+    return functools.partial(write_table_mcap, source="sweep")
+
+
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("sweep", help="run a parameter sweep (TOML spec) on Dask distributed",
                        description=plain_text(__doc__), formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -49,7 +57,11 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="an existing Dask scheduler (default: an embedded local cluster)")
     p.add_argument("--workers", type=_positive_int, default=None,
                    help="local cluster: worker processes (default: one per core)")
-    p.add_argument("--keep-tables", action="store_true", help="also keep each case's state table")
+    p.add_argument("--keep-tables", action="store_true",
+                   help="also keep each case's state table (Parquet, tables/case_id=<id>/state.parquet)")
+    p.add_argument("--mcap", action="store_true",
+                   help="also keep each case's state table as an MCAP log (mcap/<id>.mcap: the channels of "
+                        "log and view, for Foxglove and PlotJuggler); with --keep-tables as well, both")
     p.add_argument("--dashboard", type=_port, default=None, metavar="PORT",
                    help="local cluster: serve the Dask dashboard on 127.0.0.1:PORT (needs bokeh)")
     p.add_argument("--progress", choices=("auto", "always", "never"), default="auto",
@@ -79,7 +91,8 @@ def sweep_main(args: argparse.Namespace) -> int:
     signal.signal(signal.SIGTERM, _interrupt)
     try:
         outcome = run_sweep(spec, cases, out, scheduler=args.scheduler, n_workers=args.workers,
-                            keep_tables=args.keep_tables, dashboard_port=args.dashboard, progress=args.progress)
+                            keep_tables=args.keep_tables, mcap_writer=_mcap_writer() if args.mcap else None,
+                            dashboard_port=args.dashboard, progress=args.progress)
     except OSError as exc:  # the scheduler address refused the connection, a port in use
         raise CliError(f"{exc}") from None
     except KeyboardInterrupt:

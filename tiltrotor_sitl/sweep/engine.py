@@ -74,11 +74,13 @@ def _lost_batch_rows(batch: list[Case], exc: BaseException) -> list[tuple[dict, 
 
 
 def run_sweep(spec, cases: list[Case], out: Path, *, scheduler: str | None = None, n_workers: int | None = None,
-              keep_tables: bool = False, dashboard_port: int | None = None, progress: str = "auto",
-              say=print) -> SweepOutcome:
+              keep_tables: bool = False, mcap_writer=None, dashboard_port: int | None = None,
+              progress: str = "auto", say=print) -> SweepOutcome:
+    """``keep_tables``: each case's state table as Parquet; ``mcap_writer`` (store.TableWriter):
+    also, or only, as an MCAP log (``sweep --mcap``)."""
     from distributed import as_completed
 
-    with SweepFolder(out, spec, cases) as folder:
+    with SweepFolder(out, spec, cases, parquet_tables=keep_tables, mcap_writer=mcap_writer) as folder:
         done = folder.done_ids()
         pending = [c for c in cases if c.case_id not in done]
         skipped = len(cases) - len(pending)
@@ -96,7 +98,8 @@ def run_sweep(spec, cases: list[Case], out: Path, *, scheduler: str | None = Non
             keys = ["sweep-batch-" + hashlib.sha256(",".join(c.case_id for c in b).encode()).hexdigest()[:16]
                     for b in batches]
             say(f"sweep: {len(pending)} cases in {len(batches)} batches of up to {size} on {workers} workers")
-            futures = client.map(run_batch, batches, keep_tables=keep_tables, key=keys, pure=False)
+            futures = client.map(run_batch, batches, keep_tables=keep_tables or mcap_writer is not None, key=keys,
+                                 pure=False)
             batch_of = {f.key: b for f, b in zip(futures, batches)}
             failed = errors = 0
             with Progress(len(cases), skipped, progress) as bar:

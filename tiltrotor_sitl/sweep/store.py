@@ -6,6 +6,8 @@ SWEEP_DIR/
   sweep.json                  the spec's digest, axes and case count (analysis.sweep_report reads it)
   results/part-<hash>.parquet one file per finished batch, one row per case (a pyarrow dataset)
   tables/case_id=<id>/state.parquet   with --keep-tables: each case's state table (hive partitions)
+  mcap/<id>.mcap              with --mcap: the same table as an MCAP log (the channels of ``log``
+                              and ``view``; kept apart so that ``tables/`` stays one Parquet dataset)
   .lock                       held (flock) while a sweep writes here
 ```
 
@@ -24,14 +26,14 @@ import hashlib
 import json
 import os
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable, Mapping
 
 import numpy as np
 import pyarrow as pa
 import pyarrow.dataset as ds
 import pyarrow.parquet as pq
 
-from ..analysis.sweep_report import RESULTS_DIR, SWEEP_JSON, TABLES_DIR
+from ..analysis.sweep_report import MCAP_DIR, RESULTS_DIR, SWEEP_JSON, TABLES_DIR
 from ..core import kernel
 from ..errors import CliError
 from .cases import Case
@@ -72,21 +74,34 @@ def _coerce(value: Any, kind: pa.DataType) -> Any:
     return value
 
 
-def _atomic_write(table: pa.Table, path: Path) -> None:
+#: writes a state table ({column: array}) to a path: the MCAP writer, given by the CLI
+#: (``telemetry.log_mcap.write_table_mcap``; the telemetry layer sits above this one)
+TableWriter = Callable[[Path, Mapping[str, np.ndarray]], None]
+
+
+def _atomic(path: Path, write: Callable[[Path], None]) -> None:
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    pq.write_table(table, tmp)
+    tmp.unlink(missing_ok=True)
+    write(tmp)
     with open(tmp, "rb") as f:
         os.fsync(f.fileno())
     os.replace(tmp, path)
 
 
+def _atomic_write(table: pa.Table, path: Path) -> None:
+    _atomic(path, lambda tmp: pq.write_table(table, tmp))
+
+
 class SweepFolder:
     """The folder of one spec, locked for as long as it is open (a context manager)."""
 
-    def __init__(self, root: Path, spec: SweepSpec, cases: list[Case]):
+    def __init__(self, root: Path, spec: SweepSpec, cases: list[Case], *, parquet_tables: bool = True,
+                 mcap_writer: TableWriter | None = None):
         self.root = Path(root)
         self.results = self.root / RESULTS_DIR
         self.tables = self.root / TABLES_DIR
+        self.mcap = self.root / MCAP_DIR
+        self.parquet_tables, self.mcap_writer = parquet_tables, mcap_writer
         try:
             self.results.mkdir(parents=True, exist_ok=True)
             self._lock = open(self.root / ".lock", "a")
@@ -114,7 +129,7 @@ class SweepFolder:
             tmp = path.with_name(".sweep.json.tmp")
             tmp.write_text(json.dumps(meta, indent=2) + "\n")
             os.replace(tmp, path)
-        for stale in list(self.results.glob(".*.tmp")) + list(self.tables.glob("*/.*.tmp")):
+        for stale in list(self.results.glob(".*.tmp")) + list(self.tables.glob("*/.*.tmp")) + list(self.mcap.glob(".*.tmp")):
             stale.unlink(missing_ok=True)  # a write a kill interrupted: no reader ever saw it
         self.schema = result_schema(spec, cases)
 
@@ -139,11 +154,16 @@ class SweepFolder:
     def write_batch(self, results: list[tuple[dict[str, Any], np.ndarray | None]]) -> None:
         """The state tables (if kept), then the rows: each file atomically."""
         for row, table in results:
-            if table is not None:
+            if table is None:
+                continue
+            columns = {n: table[:, i] for i, n in enumerate(kernel.LOG_COLUMNS)}
+            if self.parquet_tables:
                 folder = self.tables / f"case_id={row['case_id']}"
                 folder.mkdir(parents=True, exist_ok=True)
-                _atomic_write(pa.table({n: table[:, i] for i, n in enumerate(kernel.LOG_COLUMNS)}),
-                              folder / "state.parquet")
+                _atomic_write(pa.table(columns), folder / "state.parquet")
+            if self.mcap_writer is not None:
+                self.mcap.mkdir(parents=True, exist_ok=True)
+                _atomic(self.mcap / f"{row['case_id']}.mcap", lambda tmp: self.mcap_writer(tmp, columns))
         columns = {f.name: [_coerce(row.get(f.name), f.type) for row, _ in results] for f in self.schema}
         name = hashlib.sha256(",".join(sorted(r["case_id"] for r, _ in results)).encode()).hexdigest()[:16]
         _atomic_write(pa.table(columns, schema=self.schema), self.results / f"part-{name}.parquet")

@@ -1,5 +1,6 @@
-"""The logger's MCAP file: the live view's channels (``foxglove_channels``), written by the
-Foxglove SDK's MCAP writer (zstd chunks, message indexes, a summary with chunk indexes and
+"""The one MCAP writer (``log --out X.mcap``, and the state tables of ``simulate --mcap`` and
+``sweep --mcap`` through :func:`write_table_mcap`): the live view's channels
+(``foxglove_channels``), written by the Foxglove SDK's MCAP writer (zstd chunks, message indexes, a summary with chunk indexes and
 statistics at close).
 
 Each flush ends the open chunk (``MCAPWriter.flush``), so a hard kill loses only the rows
@@ -27,7 +28,9 @@ import os
 import re
 import resource
 from pathlib import Path
-from typing import Any
+from typing import Any, Mapping
+
+import numpy as np
 
 from ..errors import CliError
 from .foxglove_channels import VehicleChannels
@@ -163,3 +166,25 @@ class McapWriter:
                 pass
             self.channels.close()
             logging.getLogger(SDK_LOGGER).removeFilter(self._failures)
+
+
+#: rows of a state table written between two flushes (each ends a chunk) by :func:`write_table_mcap`
+TABLE_ROWS_PER_FLUSH = 10_000
+
+
+def write_table_mcap(path: Path, columns: Mapping[str, np.ndarray], *, source: str, sysid: int = 1) -> None:
+    """A state table (``kernel.LOG_COLUMNS`` by name, as ``simulate`` and ``sweep`` hold it) as an
+    MCAP log with the logger's channels: one row per table row, ``t_us`` from ``t_s``, ``seq``
+    its index (a headless run has no mode: those columns are null).  DiskError if a write fails."""
+    writer = McapWriter(path)
+    names = list(columns)
+    t_s = columns["t_s"]
+    try:
+        for i in range(len(t_s)):
+            row = {n: float(columns[n][i]) for n in names}
+            row.update(t_us=int(round(t_s[i] * 1e6)), seq=i, sysid=sysid)
+            writer.append(row)
+            if len(writer.rows) >= TABLE_ROWS_PER_FLUSH:
+                writer.flush()
+    finally:  # the summary; after a failed write close() raises the same DiskError again
+        writer.close({"source": source, "rows": len(t_s)})

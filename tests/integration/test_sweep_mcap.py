@@ -1,0 +1,71 @@
+"""Issue 13: ``sweep --mcap`` keeps each case's state table as an MCAP log (the logger's
+channels, ``telemetry.log_mcap``), and ``analyze SWEEP_DIR`` reads the kept tables, MCAP or
+Parquet.  A real embedded Dask cluster (one worker), short cases."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pyarrow.dataset as ds
+from mcap.reader import make_reader
+
+from support.service import run_cli
+
+SPEC = """\
+[sweep]
+seed = 3
+
+[base.run]
+duration_s = 1.0
+reference = "circle"
+
+[grid]
+gait = ["gait1", "gait2"]
+"""
+
+
+def test_sweep_keeps_mcap_tables_and_the_report_reads_them(tmp_path):
+    spec = tmp_path / "two.toml"
+    spec.write_text(SPEC)
+    out = tmp_path / "sweep"
+    r = run_cli("sweep", str(spec), "--out", str(out), "--workers", "1", "--progress", "never", "--mcap")
+    assert r.returncode == 0, r.stderr
+    results = ds.dataset(out / "results", format="parquet").to_table().to_pylist()
+    assert len(results) == 2
+    assert not (out / "tables").exists()  # --mcap alone: MCAP instead of Parquet
+    for row in results:
+        path = out / "mcap" / f"{row['case_id']}.mcap"
+        with open(path, "rb") as f:  # indexed and summarised: the seeking reader's summary
+            reader = make_reader(f)
+            summary = reader.get_summary()
+            topics = {c.topic for c in summary.channels.values()}
+            assert {"/tf", "/scene", "/vehicle/1/state"} <= topics, topics
+            schemas = {s.name for s in summary.schemas.values()}
+            assert {"foxglove.FrameTransform", "foxglove.SceneUpdate"} <= schemas, schemas
+            states = [json.loads(m.data) for _, ch, m in reader.iter_messages(topics=["/vehicle/1/state"])]
+        # the table the worker ran: the last row is the case's end, the error the one it measured
+        assert abs(states[-1]["t_s"] - row["t_end_s"]) <= 0.02  # within one 50 Hz row
+        assert max(s["err_m"] for s in states) == row["max_error_m"]
+        assert [s["seq"] for s in states] == list(range(len(states)))
+    assert not list((out / "mcap").glob(".*"))  # no temporary file left
+
+    a = run_cli("analyze", str(out), "--out", str(tmp_path / "report"))
+    assert a.returncode == 0, a.stderr
+    s = json.loads((tmp_path / "report" / "summary.json").read_text())
+    assert s["tables"]["kept"] == 2 and s["tables"]["formats"] == {"parquet": 0, "mcap": 2}
+    by_id = {row["case_id"]: row["max_error_m"] for row in results}
+    assert s["tables"]["max_error_m"] == by_id
+    assert (tmp_path / "report" / "tracking_error_by_case.png").stat().st_size > 0
+
+    # both formats: --keep-tables --mcap into a new folder; the report reads the Parquet tables
+    both = tmp_path / "both"
+    r = run_cli("sweep", str(spec), "--out", str(both), "--workers", "1", "--progress", "never", "--mcap",
+                "--keep-tables")
+    assert r.returncode == 0, r.stderr
+    assert len(list((both / "mcap").glob("*.mcap"))) == 2
+    assert len(list((both / "tables").glob("case_id=*/state.parquet"))) == 2
+    a = run_cli("analyze", str(both), "--out", str(tmp_path / "report2"))
+    assert a.returncode == 0, a.stderr
+    s2 = json.loads((tmp_path / "report2" / "summary.json").read_text())
+    assert s2["tables"]["formats"] == {"parquet": 2, "mcap": 0} and s2["tables"]["max_error_m"] == by_id
