@@ -12,17 +12,9 @@ from mcap.reader import make_reader
 
 from support.service import run_cli
 
-SPEC = """\
-[sweep]
-seed = 3
-
-[base.run]
-duration_s = 1.0
-reference = "circle"
-
-[grid]
-gait = ["gait1", "gait2"]
-"""
+#: two short cases, one per gait
+SPEC = "\n".join(["[sweep]", "seed = 3", "[base.run]", "duration_s = 1.0", 'reference = "circle"', "[grid]",
+                  'gait = ["gait1", "gait2"]', ""])
 
 
 def test_sweep_keeps_mcap_tables_and_the_report_reads_them(tmp_path):
