@@ -4,7 +4,7 @@ Not part of the default run:
     .venv/bin/python -m pytest -s tests/benchmarks/test_bench_fleet.py
 
 For each layout (one process with one shared Zenoh session, one process with a session per vehicle,
-one process per vehicle) and N = 1, 4, 8, 16, the fleet runs landed with both default links, Zenoh
+one process per vehicle) and N = 1, 4, 8, 16 (and 32 for the default layout), the fleet runs landed with both default links, Zenoh
 and the state table.  After every vehicle's first HEARTBEAT, a window of ``WINDOW_S`` wall seconds
 measures:
 
@@ -38,6 +38,8 @@ from support.service import ROOT, STARTUP_TIMEOUT_S
 BASE = 100
 WINDOW_S = float(os.environ.get("FLEET_BENCH_WINDOW_S", "8"))
 COUNTS = tuple(int(x) for x in os.environ.get("FLEET_BENCH_COUNTS", "1,4,8,16").split(","))
+#: the default layout is also measured at this N (where one process's GIL, one core, starts to bind)
+BIG_COUNT = int(os.environ.get("FLEET_BENCH_BIG", "32"))
 LAYOUTS = {
     "1 process, shared Zenoh session": [],
     "1 process, a Zenoh session each": ["--zenoh-session", "each"],
@@ -113,7 +115,8 @@ def test_fleet_cpu_per_vehicle_at_speedup_1(tmp_path):
     rows = []
     for name, extra in LAYOUTS.items():
         base_cpu = None
-        for n in COUNTS:
+        counts = COUNTS + ((BIG_COUNT,) if not extra and BIG_COUNT > max(COUNTS) else ())
+        for n in counts:
             cpu, slowest, heard = _measure(tmp_path / f"{len(rows)}", n, extra)
             assert heard == n
             base_cpu = cpu if base_cpu is None else base_cpu
