@@ -161,3 +161,14 @@ def test_mavsdk_connects_to_instance_2_of_a_fleet(tmp_path):
                  for i in range(3)}
     assert "0 datagrams in" in api_lines[0] and "0 datagrams in" not in api_lines[2], api_lines
     assert service_cli.api_port(2) == 14542
+
+
+def test_processes_layout_runs_each_vehicle_in_its_own_process(tmp_path):
+    """``--processes``: the same fleet, one ``run`` process per vehicle; --duration ends each, folders whole."""
+    r = run_cli("run", "--count", "2", "--processes", "--instance", "40", "--no-zenoh", "--speedup", "5",
+                "--duration", "2", "--state-rate", "10", "--out", str(tmp_path / "f"))
+    assert r.returncode == 0, (r.stdout[-2000:], r.stderr[-2000:])
+    for i in (40, 41):
+        assert f"vehicle sysid {i + 1} (instance {i})" in r.stdout
+        assert (tmp_path / "f" / f"i{i}" / "flight.tlog").stat().st_size > 0
+    assert r.stdout.count("stopped at t = 2.000 s") == 2, r.stdout[-2000:]
