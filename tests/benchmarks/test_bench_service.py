@@ -151,11 +151,12 @@ def _cpu_seconds(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
-def test_speedup_1_uses_at_most_10_percent_of_a_core():
+def _speedup_1_figure(root: Path) -> tuple[float, float | None]:
+    """(share of one core over 30 s of hover, simulated/wall over the whole run or None)."""
     gcs, api = _sink(), _sink()
     stop = threading.Event()
     counts = {}
-    p, _ = _hovering_service(["--speedup", "1", "--out", _out("rt")], gcs, api)
+    p, _ = _hovering_service(["--speedup", "1", "--out", _out("rt")], gcs, api, root)
     th = threading.Thread(target=_drain, args=([gcs, api], stop, counts), daemon=True)
     th.start()
     try:
@@ -168,13 +169,27 @@ def test_speedup_1_uses_at_most_10_percent_of_a_core():
         out, _ = p.communicate(timeout=30)
         stop.set()
         th.join()
-    share = (c1 - c0) / (w1 - w0)
+        gcs.close()
+        api.close()
     m = re.search(r"([\d.]+) s simulated in ([\d.]+) s", out)
-    drift = ""
-    if m:
-        drift = f"; simulated/wall = {float(m.group(1)) / float(m.group(2)):.5f}"
-    print(f"\n[bench] --speedup 1, hovering, GCS + API default streams: {share * 100:.1f} % of one core over 30 s"
-          f"{drift}; target <= 10 %")
+    return (c1 - c0) / (w1 - w0), (float(m.group(1)) / float(m.group(2)) if m else None)
+
+
+def test_speedup_1_uses_at_most_10_percent_of_a_core():
+    mine, base = _alternated(_speedup_1_figure, int(os.environ.get("TILTROTOR_BENCH_RT_RUNS", "1")))
+
+    def line(figs):
+        share = statistics.median(f[0] for f in figs)
+        drifts = [f[1] for f in figs if f[1] is not None]
+        drift = f"; simulated/wall = {statistics.median(drifts):.5f}" if drifts else ""
+        return share, (f"{share * 100:.2f} % of one core over 30 s (runs: {_runs([f[0] * 100 for f in figs], '{:.2f}')})"
+                       f"{drift}")
+    share, text = line(mine)
+    out = f"\n[bench] --speedup 1, hovering, GCS + API default streams: {text}; target <= 2.5 %"
+    if base:
+        bshare, btext = line(base)
+        out += f"\n[bench]   baseline {BASELINE}: {btext}; ratio {share / bshare:.2f}"
+    print(out)
 
 
 def test_stream_rates_within_2_percent_over_60_s():
