@@ -24,6 +24,7 @@ from pathlib import Path
 from pymavlink import mavutil
 
 from support.service import ROOT  # noqa: E402
+from tiltrotor_sitl.mavlink.px4_streams import WHILE_ACTIVE  # noqa: E402
 from tiltrotor_sitl.mavlink.streams import PROFILE_RATES_HZ  # noqa: E402
 
 from pymavlink.dialects.v20 import common as M  # noqa: E402  (the dialect the service speaks)
@@ -233,9 +234,12 @@ def test_stream_rates_within_2_percent_over_60_s():
             continue
         for msgid, hz in rates.items():
             name = mavutil.mavlink.mavlink_map[msgid].msgname
-            expected = 60 * hz * (2 if name == "NAMED_VALUE_FLOAT" else 1)
+            # a stream that goes out only while its source exists (an orbit) has none in a hover
+            expected = 0 if name in WHILE_ACTIVE else 60 * hz * (2 if name == "NAMED_VALUE_FLOAT" else 1)
             got = counts[profile].get(name, 0)
-            if expected >= 30:  # rates we can judge to 2 % in 60 s (>= 0.5 Hz streams are +-1 message)
+            if name in WHILE_ACTIVE:
+                worst = max(worst, float(got > 0))
+            elif expected >= 30:  # rates we can judge to 2 % in 60 s (>= 0.5 Hz streams are +-1 message)
                 err = abs(got - expected) / expected
                 worst = max(worst, err)
             lines.append(f"{profile}:{name}={got}/{expected:g}")
