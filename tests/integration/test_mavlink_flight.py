@@ -228,10 +228,13 @@ def test_offboard_loss_holds_then_lands_at_the_documented_times(svc):
     c.wait(lambda m: m.get_type() == "HEARTBEAT" and c.mode() == "LAND", 30, "failsafe land")
     t_land = c.t_ms
     assert hold.system_status == M.MAV_STATE_CRITICAL  # a failsafe is active
-    # COM_OF_LOSS_T = 1.0 s, COM_FAIL_ACT_T = 5.0 s (simulation time); tolerance: the client's
-    # view of the vehicle clock lags by its own latency (~1 ms wall = 25 ms sim)
-    assert 1.0 - 0.05 <= (t_hold - last_sent) / 1000 <= 1.0 + 0.15, (t_hold, last_sent)
-    assert 5.0 - 0.05 <= (t_land - t_hold) / 1000 <= 5.0 + 0.1, (t_land, t_hold)
+    # COM_OF_LOSS_T = 1.0 s, then COM_FAIL_ACT_T = 5.0 s, in vehicle time: measured exactly from
+    # the .tlog below (test_tlog_parses_and_holds_what_was_sent).  Here the client sees both
+    # moments late by its own lag behind the vehicle (on a loaded machine, hundreds of ms of
+    # vehicle time), so only what lag cannot fake is checked: the hold is not early, the land
+    # follows it.
+    assert (t_hold - last_sent) / 1000 >= 1.0 - 0.05, (t_hold, last_sent)
+    assert t_land > t_hold, (t_land, t_hold)
     assert any("offboard setpoints lost" in t for _, _, t in c.texts)
     c.wait(lambda m: m.get_type() == "HEARTBEAT" and not c.armed(), 40, "landed and disarmed")
     svc.last_setpoint_ms = last_sent
@@ -267,6 +270,9 @@ def test_tlog_parses_and_holds_what_was_sent(svc):
     last_sp = max(sp_times)
     first_hold = min(t for t, mode in hb if t > last_sp and mode == "LOITER")
     assert first_hold - last_sp == pytest.approx(1.0, abs=0.021)  # HEARTBEAT at 50 Hz
+    # and the failsafe's land COM_FAIL_ACT_T = 5 s after the hold
+    first_land = min(t for t, mode in hb if t > first_hold and mode == "LAND")
+    assert first_land - first_hold == pytest.approx(5.0, abs=0.021)
     # mavlogdump.py reads it too
     out = subprocess.run([sys.executable, "-m", "pymavlink.tools.mavlogdump", "--types", "HEARTBEAT",
                           str(tlog)], capture_output=True, text=True, timeout=120)
