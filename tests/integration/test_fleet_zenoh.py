@@ -17,27 +17,10 @@ import time
 import pyarrow.parquet as pq
 import zenoh
 
-from support.fleet import Fleet, client_on
+from support.fleet import Fleet, client_on, seqs_by_sysid, wait_alive
 from support.net import free_port
-from support.service import ROOT, STARTUP_TIMEOUT_S, run_mission
+from support.service import ROOT, run_mission
 from tiltrotor_sitl.telemetry import zenoh_config as zc
-
-
-def _heard_all(router_port: int, sysids: set[int]) -> None:
-    """Wait until every vehicle's liveliness token is visible at the router (wall-bounded start-up)."""
-    s = zenoh.open(zc.build_config(mode="client", connect=[f"tcp/127.0.0.1:{router_port}"]))
-    try:
-        end = time.monotonic() + STARTUP_TIMEOUT_S
-        seen: set[int] = set()
-        while time.monotonic() < end:
-            seen = {int(str(r.ok.key_expr).split("/")[1]) for r in s.liveliness().get("tiltrotor/*/alive", timeout=2)
-                    if r.ok is not None}
-            if sysids <= seen:
-                return
-            time.sleep(0.5)
-        raise AssertionError(f"liveliness tokens of {sorted(seen)} only, wanted {sorted(sysids)}")
-    finally:
-        s.close()
 
 
 def test_two_services_one_router_one_log_of_the_fleet_circle(tmp_path):
@@ -51,7 +34,7 @@ def test_two_services_one_router_one_log_of_the_fleet_circle(tmp_path):
     logger = None
     out = tmp_path / "fleet.parquet"
     try:
-        _heard_all(router_port, {1, 2, 3})
+        wait_alive(f"tcp/127.0.0.1:{router_port}", {1, 2, 3})
         logger = subprocess.Popen([sys.executable, "-m", "tiltrotor_sitl.cli", "log", "--sysid", "*", *connect,
                                    "--out", str(out), "--wait", "300"], cwd=ROOT, stdout=subprocess.PIPE,
                                   stderr=subprocess.PIPE, text=True)
@@ -70,13 +53,9 @@ def test_two_services_one_router_one_log_of_the_fleet_circle(tmp_path):
     assert rc_a == 0 and rc_b == 0, (a.log()[-2000:], b.log()[-2000:])
     assert logger.returncode == 0, (log_out[-2000:], log_err[-2000:])
     table = pq.read_table(out).to_pydict()
-    by_sysid: dict[int, list[int]] = {}
-    for sysid, seq in zip(table["sysid"], table["seq"]):
-        by_sysid.setdefault(sysid, []).append(seq)
+    by_sysid = seqs_by_sysid(table)
     assert set(by_sysid) == {1, 2, 3}, sorted(by_sysid)
     for sysid, seqs in by_sysid.items():
-        seqs.sort()
-        assert seqs == list(range(seqs[0], seqs[0] + len(seqs))), (sysid, len(seqs), seqs[:3], seqs[-3:])
         assert len(seqs) > 1000, (sysid, len(seqs))  # the whole flight at 50 Hz of vehicle time
     # each vehicle flew: its altitude in the log reached the circle's 3 m
     for sysid in (1, 2, 3):

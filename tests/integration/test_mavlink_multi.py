@@ -11,7 +11,7 @@ import pytest
 from pymavlink import mavutil
 
 from support.mavlink_client import Client
-from support.service import ServiceProc, run_cli
+from support.service import STARTUP_TIMEOUT_S, ServiceProc, run_cli
 from tiltrotor_sitl.cli import run as service_cli
 
 from pymavlink.dialects.v20 import common as M  # noqa: E402  (the dialect the service speaks)
@@ -71,14 +71,14 @@ def test_default_links_use_px4_ports(tmp_path):
         pytest.skip(f"port {api_port} is taken on this machine")
     s = ServiceProc(tmp_path, speedup=5, profile="minimal", instance=n, default_links=True)
     try:
-        hb = api.wait_type("HEARTBEAT", 10)
-        assert hb.get_srcSystem() == n + 1
-        assert next(iter(api.conn.clients)) == ("127.0.0.1", 14580 + n)
+        # 14549 is every instance above 9's API port: wait for this vehicle's (sysid n+1) among any others
+        api.wait_type("HEARTBEAT", STARTUP_TIMEOUT_S, lambda m: m.get_srcSystem() == n + 1)
+        assert ("127.0.0.1", 14580 + n) in api.conn.clients
         log = s.log()
         assert f"udpout -> 127.0.0.1:14550 (local 127.0.0.1:{18570 + n}" in log
         assert f"udpout -> 127.0.0.1:{api_port} (local 127.0.0.1:{14580 + n}" in log
         # the API link streams PX4's onboard set: HIGHRES_IMU arrives unasked
-        api.wait_type("HIGHRES_IMU", 10)
+        api.wait_type("HIGHRES_IMU", 30, lambda m: m.get_srcSystem() == n + 1)
     finally:
         s.stop()
         api.close()
