@@ -90,20 +90,27 @@ class FailsafeMixin:
         return decide_failsafe(t_us, self.mode, self._last_setpoint_us, self._failsafe_action_at_us, self.params,
                                self._last_manual_us, self.failsafe)
 
+    def _failsafe_hold(self, t_us: int, snap: Snapshot, failsafe: str, text: str) -> FailsafeAction:
+        """A failsafe's hold: AUTO.LOITER now, its action COM_FAIL_ACT_T later; the decision that
+        follows (a COM_FAIL_ACT_T of 0 acts in the same tick)."""
+        self.mode = M.AUTO_LOITER
+        self.failsafe = failsafe
+        self._failsafe_action_at_us = t_us + int(self.params.failsafe_action_delay_s * 1e6)
+        self._say(WARNING, text)
+        self._hold(t_us, snap)
+        return self._decide_failsafe(t_us)
+
     def _failsafe_tick(self, t_us: int, snap: Snapshot) -> None:
         """Apply what :func:`decide_failsafe` decides (a COM_FAIL_ACT_T of 0 acts in the same tick)."""
         prm = self.params
         action = self._decide_failsafe(t_us)
         if action is FailsafeAction.RC_HOLD:
             self._stick_mode = self.mode
-            self.mode = M.AUTO_LOITER
-            self.failsafe = f"{MANUAL_LOSS}: hold"
-            self._failsafe_action_at_us = t_us + int(prm.failsafe_action_delay_s * 1e6)
             act = {1: "hold", 2: "return", 3: "land"}[prm.rc_loss_action]
-            self._say(WARNING, f"Failsafe: manual control lost for COM_RC_LOSS_T = {prm.rc_loss_timeout_s:g} s: "
-                               f"hold, NAV_RCL_ACT = {prm.rc_loss_action} ({act}) in {prm.failsafe_action_delay_s:g} s")
-            self._hold(t_us, snap)
-            action = self._decide_failsafe(t_us)
+            action = self._failsafe_hold(t_us, snap, f"{MANUAL_LOSS}: hold",
+                                         f"Failsafe: manual control lost for COM_RC_LOSS_T = {prm.rc_loss_timeout_s:g} "
+                                         f"s: hold, NAV_RCL_ACT = {prm.rc_loss_action} ({act}) in "
+                                         f"{prm.failsafe_action_delay_s:g} s")
         if action is FailsafeAction.STAY:
             self._failsafe_action_at_us = None
         if action is FailsafeAction.RETURN:
@@ -113,14 +120,10 @@ class FailsafeMixin:
             self.mode = M.AUTO_RTL
             self._rtl(t_us, snap)
         if action is FailsafeAction.HOLD:
-            self.mode = M.AUTO_LOITER
-            self.failsafe = "offboard setpoint loss: hold"
-            self._failsafe_action_at_us = t_us + int(prm.failsafe_action_delay_s * 1e6)
-            self._say(WARNING, f"Failsafe: offboard setpoints lost for COM_OF_LOSS_T = "
-                               f"{prm.offboard_loss_timeout_s:g} s: hold, land in "
-                               f"{prm.failsafe_action_delay_s:g} s")
-            self._hold(t_us, snap)
-            action = self._decide_failsafe(t_us)
+            action = self._failsafe_hold(t_us, snap, "offboard setpoint loss: hold",
+                                         f"Failsafe: offboard setpoints lost for COM_OF_LOSS_T = "
+                                         f"{prm.offboard_loss_timeout_s:g} s: hold, land in "
+                                         f"{prm.failsafe_action_delay_s:g} s")
         if action is FailsafeAction.LAND:
             self._failsafe_action_at_us = None
             self.failsafe = f"{self.failsafe.split(':')[0]}: land"
