@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import asyncio
 import math
+import time
 
 import pytest
 
@@ -172,3 +173,21 @@ def test_processes_layout_runs_each_vehicle_in_its_own_process(tmp_path):
         assert f"vehicle sysid {i + 1} (instance {i})" in r.stdout
         assert (tmp_path / "f" / f"i{i}" / "flight.tlog").stat().st_size > 0
     assert r.stdout.count("stopped at t = 2.000 s") == 2, r.stdout[-2000:]
+
+
+def test_ctrl_c_stops_every_process_of_a_processes_fleet_with_its_run_folder_whole(tmp_path):
+    fleet = Fleet(tmp_path, "--count", "2", "--processes", "--instance", "44", "--no-zenoh", "--state-rate", "10")
+    try:
+        end = time.monotonic() + STARTUP_TIMEOUT_S
+        csvs = [fleet.out / f"i{i}" / "state.csv" for i in (44, 45)]
+        while not all(p.exists() and p.read_text().count("\n") > 3 for p in csvs):  # both flying, rows written
+            assert fleet.proc.poll() is None and time.monotonic() < end, fleet.log()[-3000:]
+            time.sleep(0.2)
+    finally:
+        rc = fleet.stop()
+    assert rc == 0, fleet.log()[-3000:]
+    log = fleet.log()
+    assert log.count("tiltrotor-sitl: stopped at t = ") == 2, log[-3000:]
+    for i in (44, 45):
+        assert (fleet.out / f"i{i}" / "flight.tlog").stat().st_size > 0
+        assert f"run folder {fleet.out / f'i{i}'}" in log
