@@ -11,10 +11,11 @@ Figures, each printed:
   twenty laps (start-up is a fixed ~1 s, so long runs approach the loop's rate);
 * the cost of one ``Simulation.snapshot()`` and one ``step()`` while hovering (what the
   service pays per loop iteration at --speedup max), best of 7 batches;
-* RotorPy flying its circle at sim_rate=1000 on the same machine, side by side with
-  ours over the same simulated time, and the ratio.
+* the core's ns per 1 kHz step over a lap, with RotorPy flying its circle at sim_rate=1000
+  as the baseline, alternated run by run (5 each), and the ratio of the medians.
 """
 
+import importlib.metadata
 import math
 import statistics
 import subprocess
@@ -76,8 +77,9 @@ def test_simulate_cli_end_to_end(tmp_path, laps):
           f"CSV + Parquet): median {med:.0f}x real time over 5 runs ({', '.join(f'{r:.0f}' for r in all_)})")
 
 
-def test_against_rotorpy_side_by_side():
-    rotorpy = pytest.importorskip("rotorpy", reason="pip install -e '.[bench]' for the RotorPy comparison")
+def _rotorpy_circle():
+    """RotorPy's Crazyflie flying the paper's circle (r = 5 m, 0.1 rad/s) with its SE3 controller at
+    sim_rate=1000: a fresh Environment (RotorPy keeps its state in it)."""
     from rotorpy.controllers.quadrotor_control import SE3Control
     from rotorpy.environments import Environment
     from rotorpy.trajectories.circular_traj import ThreeDCircularTraj
@@ -85,18 +87,39 @@ def test_against_rotorpy_side_by_side():
     from rotorpy.vehicles.multirotor import Multirotor
     from rotorpy.world import World
 
-    sim_s = 5.0
-    f = 0.1 / (2 * math.pi)  # the paper's 0.1 rad/s circle of radius 5 m
+    f = 0.1 / (2 * math.pi)
     traj = ThreeDCircularTraj(center=np.zeros(3), radius=np.array([5.0, 5.0, 0.0]), freq=np.array([f, f, 0.0]))
     x0 = {"x": traj.update(0.0)["x"], "v": np.zeros(3), "q": np.array([0, 0, 0, 1.0]), "w": np.zeros(3),
           "wind": np.zeros(3), "rotor_speeds": np.ones(4) * 1788.53}
-    env = Environment(vehicle=Multirotor(quad_params, initial_state=x0), controller=SE3Control(quad_params),
-                      trajectory=traj, sim_rate=1000, world=World.empty((-10, 10, -10, 10, -10, 10)))
-    t0 = time.perf_counter()
-    env.run(t_final=sim_s, terminate=False)
-    rotorpy_rtf = sim_s / (time.perf_counter() - t0)
+    return Environment(vehicle=Multirotor(quad_params, initial_state=x0), controller=SE3Control(quad_params),
+                       trajectory=traj, sim_rate=1000, world=World.empty((-10, 10, -10, 10, -10, 10)))
 
-    Simulation().run(1_000_000, 10_000)
-    ours, _ = _median_rtf(lambda: Simulation().run(int(sim_s * 1e6), 10_000), sim_s)
-    print(f"\n[bench] RotorPy {getattr(rotorpy, '__version__', '')} circle at sim_rate=1000: {rotorpy_rtf:.2f}x real time; "
-          f"tiltrotor-sitl over the same {sim_s:.0f} sim s: {ours:.0f}x; ratio {ours / rotorpy_rtf:.0f}x")
+
+def test_core_step_ns_against_rotorpy():
+    """ns per 1 kHz step of the core (Simulation.run over one lap of the paper's circle with the
+    default configuration and the 100 Hz state table, i.e. the simulate loop), and RotorPy at
+    sim_rate=1000 as the baseline, alternated run by run (5 each) so the load of the shared machine
+    falls on both; medians, and the ratio of the medians.  Issue 14's goal: <= 500 ns (>= 2,000x)."""
+    pytest.importorskip("rotorpy", reason="pip install -e '.[bench]' for the RotorPy comparison")
+    lap_us = int(2 * math.pi / 0.1 * 1e6) // 1000 * 1000
+    steps = lap_us // 1000
+    rotorpy_s = 1.0
+    Simulation().run(1_000_000, 10_000)  # load the numba cache outside the timing
+    ours_ns, theirs_rtf = [], []
+    for _ in range(5):
+        sim = Simulation()
+        t0 = time.perf_counter()
+        sim.run(lap_us, 10_000)
+        ours_ns.append((time.perf_counter() - t0) / steps * 1e9)
+        env = _rotorpy_circle()
+        t0 = time.perf_counter()
+        env.run(t_final=rotorpy_s, terminate=False)
+        theirs_rtf.append(rotorpy_s / (time.perf_counter() - t0))
+    ns, rtf_rotorpy = statistics.median(ours_ns), statistics.median(theirs_rtf)
+    rtf = 1e6 / ns  # 1000 steps per simulated second
+    print(f"\n[bench] core, 1 kHz step (plant + gait + controller + 100 Hz table), one lap of the paper circle: "
+          f"median {ns:.0f} ns/step = {rtf:.0f}x real time over 5 runs ({', '.join(f'{v:.0f}' for v in ours_ns)} ns)"
+          f"\n[bench] baseline, same run, alternated: RotorPy {importlib.metadata.version('rotorpy')} circle at "
+          f"sim_rate=1000: median {rtf_rotorpy:.2f}x real time ({', '.join(f'{v:.2f}' for v in theirs_rtf)}); "
+          f"ratio {rtf / rtf_rotorpy:.0f}x")
+    assert ns > 0
