@@ -114,22 +114,24 @@ class FailsafeMixin:
         if action is FailsafeAction.STAY:
             self._failsafe_action_at_us = None
         if action is FailsafeAction.RETURN:
-            self._failsafe_action_at_us = None
-            self.failsafe = f"{MANUAL_LOSS}: return"
-            self._say(WARNING, "Failsafe: returning (NAV_RCL_ACT 2)")
-            self.mode = M.AUTO_RTL
-            self._rtl(t_us, snap)
+            self._failsafe_act(t_us, snap, f"{MANUAL_LOSS}: return", "Failsafe: returning (NAV_RCL_ACT 2)",
+                               M.AUTO_RTL, self._rtl)
         if action is FailsafeAction.HOLD:
             action = self._failsafe_hold(t_us, snap, "offboard setpoint loss: hold",
                                          f"Failsafe: offboard setpoints lost for COM_OF_LOSS_T = "
                                          f"{prm.offboard_loss_timeout_s:g} s: hold, land in "
                                          f"{prm.failsafe_action_delay_s:g} s")
         if action is FailsafeAction.LAND:
-            self._failsafe_action_at_us = None
-            self.failsafe = f"{self.failsafe.split(':')[0]}: land"
-            self._say(WARNING, "Failsafe: landing")
-            self.mode = M.AUTO_LAND
-            self._land(t_us, snap)
+            self._failsafe_act(t_us, snap, f"{self.failsafe.split(':')[0]}: land", "Failsafe: landing",
+                               M.AUTO_LAND, self._land)
+
+    def _failsafe_act(self, t_us: int, snap: Snapshot, failsafe: str, text: str, mode: FlightMode, fly) -> None:
+        """A failsafe's action after its hold: switch to ``mode`` and fly it (``fly(t_us, snap)``)."""
+        self._failsafe_action_at_us = None
+        self.failsafe = failsafe
+        self._say(WARNING, text)
+        self.mode = mode
+        fly(t_us, snap)
 
     def _det_watch(self, snap: Snapshot) -> None:
         """Decoupling margin watch: say so when :func:`det_warned` sets the warning."""
