@@ -12,7 +12,7 @@ from support.flight_driver import Driver
 from tiltrotor_sitl.flight.land_detector import tilt_rad
 from tiltrotor_sitl.flight.params import FlightParams
 from tiltrotor_sitl.core.events import SegmentReference
-from tiltrotor_sitl.flight.profiles import LAND_SLOW_ALT_M, line_profile, offboard_plan, velocity_ramp_plan
+from tiltrotor_sitl.flight.profiles import JERK_PIECE_US, LAND_SLOW_ALT_M, line_profile, offboard_plan, velocity_ramp_plan
 from tiltrotor_sitl.flight.types import ACCEPTED, CRITICAL, INFO, Setpoint
 
 NAN3 = (math.nan, math.nan, math.nan)
@@ -32,6 +32,15 @@ def _samples(pieces, t_end_us, n=400):
     return out
 
 
+def _assert_within(pieces, t_end, rising, v_hor, v_up, v_down, a_hor, a_up, a_down) -> None:
+    """Every sampled instant of a line within its speed and acceleration limits."""
+    for _, _, v, a in _samples(pieces, t_end):
+        assert math.hypot(v[0], v[1]) <= v_hor * (1 + 1e-6) + EPS
+        assert v[2] <= v_up * (1 + 1e-6) + EPS and -v[2] <= v_down * (1 + 1e-6) + EPS
+        assert math.hypot(a[0], a[1]) <= a_hor * (1 + 1e-6) + EPS
+        assert abs(a[2]) <= (a_up if rising else a_down) * (1 + 1e-6) + EPS
+
+
 coord = st.floats(-60.0, 60.0, allow_nan=False)
 alt = st.floats(0.0, 60.0, allow_nan=False)
 lim = st.floats(0.3, 15.0, allow_nan=False)
@@ -43,12 +52,7 @@ lim = st.floats(0.3, 15.0, allow_nan=False)
 def test_a_step_target_is_flown_within_every_speed_and_acceleration_limit_and_reaches_it(
         p0, p1, v_hor, v_up, v_down, a_hor, a_up, a_down):
     pieces, t_end = line_profile(0, p0, p1, v_hor, v_up, v_down, a_hor, a_up, a_down)
-    rising = p1[2] > p0[2]
-    for _, _, v, a in _samples(pieces, t_end):
-        assert math.hypot(v[0], v[1]) <= v_hor * (1 + 1e-6) + EPS
-        assert v[2] <= v_up * (1 + 1e-6) + EPS and -v[2] <= v_down * (1 + 1e-6) + EPS
-        assert math.hypot(a[0], a[1]) <= a_hor * (1 + 1e-6) + EPS
-        assert abs(a[2]) <= (a_up if rising else a_down) * (1 + 1e-6) + EPS
+    _assert_within(pieces, t_end, p1[2] > p0[2], v_hor, v_up, v_down, a_hor, a_up, a_down)
     last = pieces[-1]
     assert last.t_us == t_end and last.v == (0.0, 0.0, 0.0) and last.a == (0.0, 0.0, 0.0)
     assert all(abs(last.p[k] - p1[k]) < 1e-9 for k in range(3))
@@ -180,3 +184,22 @@ def test_a_velocity_setpoint_is_reached_within_the_acceleration_limits_without_a
         # yaw turns on at the setpoint's rate through the ramp
         r = plan.reference(last)
         assert abs(r.yaw_rad - (0.5 + rate * (last.t_us - 2_000_000) * 1e-6)) < 1e-9 and r.yaw_rate_rad_s == rate
+
+
+@settings(max_examples=150, deadline=None)
+@given(p0=st.tuples(coord, coord, alt), p1=st.tuples(coord, coord, alt), v_hor=lim, v_up=lim, v_down=lim,
+       a_hor=lim, a_up=lim, a_down=lim, jerk=st.floats(0.5, 30.0))
+def test_a_line_never_exceeds_the_speed_acceleration_or_jerk_limit(p0, p1, v_hor, v_up, v_down, a_hor, a_up,
+                                                                    a_down, jerk):
+    """MPC_JERK_AUTO / MPC_JERK_MAX: each piece's acceleration is constant (the kernel's segment is
+    quadratic), so the jerk-limited acceleration is sampled every JERK_PIECE_US: at no piece
+    boundary does it step by more than J * JERK_PIECE_US (a trapezoid steps by the whole limit)."""
+    pieces, t_end = line_profile(0, p0, p1, v_hor, v_up, v_down, a_hor, a_up, a_down, jerk)
+    _assert_within(pieces, t_end, p1[2] > p0[2], v_hor, v_up, v_down, a_hor, a_up, a_down)
+    step = jerk * JERK_PIECE_US * 1e-6
+    for q0, q1 in zip(pieces, pieces[1:]):
+        assert math.dist(q0.a, q1.a) <= step * (1 + 1e-6) + EPS, (q0, q1)
+    assert pieces[-1].t_us == t_end and math.dist(pieces[-1].p, p1) < 1e-9
+    if len(pieces) > 1:  # the last moving piece ends at rest on the target (no hidden step)
+        p, v = pieces[-2].at(t_end)
+        assert math.dist(p, p1) < 1e-3 and math.hypot(*v) < 1e-3 and math.hypot(*pieces[-2].a) <= step + EPS

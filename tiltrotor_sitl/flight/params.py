@@ -71,8 +71,8 @@ class FlightParams:
     #: GF_ACTION: what a breach does, PX4's values (flight/geofence.py GeofenceAction: 0 none,
     #: 1 warning, 2 hold, 3 RTL, 4 flight termination, 5 land); PX4's default 2, hold
     geofence_action: int = 2
-    #: MPC_JERK_AUTO, MPC_JERK_MAX: PX4's jerk limits, held as parameters; the profiles here are
-    #: constant-acceleration pieces (jerk unbounded at a piece change), see README "Offboard and auto limits"
+    #: MPC_JERK_AUTO, MPC_JERK_MAX: PX4's jerk limits of the lines the auto modes (AUTO) and offboard
+    #: position targets (MAX) fly (profiles.line_profile); README "Offboard and auto limits"
     jerk_auto_m_s3: float = 4.0
     jerk_max_m_s3: float = 8.0
     #: MPC_TILTMAX_AIR: PX4's largest tilt in flight (also the crash tilt on contact, below)

@@ -2,8 +2,9 @@
 
 A profile is a list of :class:`Piece` (each one a segment p0 + v0 tau + a0 tau^2/2 of
 core/events.py's SegmentReference, evaluated by ``SegmentReference.at``) that the flight logic
-sends at each piece's start time.  Speeds and accelerations are PX4's MPC_* limits, so the
-FL controller is never handed a position step.
+sends at each piece's start time.  Speeds, accelerations and (on lines) jerks are PX4's MPC_*
+limits, so the FL controller is never handed a position step.  The brake and the velocity ramp
+are constant-acceleration pieces (their acceleration steps once at each end).
 """
 
 from __future__ import annotations
@@ -39,12 +40,43 @@ class Piece:
         return SegmentReference(self.p, self.v, self.a, yaw_enu_rad, yaw_rate_rad_s, self.t_us)
 
 
+#: a jerk phase of a line is sent as pieces this long (the kernel's segment is quadratic,
+#: core/events.py, so a constant jerk is flown as an acceleration that steps by J * dt)
+JERK_PIECE_US = 20_000
+
+
+def _scurve_phases(dist: float, v: float, a: float, j: float) -> list[tuple[float, float]]:
+    """The rest-to-rest jerk-limited ("S-curve", PX4's VelocitySmoothing for auto) phases over
+    ``dist``: (duration s, jerk) for jerk-up, constant acceleration, jerk-down, cruise and the
+    mirror image.  With T_j = min(a/J, sqrt(v/J)) (the acceleration reached is a' = J T_j) and
+    T_a = v/a' - T_j, the acceleration phase lasts 2 T_j + T_a and covers v (2 T_j + T_a) / 2
+    (docs/model.md §8).  When two of them exceed ``dist`` the peak speed is the
+    root of v^2 + (a^2/J) v - a dist = 0 (a reached), or v = (dist sqrt(J) / 2)^(2/3) (it is not)."""
+    def accel(v_peak: float) -> tuple[float, float]:
+        tj = min(a / j, math.sqrt(v_peak / j))
+        return tj, max(0.0, v_peak / (j * tj) - tj)
+    tj, ta = accel(v)
+    if v * (2.0 * tj + ta) > dist:
+        v1 = 0.5 * (-(a * a / j) + math.sqrt((a * a / j) ** 2 + 4.0 * a * dist))
+        v = v1 if v1 >= a * a / j else (0.5 * dist * math.sqrt(j)) ** (2.0 / 3.0)
+        tj, ta = accel(v)
+    cruise = max(0.0, (dist - v * (2.0 * tj + ta)) / v)
+    return [(tj, j), (ta, 0.0), (tj, -j), (cruise, 0.0), (tj, -j), (ta, 0.0), (tj, j)]
+
+
 def line_profile(t0_us: int, p0, p1, v_hor: float, v_up: float, v_down: float,
-                 a_hor: float, a_up: float, a_down: float) -> tuple[list[Piece], int]:
-    """Rest-to-rest straight line p0 -> p1 with a trapezoidal (or triangular) speed profile.
+                 a_hor: float, a_up: float, a_down: float, jerk: float = math.inf) -> tuple[list[Piece], int]:
+    """Rest-to-rest straight line p0 -> p1, speed, acceleration and jerk limited: the one
+    profile every auto and offboard position target is flown with.
 
     The speed and acceleration along the line are the largest that keep the horizontal and
-    vertical components within their limits.  Returns the pieces and the arrival time."""
+    vertical components within their limits (MPC_XY_* / MPC_Z_*, MPC_ACC_*); the jerk along
+    the line is at most ``jerk`` (MPC_JERK_AUTO for the auto modes, MPC_JERK_MAX offboard), so
+    the phases are PX4's S-curve (:func:`_scurve_phases`); ``jerk`` infinite gives the old
+    trapezoid.  A jerk phase is sent as JERK_PIECE_US pieces, each exact on the S-curve at its
+    start (s, v from the cubic) and carrying the phase's mean acceleration over it, so the
+    piece-to-piece acceleration change is J * dt and no acceleration exceeds the limit.
+    Returns the pieces and the arrival time."""
     p0 = np.asarray(p0, float)
     d_vec = np.asarray(p1, float) - p0
     dist = float(np.linalg.norm(d_vec))
@@ -57,24 +89,26 @@ def line_profile(t0_us: int, p0, p1, v_hor: float, v_up: float, v_down: float,
     az_lim = a_up if uz > 0 else a_down
     s_max = min(v_hor / uh if uh > 1e-9 else math.inf, vz_lim / abs(uz) if abs(uz) > 1e-9 else math.inf)
     acc = min(a_hor / uh if uh > 1e-9 else math.inf, az_lim / abs(uz) if abs(uz) > 1e-9 else math.inf)
-    t_acc = s_max / acc
-    d_acc = 0.5 * acc * t_acc * t_acc
-    if 2.0 * d_acc > dist:  # triangle
-        s_max = math.sqrt(acc * dist)
-        t_acc = s_max / acc
-        d_acc = 0.5 * dist
-    t_cruise = (dist - 2.0 * d_acc) / s_max
-    pieces = []
-    t = t0_us
-    pieces.append(Piece(t, tuple(p0), ZERO3, tuple(acc * u)))
-    t1 = t + int(round(t_acc * 1e6))
-    p, v = pieces[-1].at(t1)
-    if t_cruise > 1e-6:
-        pieces.append(Piece(t1, p, tuple(s_max * u), ZERO3))
-        t1 = t1 + int(round(t_cruise * 1e6))
-        p, v = pieces[-1].at(t1)
-    pieces.append(Piece(t1, p, v, tuple(-acc * u)))
-    t_end = t1 + int(round(t_acc * 1e6))
+    jerk = jerk if math.isfinite(jerk) and jerk > 0 else 1e9  # "unlimited": T_j of nanoseconds
+    pieces: list[Piece] = []
+    s = v = a_now = 0.0  # along the line: distance, speed, acceleration at t_s
+    t_s = 0.0
+    for dur, j in _scurve_phases(dist, s_max, acc, jerk):
+        n = 1 if j == 0.0 else max(1, math.ceil(dur * 1e6 / JERK_PIECE_US - 1e-9))
+        h = dur / n
+        for _ in range(n):
+            t_us = t0_us + int(round(t_s * 1e6))
+            piece = Piece(t_us, tuple(float(c) for c in p0 + s * u), tuple(float(c) for c in v * u),
+                          tuple(float(c) for c in (a_now + 0.5 * j * h) * u))
+            if pieces and pieces[-1].t_us == t_us:
+                pieces[-1] = piece  # a sub-microsecond phase: the later piece replaces it
+            elif dur > 0.0:
+                pieces.append(piece)
+            s += v * h + 0.5 * a_now * h * h + j * h ** 3 / 6.0
+            v += a_now * h + 0.5 * j * h * h
+            a_now += j * h
+            t_s += h
+    t_end = t0_us + int(round(t_s * 1e6))
     pieces.append(Piece(t_end, tuple(float(x) for x in p1), ZERO3, ZERO3))
     return pieces, t_end
 
@@ -141,8 +175,10 @@ def rest_point(ref: SegmentReference, plan: Plan | None, t_us: int, here_enu_m, 
 
 
 def goto_plan(t_us: int, snap: Snapshot, rest, target, prm: FlightParams, speed_m_s: float,
-              yaw_enu_rad: float | None = None, vertical_speed: tuple[float, float] | None = None) -> Plan:
-    """Brake if moving (unless starting from a ``rest`` point), then a straight line to ``target``."""
+              yaw_enu_rad: float | None = None, vertical_speed: tuple[float, float] | None = None,
+              jerk_m_s3: float | None = None) -> Plan:
+    """Brake if moving (unless starting from a ``rest`` point), then a straight line to ``target``
+    (jerk-limited at ``jerk_m_s3``, MPC_JERK_AUTO unless given)."""
     pos = snap.position_enu_m
     vel = snap.velocity_enu_m_s
     pieces: list[Piece] = []
@@ -156,7 +192,7 @@ def goto_plan(t_us: int, snap: Snapshot, rest, target, prm: FlightParams, speed_
         pieces = pieces[:-1]
     up, down = vertical_speed or (prm.auto_up_speed_m_s, prm.auto_down_speed_m_s)
     line, t_end = line_profile(t0, start, target, speed_m_s, up, down, prm.acc_hor_m_s2, prm.acc_up_m_s2,
-                               prm.acc_down_m_s2)
+                               prm.acc_down_m_s2, prm.jerk_auto_m_s3 if jerk_m_s3 is None else jerk_m_s3)
     return Plan(pieces + line, t_end, snap.euler_rad[2] if yaw_enu_rad is None else yaw_enu_rad,
                 tuple(float(x) for x in target))
 
@@ -190,15 +226,15 @@ LAND_SLOW_ALT_M = 1.0
 
 def offboard_plan(t_us: int, snap: Snapshot, rest, target, yaw_enu_rad: float, prm: FlightParams) -> Plan:
     """A position-only offboard setpoint flown as PX4's position controller flies it: brake if
-    moving, then a straight line within MPC_XY_VEL_MAX, MPC_Z_VEL_MAX_UP/DN and MPC_ACC_HOR /
-    MPC_ACC_UP_MAX / MPC_ACC_DOWN_MAX (the same line_profile the auto modes fly).  A target on
+    moving, then a straight line within MPC_XY_VEL_MAX, MPC_Z_VEL_MAX_UP/DN, MPC_ACC_HOR /
+    MPC_ACC_UP_MAX / MPC_ACC_DOWN_MAX and MPC_JERK_MAX (the same line_profile the auto modes fly).  A target on
     the ground ends in a descent at MPC_LAND_SPEED from LAND_SLOW_ALT_M, so the touchdown is a
     landing, not an impact."""
     x, y, z = (float(c) for c in target)
     landing = z <= OFFBOARD_GROUND_M
     line_z = max(0.0, min(snap.position_enu_m[2], LAND_SLOW_ALT_M)) if landing else z
     plan = goto_plan(t_us, snap, rest, (x, y, line_z), prm, prm.xy_vel_max_m_s, yaw_enu_rad,
-                     (prm.z_vel_max_up_m_s, prm.z_vel_max_down_m_s))
+                     (prm.z_vel_max_up_m_s, prm.z_vel_max_down_m_s), prm.jerk_max_m_s3)
     plan.target_enu_m = (x, y, z)
     if landing:
         last = plan.pieces[-1]
