@@ -125,3 +125,22 @@ def test_other_modes_ignore_manual_control_loss():
     d.do(d.fl.manual_input, Sticks(0.0, 0.0, 0.0, 0.0))
     d.run_until(d.t + 3_000_000)
     assert d.fl.mode == "AUTO.LOITER" and not d.fl.failsafe
+
+
+def test_arming_in_posctl_needs_manual_control_and_a_climb_stick_lifts_off():
+    d = Driver()
+    d.do(d.fl.manual_input, Sticks(0.0, 0.0, 0.0, 0.0))
+    assert d.do(d.fl.set_mode, "POSCTL").result == ACCEPTED
+    d.run_until(d.t + 1_000_000)  # the input is now older than COM_RC_LOSS_T
+    res = d.do(d.fl.arm)
+    assert res.result == DENIED and "no manual control input" in res.text
+    d.do(d.fl.manual_input, Sticks(0.0, 0.0, 0.0, 0.0))
+    assert d.do(d.fl.arm).result == ACCEPTED
+    for _ in range(30):  # centred throttle on the ground: it stays down
+        d.do(d.fl.manual_input, Sticks(0.0, 0.0, 0.0, 0.0))
+        d.run_until(d.t + 100_000)
+    assert d.snap.on_ground
+    for _ in range(30):  # full climb stick for 3 s: MPC_Z_VEL_MAX_UP
+        d.do(d.fl.manual_input, Sticks(0.0, 0.0, 1.0, 0.0))
+        d.run_until(d.t + 100_000)
+    assert not d.snap.on_ground and d.snap.position_enu_m[2] > 3.0 and d.fl.mode == "POSCTL"
