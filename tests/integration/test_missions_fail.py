@@ -9,7 +9,7 @@ import subprocess
 import time
 
 from support.net import free_udp_port
-from support.service import SITL, run_mission
+from support.service import SITL, STARTUP_TIMEOUT_S, run_mission
 
 
 def mission(script: str, *args: str, timeout: float = 60) -> tuple[subprocess.CompletedProcess, float]:
@@ -32,10 +32,17 @@ def test_no_vehicle_fails_within_the_connect_timeout():
 def test_arming_refused_by_the_service_says_why(tmp_path):
     # gait2 cannot hover under the sign-fixed saturation: the service's pre-arm check refuses it
     api = free_udp_port()
+    log = tmp_path / "service.log"
     proc = subprocess.Popen([SITL, "run", "--gait", "gait2", "--speedup", "20", "--no-default-links",
                              "--mavlink", f"api@udpout:127.0.0.1:{api}", "--no-zenoh", "--out", str(tmp_path / "run")],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+                            stdout=open(log, "w"), stderr=subprocess.STDOUT)
     try:
+        # the script's time is measured from a running service (a loaded machine's service start,
+        # a cold numba cache, is not the script's): wait for its links, bounded
+        deadline = time.monotonic() + STARTUP_TIMEOUT_S
+        while "\nMAVLink " not in log.read_text():
+            assert proc.poll() is None and time.monotonic() < deadline, log.read_text()[-2000:]
+            time.sleep(0.1)
         r, wall = mission("circle.py", "--url", f"udpin:127.0.0.1:{api}", "--connect-timeout", "30")
     finally:
         proc.send_signal(signal.SIGTERM)
