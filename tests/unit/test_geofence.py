@@ -135,3 +135,23 @@ def test_rally_points_resolve_relative_to_home():
     assert (e, n, u) == pytest.approx((30.0, 0.0, 10.0), abs=0.01)
     with pytest.raises(MissionError, match="not NAV_RALLY_POINT"):
         resolve_rally([_vertex(0, M.MAV_CMD_NAV_WAYPOINT, 0, 0, 0)], GEO, HOME.alt_m)
+
+
+FLOATS = st.one_of(st.floats(allow_nan=True, allow_infinity=True, width=32), st.sampled_from([math.nan, 0.0, 3.0, 4.0]))
+
+
+@settings(max_examples=400, deadline=None)
+@given(st.lists(st.tuples(st.sampled_from([5000, 5001, 5002, 5003, 5004, 5100, 16, 0]), st.integers(0, 255),
+                          FLOATS, FLOATS, FLOATS, FLOATS), min_size=1, max_size=8))
+def test_fence_and_rally_validators_never_raise_and_answer_a_mission_result(specs):
+    results = set(M.enums["MAV_MISSION_RESULT"]) - {M.MAV_MISSION_ACCEPTED, M.MAV_MISSION_RESULT_ENUM_END}
+    items = [RawItem(i, f, c, 0, 1, p1, 0.0, 0.0, 0.0, lat, lon, z) for i, (c, f, p1, lat, lon, z) in enumerate(specs)]
+    for check in (lambda: resolve_fence(items, GEO), lambda: resolve_rally(items, GEO, HOME.alt_m)):
+        try:
+            out = check()
+        except MissionError as exc:
+            assert exc.result in results and "\n" not in str(exc)
+            continue
+        zones = out.zones if isinstance(out, Fence) else ()
+        for z in zones:  # what the breach check gets: finite geometry
+            assert all(math.isfinite(c) for v in z.vertices_en_m for c in v) and math.isfinite(z.radius_m)
