@@ -134,3 +134,19 @@ def test_do_jump_repeat_zero_is_passed_and_a_restart_repeats_again():
     m = seq.Mission(items=[wp(0), MissionItem(1, DO_JUMP, NAN3, 0.0, 1.0), wp(2)])
     assert _fly(m.items, m=m) == [0, 0, 2]
     assert m.state == "done" and _fly(m.items, m=m) == [0, 0, 2]  # flown again: the counters start over
+
+
+def test_set_current_while_flying_the_mission_flies_that_item_now():
+    """MISSION_SET_CURRENT / DO_LAND_START in flight: PX4 flies the new current item at once
+    (it used to only move the index, leaving the vehicle waiting in a LOITER_UNLIM)."""
+    from support.flight_driver import Driver
+    from tiltrotor_sitl.flight.types import NAV_LAND, NAV_LOITER_UNLIM, NAV_TAKEOFF
+    d = Driver()
+    d.fl.set_mission([MissionItem(0, NAV_TAKEOFF, (NAN, NAN, 3.0)), MissionItem(1, NAV_LOITER_UNLIM, (0.0, 0.0, 3.0)),
+                      MissionItem(2, NAV_WAYPOINT, (4.0, 0.0, 3.0)), MissionItem(3, NAV_LAND, (4.0, 0.0, NAN))])
+    assert d.do(d.fl.set_mode, "AUTO.MISSION").result == 0 and d.do(d.fl.arm).result == 0
+    d.run_until(d.t + 15_000_000)
+    assert d.fl.mission.current == 1 and d.fl.mission.state == "wait"  # loitering for ever
+    assert d.do(d.fl.set_mission_current, 2).result == 0
+    d.run_until(d.t + 40_000_000)
+    assert not d.fl.armed and d.snap.position_enu_m[0] == pytest.approx(4.0, abs=0.3)  # flew 2, landed at 3

@@ -215,8 +215,16 @@ class FlightLogic(ReferenceMixin, ManeuversMixin, ArmingMixin, OffboardMixin, Fa
             self._plan = None
             self._activity = Activity.HOLD_PENDING
 
-    def set_mission_current(self, seq_: int) -> CommandResult:
-        return self.mission.set_current(seq_)
+    def set_mission_current(self, t_us: int, snap: Snapshot, seq_: int) -> CommandResult:
+        """MISSION_SET_CURRENT, DO_SET_MISSION_CURRENT, DO_LAND_START: the next item to fly.  While
+        the mission is flown it flies that item now, as PX4."""
+        res = self.mission.set_current(seq_)
+        if res.ok and self.mode is M.AUTO_MISSION and self.armed:
+            why = self._mission_begin(t_us, snap)
+            if why:
+                self._enter_mode(t_us, snap, M.AUTO_LOITER)
+                return CommandResult(FAILED, f"Mission item {seq_} failed: {why}; holding in AUTO.LOITER", CRITICAL)
+        return res
 
     @property
     def mission_state(self) -> int:

@@ -221,7 +221,7 @@ class CommandProtocol:
         fl = self._fl
         if not fl.mission.items or first is None:
             return CommandResult(DENIED, why_not, _WARN)
-        res = fl.set_mission_current(first)
+        res = fl.set_mission_current(*self._now, first)
         if res.ok:
             res = fl.set_mode(*self._now, FlightMode.AUTO_MISSION)
         return res
@@ -230,7 +230,7 @@ class CommandProtocol:
         seq = small_int(c.params[0], 65535)
         if seq is None:
             return CommandResult(DENIED, f"Mission item {c.params[0]} is not valid", _WARN)
-        return self._fl.set_mission_current(seq)
+        return self._fl.set_mission_current(*self._now, seq)
 
     def _get_interval(self, ls, c: Command) -> Answer:
         ep = self.ep

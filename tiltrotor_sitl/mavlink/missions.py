@@ -225,7 +225,8 @@ class MissionProtocol:
         elif t == "MISSION_ACK":
             pass  # the end of a download; nothing to release
         elif t == "MISSION_SET_CURRENT":
-            res = self.ep.vehicle.flight.set_mission_current(msg.seq)
+            v = self.ep.vehicle
+            res = v.flight.set_mission_current(v.t_us, v.snapshot, msg.seq)
             if res.text:
                 self.ep.vehicle.say(res.severity, res.text)
 
