@@ -153,7 +153,8 @@ def test_do_land_start_flies_the_missions_landing_sequence(svc):
     sequence in AUTO.MISSION; without one it is denied with the reason (issue 9)."""
     c = svc.client
     c.texts.clear()
-    upload(c, [item(0, M.MAV_CMD_NAV_TAKEOFF, rel_alt_m=4.0)])
+    c.mav.mission_clear_all_send(1, 1, M.MAV_MISSION_TYPE_MISSION)
+    c.wait_type("MISSION_ACK", 5, lambda m: m.mission_type == M.MAV_MISSION_TYPE_MISSION)
     ack = c.command(M.MAV_CMD_DO_LAND_START)
     assert ack.result == M.MAV_RESULT_DENIED
     c.wait(lambda m: any("no landing sequence" in t for _, _, t in c.texts), 5, "the reason")
