@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import importlib.util
+import os
 import signal
 from pathlib import Path
 
@@ -41,11 +42,17 @@ def _interrupt(signum, frame):
 
 
 def _mcap_writer():
-    """The MCAP table writer of ``simulate --mcap`` (one writer: telemetry.log_mcap)."""
-    import functools
-
+    """The MCAP table writer of ``simulate --mcap`` (one writer: telemetry.log_mcap), its
+    DiskError as the OSError the sweep's store expects of a failed write."""
     from ..telemetry.log_mcap import write_table_mcap
-    return functools.partial(write_table_mcap, source="sweep")
+    from ..telemetry.log_writers import DiskError
+
+    def write(path: Path, columns) -> None:
+        try:
+            write_table_mcap(path, columns, source="sweep")
+        except DiskError as exc:
+            raise OSError(exc.errno, os.strerror(exc.errno) if exc.errno else str(exc)) from None
+    return write
 
 
 def register(sub: argparse._SubParsersAction) -> None:

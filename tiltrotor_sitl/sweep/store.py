@@ -74,18 +74,23 @@ def _coerce(value: Any, kind: pa.DataType) -> Any:
     return value
 
 
-#: writes a state table ({column: array}) to a path: the MCAP writer, given by the CLI
-#: (``telemetry.log_mcap.write_table_mcap``; the telemetry layer sits above this one)
+#: writes a state table ({column: array}) to a path, raising OSError when a write fails: the
+#: MCAP writer, given by the CLI (``telemetry.log_mcap.write_table_mcap``; telemetry sits above)
 TableWriter = Callable[[Path, Mapping[str, np.ndarray]], None]
 
 
 def _atomic(path: Path, write: Callable[[Path], None]) -> None:
+    """Whole or not at all; a write that fails (a full disk) removes its temporary file."""
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     tmp.unlink(missing_ok=True)
-    write(tmp)
-    with open(tmp, "rb") as f:
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
+    try:
+        write(tmp)
+        with open(tmp, "rb") as f:
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
 
 
 def _atomic_write(table: pa.Table, path: Path) -> None:
@@ -152,7 +157,16 @@ class SweepFolder:
         return set(table.column("case_id").to_pylist())
 
     def write_batch(self, results: list[tuple[dict[str, Any], np.ndarray | None]]) -> None:
-        """The state tables (if kept), then the rows: each file atomically."""
+        """The state tables (if kept), then the rows: each file atomically.  A failed write (a full
+        disk: an OSError, from pyarrow or the TableWriter) ends the sweep with one line: every
+        batch written before is whole, and the same command resumes."""
+        try:
+            self._write_batch(results)
+        except OSError as exc:
+            raise CliError(f"--out {self.root}: write failed ({exc.strerror or exc}); the batches written before "
+                           f"are kept: the same command resumes once there is room") from None
+
+    def _write_batch(self, results: list[tuple[dict[str, Any], np.ndarray | None]]) -> None:
         for row, table in results:
             if table is None:
                 continue
