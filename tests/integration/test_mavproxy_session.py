@@ -20,7 +20,6 @@ DO_LAND_START command: PX4 jumps to the mission's landing sequence.
 
 from __future__ import annotations
 
-import inspect
 import math
 import os
 import re
@@ -48,14 +47,6 @@ BOUND_S = 240.0
 HOLD_MS = 4000
 
 pytestmark = pytest.mark.skipif(not MAVPROXY.exists(), reason="MAVProxy is not installed (pip install MAVProxy)")
-
-
-def _vehicle_has_land_start_command() -> bool:
-    """Whether the service's command table handles COMMAND_LONG DO_LAND_START (MAVProxy's
-    ``land``).  Until it does, the test ends as an explicit xfail after landing by AUTO.LAND;
-    once it does, an UNSUPPORTED answer fails the test."""
-    from tiltrotor_sitl.mavlink import commands
-    return "MAV_CMD_DO_LAND_START" in inspect.getsource(commands)
 
 
 class MavproxySession:
@@ -162,21 +153,12 @@ def test_mavproxy_loads_a_mission_flies_it_and_lands_with_land(tmp_path):
 
         mp.send("land")  # MAV_CMD_DO_LAND_START: the mission's landing sequence
         _wait(c, mp, lambda: "DO_LAND_START: " in mp.text(), "MAVProxy's DO_LAND_START ACK")
-        land_ack = re.search(r"DO_LAND_START: (\w+)", mp.text()).group(1)
-        land_missing = land_ack == "UNSUPPORTED" and not _vehicle_has_land_start_command()
-        if land_missing:  # the session still lands through MAVProxy: AUTO.LAND where it loiters
-            mp.send("long DO_SET_MODE 1 4 6")
-        else:
-            assert land_ack == "ACCEPTED", mp.text()[-3000:]
+        assert "DO_LAND_START: ACCEPTED" in mp.text(), mp.text()[-3000:]
         _wait(c, mp, lambda: not c.armed() and "EXTENDED_SYS_STATE" in c.last
               and c.last["EXTENDED_SYS_STATE"].landed_state == M.MAV_LANDED_STATE_ON_GROUND,
               "landed and disarmed")
         lpn = c.last["LOCAL_POSITION_NED"]
         assert abs(lpn.z) < 0.3, lpn
-        if land_missing:
-            assert math.hypot(lpn.x - 12.0, lpn.y) < 2.0, lpn
-            pytest.xfail("`land` (COMMAND_LONG DO_LAND_START, the jump to the mission's landing sequence) is "
-                         "answered UNSUPPORTED: issue 9 item 2; the flight, AUTO.LAND and the disarm passed")
         assert LAND_SEQ in reached, reached
         assert math.hypot(lpn.x, lpn.y) < 1.5, lpn  # NAV_LAND is at home
         assert svc.alive()
