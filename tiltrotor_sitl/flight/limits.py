@@ -15,6 +15,15 @@ from .params import FlightParams
 from .types import Setpoint
 
 
+#: The envelope that holds with the geofence off (GF_* = 0, PX4's default): a target or setpoint
+#: beyond it cannot be flown, so it is refused rather than handed to the core (which refuses
+#: references beyond 1e12 m as non-physical, core/kernel.py).  1000 km: the local ENU frame about
+#: home is a flat-earth frame (docs/model.md §1), meaningless at continental range; 100 km: above
+#: any air a rotor can push on.
+WORLD_HORIZONTAL_M = 1_000_000.0
+WORLD_ALTITUDE_M = 100_000.0
+
+
 def _or0(c: float) -> float:
     return 0.0 if math.isnan(c) else c
 
@@ -36,8 +45,12 @@ class Limits:
         horizontal_m = math.hypot(_or0(x), _or0(y))
         if 0 < prm.max_horizontal_m < horizontal_m:  # 0: no limit (PX4's default)
             return f"{what} {horizontal_m:.1f} m from home is beyond GF_MAX_HOR_DIST = {prm.max_horizontal_m:g} m"
+        if horizontal_m > WORLD_HORIZONTAL_M:
+            return f"{what} {horizontal_m:.3g} m from home is beyond the simulated world ({WORLD_HORIZONTAL_M:g} m)"
         if not math.isnan(z):
             alt = "target altitude" if what == "target" else "altitude"
+            if z > WORLD_ALTITUDE_M:
+                return f"{alt} {z:.3g} m is above the simulated world ({WORLD_ALTITUDE_M:g} m)"
             if 0 < prm.max_altitude_m < z:
                 return f"{alt} {z:.1f} m is above GF_MAX_VER_DIST = {prm.max_altitude_m:g} m"
             if z < -1e-6:
