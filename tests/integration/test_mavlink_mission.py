@@ -112,8 +112,14 @@ def test_red_gait_crash_is_reported_and_the_vehicle_respawns(tmp_path):
         c.wait(lambda m: m.get_type() == "STATUSTEXT" and any("Crash" in t for _, _, t in c.texts[-3:]), 30,
                "the crash report")
         crash = [(sev, t) for _, sev, t in c.texts if "Crash" in t][0]
-        assert crash[0] == M.MAV_SEVERITY_CRITICAL and "LOST_CONTROL" in crash[1] \
-            and "saturation" in crash[1]
+        # the red gait loses control either in the air (the core's LOST_CONTROL: saturation) or,
+        # since the take-off is jerk-limited (issue 9) and so leaves the ground slowly, while still
+        # on it, as a tip-over beyond MPC_TILTMAX_AIR (the crash detector): which comes first
+        # depends on how much vehicle time passes between the arm and the take-off, and both are
+        # the paper's failure, reported as a crash at CRITICAL with its cause
+        assert crash[0] == M.MAV_SEVERITY_CRITICAL
+        assert ("LOST_CONTROL" in crash[1] and "saturation" in crash[1]) or \
+            ("ground contact" in crash[1] and "MPC_TILTMAX_AIR" in crash[1]), crash
         hb = c.wait_type("HEARTBEAT", 5)
         assert not hb.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED and s.alive()
         c.set_interval(M.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 10)
