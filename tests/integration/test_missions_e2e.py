@@ -26,6 +26,7 @@ import pytest
 import zenoh
 
 from tiltrotor_sitl.telemetry import zenoh_config as zc
+from support.logger_harness import wait_meta
 from support.net import free_port
 from support.service import SITL, STARTUP_TIMEOUT_S, run_mission
 
@@ -88,7 +89,9 @@ def circle_flight(service):
     logger = subprocess.Popen([SITL, "log", "--zenoh-connect", f"tcp/127.0.0.1:{service['zenoh']}",
                                "--out", str(log_path), "--quiet"],
                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    time.sleep(1.0)  # the logger's session is up before the flight starts
+    # the logger records before the flight starts: its sidecar counts the hovering vehicle's
+    # samples (not a fixed sleep: on a loaded machine the logger's start can take many seconds)
+    wait_meta(log_path, lambda m: m["samples_written"] > 0, timeout_s=STARTUP_TIMEOUT_S, proc=logger)
     flown = run_mission("circle.py", "--url", service["url"], *CONNECT, "--laps", "2", "--max-rms-m", "0.05")
     rc = stop(logger)
     out, err = logger.communicate()

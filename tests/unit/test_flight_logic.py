@@ -8,7 +8,8 @@ import math
 import pytest
 
 from tiltrotor_sitl.flight.params import FlightParams
-from tiltrotor_sitl.flight.types import ACCEPTED, DENIED, NAV_LAND, NAV_TAKEOFF, NAV_WAYPOINT, MissionItem, Setpoint
+from tiltrotor_sitl.flight.types import (ACCEPTED, DENIED, NAV_LAND, NAV_RETURN_TO_LAUNCH, NAV_TAKEOFF, NAV_WAYPOINT,
+                                        MissionItem, Setpoint)
 from support.flight_driver import Driver
 
 NAN3 = (math.nan,) * 3
@@ -195,3 +196,33 @@ def test_mission_items_in_order_with_stop_and_go():
     assert reached == [0, 1, 2, 3]
     assert d.snap.on_ground and not d.fl.armed
     assert math.hypot(*d.snap.position_enu_m[:2]) < 0.1
+
+
+def test_a_missions_rtl_hands_over_to_auto_rtl_and_the_next_arm_does_not_fly_it_again():
+    """PX4 flies a mission's RTL as RTL mode: the item is reached at once, the mission is
+    complete (MISSION_STATE 5), and after the landing the vehicle is armable without the
+    mission starting again (the issue: it stayed AUTO.MISSION and `arm throttle` re-flew it)."""
+    d = Driver()
+    d.fl.set_mission([MissionItem(0, NAV_TAKEOFF, (math.nan, math.nan, 3.0)),
+                      MissionItem(1, NAV_WAYPOINT, (6.0, 0.0, 3.0)),
+                      MissionItem(2, NAV_RETURN_TO_LAUNCH, (math.nan, math.nan, math.nan))])
+    reached = []
+    orig_drain = d.fl.drain
+
+    def drain():
+        ev, tx, rc = orig_drain()
+        reached.extend(rc)
+        return ev, tx, rc
+    d.fl.drain = drain
+    assert d.do(d.fl.set_mode, "AUTO.MISSION").result == ACCEPTED
+    assert d.do(d.fl.arm).result == ACCEPTED
+    while 2 not in reached:
+        assert d.t < 40_000_000, "the RTL item is never reached"
+        d.run_until(d.t + 100_000)
+    assert d.fl.mode == "AUTO.RTL" and d.fl.mission_state == 5 and not d.snap.on_ground
+    d.run_until(d.t + 60_000_000)
+    assert d.snap.on_ground and not d.fl.armed and d.fl.mode == "AUTO.LOITER"
+    assert math.hypot(*d.snap.position_enu_m[:2]) < 0.2
+    assert d.do(d.fl.arm).result == ACCEPTED
+    d.run_until(d.t + 3_000_000)
+    assert d.snap.on_ground and d.fl.mode == "AUTO.LOITER"  # armed on the ground, no mission flown

@@ -265,7 +265,7 @@ class FlightLogic(ReferenceMixin, ManeuversMixin, ArmingMixin, OffboardMixin, Fa
             elif isinstance(step, seq.Land):
                 self._land(t_us, snap)
             elif isinstance(step, seq.ReturnHome):
-                self._rtl(t_us, snap)
+                self._enter_mode(t_us, snap, M.AUTO_RTL)
             elif isinstance(step, seq.Hold):
                 self._hold(t_us, snap)
             else:  # pragma: no cover - a new step kind must be flown here
@@ -366,7 +366,7 @@ class FlightLogic(ReferenceMixin, ManeuversMixin, ArmingMixin, OffboardMixin, Fa
             if self._activity is Activity.LAND or self.mode in (M.AUTO_LAND, M.AUTO_RTL) or self.failsafe \
                     or self.mode.needs_manual_control:  # the sticks put it down: stay down
                 self._ground_idle(snap)
-            if self.mode is M.AUTO_MISSION and self.mission.state in (MissionState.LAND, MissionState.RTL):
+            if self.mode is M.AUTO_MISSION and self.mission.state is MissionState.LAND:
                 self._ground_idle(snap)
                 self._fly_steps(t_us, snap, self.mission.reached(t_us, True, snap.position_enu_m,
                                                                  self.params.takeoff_alt_m))
@@ -382,7 +382,7 @@ class FlightLogic(ReferenceMixin, ManeuversMixin, ArmingMixin, OffboardMixin, Fa
                 and self._activity is Activity.TAKEOFF and self._near(snap, self._plan.target_enu_m):
             self._say(INFO, "Takeoff complete: holding")
             self._enter_mode(t_us, snap, M.AUTO_LOITER)
-        elif mode is M.AUTO_RTL or (mode is M.AUTO_MISSION and self.mission.state is MissionState.RTL):
+        elif mode is M.AUTO_RTL:
             self._rtl_tick(t_us, snap)
         elif mode is M.AUTO_MISSION:
             self._mission_tick(t_us, snap)

@@ -50,7 +50,7 @@ class Land:
 
 @dataclass(frozen=True)
 class ReturnHome:
-    pass
+    """The mission hands over to AUTO.RTL (the mission is complete)."""
 
 
 @dataclass(frozen=True)
@@ -235,7 +235,14 @@ class Mission:
             self.state = MissionState.LAND_APPROACH
             out.append(FlyTo((target[0], target[1], here[2])))
         elif item.command == NAV_RETURN_TO_LAUNCH:
-            self.state = MissionState.RTL
+            # PX4 flies a mission's RTL outside the mission: the item is reached at once, the
+            # mission is complete, and the mode becomes AUTO.RTL (PX4's commander switches on the
+            # navigator's NAV_RETURN_TO_LAUNCH command). So after the landing the vehicle is not
+            # left in AUTO.MISSION, where the next arm would fly the mission again.
+            out += self._mark_reached(item)
+            self.state = MissionState.DONE
+            self.changed = True
+            out.append(Say(INFO, "Mission finished: returning"))
             out.append(ReturnHome())
         return False
 

@@ -141,7 +141,6 @@ class MissionState(enum.StrEnum):
     WAIT = "wait"
     LAND_APPROACH = "land_approach"
     LAND = "land"
-    RTL = "rtl"
     DONE = "done"
 
 
