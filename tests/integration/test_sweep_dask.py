@@ -186,7 +186,10 @@ def test_a_worker_killed_mid_sweep_loses_no_case(cluster, tmp_path):
 
 
 def test_resume_after_sigint_skips_done_cases(tmp_path):
-    spec = _spec(tmp_path, LONG.replace("duration_s = 30.0", "duration_s = 20.0"), "resume.toml")
+    # 30 cases of 60 s (each ~0.1-0.3 s of work at batch_size 1): the signal must land mid-sweep,
+    # so the sweep outlasts a test process that is off the CPU for seconds on a loaded machine
+    # (with 20 s cases the whole sweep took ~1 s once the kernel got faster, and SIGINT came late)
+    spec = _spec(tmp_path, LONG.replace("duration_s = 30.0", "duration_s = 60.0"), "resume.toml")
     out = tmp_path / "resumed"
     sweep = subprocess.Popen([*CLI, "sweep", str(spec), "--out", str(out), "--workers", "1", "--progress", "never"],
                              cwd=ROOT, env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,

@@ -36,8 +36,16 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numba import config as _numba_config
 from numba import njit
 from numba.np.unsafe.ndarray import to_fixed_tuple
+
+if _numba_config.DISABLE_JIT:
+    # The kernel run as plain Python (NUMBA_DISABLE_JIT=1: tests/integration/test_state_row_insertion.py
+    # inserts a state column without a compile). numba's intrinsic exists only in compiled code;
+    # this is what it does there: the first ``length`` values as a tuple.
+    def to_fixed_tuple(array, length):  # noqa: F811 - the pure-Python stand-in of the intrinsic
+        return tuple(array[:length])
 
 # ---------------------------------------------------------------- parameter array P
 (P_M, P_L, P_G, P_IXX, P_IYY, P_IZZ, P_KF, P_KM, P_S1, P_S2, P_S3, P_S4,
