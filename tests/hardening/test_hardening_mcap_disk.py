@@ -14,6 +14,7 @@ import json
 import os
 import resource
 import signal
+import struct
 import subprocess
 import sys
 
@@ -48,7 +49,7 @@ def _state_rows(path) -> tuple[list[dict], str | None]:
             for schema, _channel, message in NonSeekingReader(f, validate_crcs=True).iter_messages(log_time_order=False):
                 if schema is not None and schema.name.startswith("tiltrotor.log/"):
                     rows.append(json.loads(message.data))
-        except (McapError, EOFError, ValueError) as exc:
+        except (McapError, EOFError, ValueError, struct.error) as exc:  # as analysis/logs.py: a cut record's fields
             ended = type(exc).__name__
     return rows, ended
 

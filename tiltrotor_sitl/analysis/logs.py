@@ -86,6 +86,8 @@ def _read_mcap(path: Path, notes: list[str]):
     """The rows of an MCAP log's state channels, in file order.  Read as a stream, so a file
     that a kill cut (no summary, a torn last chunk) yields every complete chunk."""
 
+    import struct
+
     import pyarrow as pa
     from mcap.exceptions import McapError
     from mcap.reader import NonSeekingReader
@@ -97,7 +99,9 @@ def _read_mcap(path: Path, notes: list[str]):
                 if (channel.message_encoding == "json" and schema is not None
                         and schema.name.startswith(MCAP_STATE_SCHEMA_PREFIX)):
                     rows.append(json.loads(message.data))
-        except (McapError, EOFError, ValueError) as exc:  # EndOfFile is an McapError
+        # EndOfFile is an McapError; a file cut inside a record's fixed fields (a MessageIndex
+        # after the last chunk, seen on a full disk) ends in the reader's struct.unpack
+        except (McapError, EOFError, ValueError, struct.error) as exc:
             notes.append(f"read {len(rows)} rows up to the last complete chunk (the file ends without its "
                          f"summary: {type(exc).__name__})")
     if not rows:
