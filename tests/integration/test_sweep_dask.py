@@ -186,10 +186,13 @@ def test_a_worker_killed_mid_sweep_loses_no_case(cluster, tmp_path):
 
 
 def test_resume_after_sigint_skips_done_cases(tmp_path):
-    # 30 cases of 60 s (each ~0.1-0.3 s of work at batch_size 1): the signal must land mid-sweep,
-    # so the sweep outlasts a test process that is off the CPU for seconds on a loaded machine
-    # (with 20 s cases the whole sweep took ~1 s once the kernel got faster, and SIGINT came late)
-    spec = _spec(tmp_path, LONG.replace("duration_s = 30.0", "duration_s = 60.0"), "resume.toml")
+    # n cases of 300 s (each ~0.5-1 s of a worker's time at batch_size 1): once 2 are on disk the
+    # rest need seconds more, so the signal lands mid-sweep even when this test process is off the
+    # CPU for seconds beside two burners (with 30 short cases the sweep ended before the signal:
+    # 20 s cases once the kernel got 2.4x faster, and 60 s cases on a loaded machine)
+    n = 10
+    spec = _spec(tmp_path, LONG.replace("duration_s = 30.0", "duration_s = 300.0")
+                 .replace("linspace = [0.0, 2.0, 30]", f"linspace = [0.0, 2.0, {n}]"), "resume.toml")
     out = tmp_path / "resumed"
     sweep = subprocess.Popen([*CLI, "sweep", str(spec), "--out", str(out), "--workers", "1", "--progress", "never"],
                              cwd=ROOT, env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
@@ -202,19 +205,19 @@ def test_resume_after_sigint_skips_done_cases(tmp_path):
         _stop(sweep)
     assert sweep.returncode == 130 and "the same command resumes" in stdout, (stdout, stderr)
     first = _rows(out)
-    assert 2 <= len(first) < 30, "SIGINT came after the sweep ended" if len(first) == 30 else len(first)
+    assert 2 <= len(first) < n, "SIGINT came after the sweep ended" if len(first) == n else len(first)
     assert len({r["case_id"] for r in first}) == len(first)
     # a write SIGINT cut short is a dot-file, which no dataset reader sees (and the next run deletes)
     assert all(p.name.startswith(".") for p in (out / "results").iterdir() if p.suffix != ".parquet")
     r = run_cli("sweep", str(spec), "--out", str(out), "--workers", "1", "--progress", "never",
                 timeout=SWEEP_TIMEOUT_S)
     assert r.returncode == 0, r.stderr
-    assert f"{len(first)} of 30 cases already in" in r.stdout
-    assert f"{30 - len(first)} run now" in r.stdout
+    assert f"{len(first)} of {n} cases already in" in r.stdout
+    assert f"{n - len(first)} run now" in r.stdout
     rows = _rows(out)
-    assert len(rows) == 30 and len({x["case_id"] for x in rows}) == 30
+    assert len(rows) == n and len({x["case_id"] for x in rows}) == n
     again = run_cli("sweep", str(spec), "--out", str(out), "--workers", "1", "--progress", "never")
-    assert again.returncode == 0 and "30 of 30 cases already in" in again.stdout and "0 run now" in again.stdout
+    assert again.returncode == 0 and f"{n} of {n} cases already in" in again.stdout and "0 run now" in again.stdout
 
 
 def test_another_spec_into_the_same_folder_is_refused(tmp_path):
