@@ -172,19 +172,9 @@ def test_velocity_only_setpoints_track_a_velocity():
     assert d.snap.position_enu_m[2] == pytest.approx(3.0, abs=0.05)
 
 
-def test_mission_items_in_order_with_stop_and_go():
-    d = Driver()
-    items = [MissionItem(0, NAV_TAKEOFF, (math.nan, math.nan, 3.0)),
-             MissionItem(1, NAV_WAYPOINT, (5.0, 0.0, 3.0)),
-             MissionItem(2, NAV_WAYPOINT, (5.0, 5.0, 3.0), param1=1.0),
-             MissionItem(3, NAV_LAND, (0.0, 0.0, math.nan))]
-    d.fl.set_mission(items)
-    reached = []
-
-    def note(dd):
-        reached.extend(dd.fl._reached)
-    assert d.do(d.fl.set_mode, "AUTO.MISSION").result == ACCEPTED
-    assert d.do(d.fl.arm).result == ACCEPTED
+def _record_reached(d: Driver) -> list[int]:
+    """The MISSION_ITEM_REACHED seqs the logic hands out, in order (its drain, observed)."""
+    reached: list[int] = []
     orig_drain = d.fl.drain
 
     def drain():
@@ -192,6 +182,19 @@ def test_mission_items_in_order_with_stop_and_go():
         reached.extend(rc)
         return ev, tx, rc
     d.fl.drain = drain
+    return reached
+
+
+def test_mission_items_in_order_with_stop_and_go():
+    d = Driver()
+    items = [MissionItem(0, NAV_TAKEOFF, (math.nan, math.nan, 3.0)),
+             MissionItem(1, NAV_WAYPOINT, (5.0, 0.0, 3.0)),
+             MissionItem(2, NAV_WAYPOINT, (5.0, 5.0, 3.0), param1=1.0),
+             MissionItem(3, NAV_LAND, (0.0, 0.0, math.nan))]
+    d.fl.set_mission(items)
+    reached = _record_reached(d)
+    assert d.do(d.fl.set_mode, "AUTO.MISSION").result == ACCEPTED
+    assert d.do(d.fl.arm).result == ACCEPTED
     d.run_until(60_000_000)
     assert reached == [0, 1, 2, 3]
     assert d.snap.on_ground and not d.fl.armed
@@ -206,14 +209,7 @@ def test_a_missions_rtl_hands_over_to_auto_rtl_and_the_next_arm_does_not_fly_it_
     d.fl.set_mission([MissionItem(0, NAV_TAKEOFF, (math.nan, math.nan, 3.0)),
                       MissionItem(1, NAV_WAYPOINT, (6.0, 0.0, 3.0)),
                       MissionItem(2, NAV_RETURN_TO_LAUNCH, (math.nan, math.nan, math.nan))])
-    reached = []
-    orig_drain = d.fl.drain
-
-    def drain():
-        ev, tx, rc = orig_drain()
-        reached.extend(rc)
-        return ev, tx, rc
-    d.fl.drain = drain
+    reached = _record_reached(d)
     assert d.do(d.fl.set_mode, "AUTO.MISSION").result == ACCEPTED
     assert d.do(d.fl.arm).result == ACCEPTED
     while 2 not in reached:
