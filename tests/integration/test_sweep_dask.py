@@ -186,26 +186,27 @@ def test_a_worker_killed_mid_sweep_loses_no_case(cluster, tmp_path):
 
 
 def test_resume_after_sigint_skips_done_cases(tmp_path):
-    # n cases of 300 s (each ~0.5-1 s of a worker's time at batch_size 1): once 2 are on disk the
-    # rest need seconds more, so the signal lands mid-sweep even when this test process is off the
-    # CPU for seconds beside two burners (with 30 short cases the sweep ended before the signal:
-    # 20 s cases once the kernel got 2.4x faster, and 60 s cases on a loaded machine)
-    n = 10
-    spec = _spec(tmp_path, LONG.replace("duration_s = 30.0", "duration_s = 300.0")
+    # n cases of one simulated hour each (~2.5 s of a worker's time at batch_size 1, 2026-12): once one
+    # is on disk the rest need ~7 s more of the worker, so the signal lands mid-sweep even when this
+    # test process, or the sweep's own writing thread, is off the CPU for seconds beside two burners.
+    # 10 cases of 300 s (0.2 s each once the kernel got 2.4x faster) left 1.6 s: the load test saw the
+    # sweep end before the signal 2 times in 6 (exit 0 instead of 130).
+    n = 4
+    spec = _spec(tmp_path, LONG.replace("duration_s = 30.0", "duration_s = 3600.0")
                  .replace("linspace = [0.0, 2.0, 30]", f"linspace = [0.0, 2.0, {n}]"), "resume.toml")
     out = tmp_path / "resumed"
     sweep = subprocess.Popen([*CLI, "sweep", str(spec), "--out", str(out), "--workers", "1", "--progress", "never"],
                              cwd=ROOT, env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                              start_new_session=True)
     try:
-        _wait_for(lambda: _parts(out) >= 2 or sweep.poll() is not None, "the first batches")
+        _wait_for(lambda: _parts(out) >= 1 or sweep.poll() is not None, "the first batch")
         sweep.send_signal(signal.SIGINT)
         stdout, stderr = sweep.communicate(timeout=UP_TIMEOUT_S)
     finally:
         _stop(sweep)
     assert sweep.returncode == 130 and "the same command resumes" in stdout, (stdout, stderr)
     first = _rows(out)
-    assert 2 <= len(first) < n, "SIGINT came after the sweep ended" if len(first) == n else len(first)
+    assert 1 <= len(first) < n, "SIGINT came after the sweep ended" if len(first) == n else len(first)
     assert len({r["case_id"] for r in first}) == len(first)
     # a write SIGINT cut short is a dot-file, which no dataset reader sees (and the next run deletes)
     assert all(p.name.startswith(".") for p in (out / "results").iterdir() if p.suffix != ".parquet")
