@@ -105,3 +105,29 @@ def test_unwritable_output_folder_exits_2(tmp_path):
     res = run_cli("simulate", "--duration", "1", "--out", str(blocker / "sub"))
     assert res.returncode == 2
     assert "is not writable" in res.stderr
+
+
+def test_a_reader_that_goes_away_ends_simulate_quietly_with_141(tmp_path):
+    # stdout is a pipe whose reader is already gone: the first line cannot be written
+    import os
+    import subprocess
+    from support.service import CLI, ROOT
+    r, w = os.pipe()
+    os.close(r)
+    try:
+        proc = subprocess.run([*CLI, "simulate", "--duration", "0.5", "--out", str(tmp_path / "gone")],
+                              stdout=w, stderr=subprocess.PIPE, text=True, cwd=ROOT, timeout=300)
+    finally:
+        os.close(w)
+    assert proc.returncode == 141 and "Traceback" not in proc.stderr, proc.stderr
+    # `simulate | head -1`: head leaves after the first line, before or after the summary is
+    # written (a pipe holds the whole summary if head is slow), so 0 and 141 are both right; the
+    # table is whole either way
+    out = tmp_path / "head"
+    piped = subprocess.run(["bash", "-c", f'"$0" "$@" | head -1; exit "${{PIPESTATUS[0]}}"', *CLI, "simulate",
+                            "--duration", "2", "--out", str(out)], capture_output=True, text=True, cwd=ROOT,
+                           timeout=300)
+    assert piped.returncode in (0, 141) and "Traceback" not in piped.stderr, piped.stderr
+    assert len(piped.stdout.splitlines()) == 1
+    table = pq.read_table(next(out.glob("*.parquet")))
+    assert table.num_rows > 1 and table.column("t_s").to_pylist()[-1] == pytest.approx(2.0, abs=0.05)
