@@ -5,6 +5,7 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 WARM   := $(VENV)/.warm
+CKERNEL := $(VENV)/.ckernel
 
 .PHONY: setup run simulate test test-fast bench scene-picture clean
 
@@ -14,8 +15,15 @@ $(STAMP): pyproject.toml
 	$(BIN)/pip install --quiet -e '.[dev]'
 	touch $(STAMP)
 
-# Compile and cache the numba kernels once (again whenever the kernel changes), so no run pays for it.
-$(WARM): $(STAMP) tiltrotor_sitl/core/kernel.py
+# The C kernel (setup.py): pip builds it at install; rebuilt in place, offline, whenever its source
+# or the layout it is generated from changes (docs/architecture.md "The compiled core, twice").
+$(CKERNEL): $(STAMP) setup.py tiltrotor_sitl/core/_ckernel.c tiltrotor_sitl/core/layout.py
+	$(BIN)/python setup.py -q build_ext --inplace
+	touch $(CKERNEL)
+
+# Compile and cache the numba kernels once (again whenever the kernel or its layout changes), so
+# no run pays for it (the numba kernel is the fallback: TILTROTOR_KERNEL=numba, README).
+$(WARM): $(CKERNEL) tiltrotor_sitl/core/kernel.py tiltrotor_sitl/core/layout.py
 	$(BIN)/tiltrotor-sitl warmup
 	touch $(WARM)
 

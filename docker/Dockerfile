@@ -4,6 +4,8 @@
 # Run (QGroundControl on the host):  see docker/compose.yaml and the README section "docker".
 FROM python:3.11-slim
 
+# The slim image has no C compiler, so `pip install .` skips the C kernel (setup.py: optional) and
+# the image runs the numba kernel (the same results; core/backend.py says so once at start).
 # numba compiles the 1 kHz kernel once and caches it here (the package folder is read-only
 # for the non-root user); MAVLink 2 for pymavlink clients in the same image (missions).
 ENV PYTHONDONTWRITEBYTECODE=1 \
@@ -15,7 +17,7 @@ ENV PYTHONDONTWRITEBYTECODE=1 \
 RUN useradd --create-home --uid 10001 --shell /usr/sbin/nologin sitl
 
 WORKDIR /opt/tiltrotor-sitl
-COPY pyproject.toml README.md ./
+COPY pyproject.toml setup.py README.md ./
 COPY tiltrotor_sitl ./tiltrotor_sitl
 COPY mission ./mission
 COPY docker/healthcheck.py ./docker/healthcheck.py

@@ -1,11 +1,14 @@
 """`tiltrotor-sitl simulate` starts light (issue 14, README "The paper's simulation"): it imports
-none of the stacks other commands need, nor pandas nor scipy.linalg, and its CSV and Parquet
-are the core's own table to the last bit."""
+none of the stacks other commands need, nor pandas nor scipy.linalg, and on the C kernel not numba
+at all (core/backend.py); its CSV and Parquet are the core's own table to the last bit."""
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
+
+import pytest
 
 import numpy as np
 import pyarrow.csv as pacsv
@@ -14,7 +17,7 @@ import pyarrow.parquet as pq
 from support.service import CLI, ROOT
 from tiltrotor_sitl.cli.main import build_parser
 from tiltrotor_sitl.cli.simulate import build_run
-from tiltrotor_sitl.core import kernel
+from tiltrotor_sitl.core import backend, layout
 from tiltrotor_sitl.core.sim import Simulation
 
 #: top-level packages (and package modules) simulate must never load
@@ -29,14 +32,23 @@ def _imported(stderr: str) -> set[str]:
             and "|" in line}
 
 
-def test_simulate_imports_only_what_it_uses(tmp_path):
+#: what the C kernel's simulate does not load either: numba, its compiler, scipy
+NOT_IMPORTED_ON_C = ("numba", "llvmlite", "scipy")
+BACKENDS = backend.available()
+
+
+@pytest.mark.parametrize("which", BACKENDS, ids=[b.value for b in BACKENDS])
+def test_simulate_imports_only_what_it_uses(tmp_path, which):
     res = subprocess.run([sys.executable, "-X", "importtime", *CLI[1:], "simulate", "--duration", "1",
-                          "--out", str(tmp_path)], cwd=ROOT, capture_output=True, text=True, timeout=300)
+                          "--out", str(tmp_path)], cwd=ROOT, capture_output=True, text=True, timeout=300,
+                         env=dict(os.environ, TILTROTOR_KERNEL=which.value))
     assert res.returncode == 0, res.stderr[-2000:]
     assert "wrote            : " in res.stdout  # the last line, flushed before the fast exit
     modules = _imported(res.stderr)
-    assert "pyarrow.parquet" in modules and "numba" in modules  # the parser saw the real list
-    loaded = sorted(m for m in modules if any(m == n or m.startswith(n + ".") for n in NOT_IMPORTED))
+    compiled = "tiltrotor_sitl.core._ckernel" if which is backend.Backend.C else "numba"
+    assert "pyarrow.parquet" in modules and compiled in modules  # the parser saw the real list
+    never = NOT_IMPORTED + (NOT_IMPORTED_ON_C if which is backend.Backend.C else ())
+    loaded = sorted(m for m in modules if any(m == n or m.startswith(n + ".") for n in never))
     assert not loaded
     # numba's probe for scipy's BLAS is hidden (cli/simulate.py): the attempt shows, the package never loads
     assert "scipy.linalg" not in modules
@@ -49,13 +61,13 @@ def test_the_tables_are_the_cores_table_bit_for_bit(tmp_path):
     config, reference, _ = build_run(build_parser("simulate").parse_args(argv))
     core = Simulation(config, reference=reference).run(3_000_000, 5_000).table
     parquet = pq.read_table(tmp_path / "state.parquet")
-    assert parquet.column_names == list(kernel.LOG_COLUMNS)
+    assert parquet.column_names == list(layout.LOG_COLUMNS)
     assert np.array_equal(np.column_stack(list(parquet.to_pydict().values())), core, equal_nan=True)
     lines = (tmp_path / "state.csv").read_text().splitlines()
-    assert lines[0] == ",".join(kernel.LOG_COLUMNS)  # bare names, as before
+    assert lines[0] == ",".join(layout.LOG_COLUMNS)  # bare names, as before
     csv = np.loadtxt(tmp_path / "state.csv", delimiter=",", skiprows=1)
     assert np.array_equal(csv, core, equal_nan=True)  # every number reads back to the same float64
-    assert pacsv.read_csv(tmp_path / "state.csv").column_names == list(kernel.LOG_COLUMNS)
+    assert pacsv.read_csv(tmp_path / "state.csv").column_names == list(layout.LOG_COLUMNS)
 
 
 def test_no_csv_writes_the_parquet_only(tmp_path):

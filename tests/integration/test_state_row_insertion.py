@@ -1,12 +1,12 @@
 """One definition of the state row: inserting a column shifts no other field.
 
-An edited copy of the package, with a column group inserted near the front of kernel.STATE_ROW
+An edited copy of the package, with a column group inserted near the front of layout.STATE_ROW
 (in the state table, the Zenoh sample and so the logger) and a snapshot-only extra, gives every
 consumer (the kernel's row, the Snapshot, the Zenoh sample, the logger's row, the run folder's
 state.csv) the same value for every old name as the unedited package.  Both sides run in a
 subprocess with numba's JIT off (NUMBA_DISABLE_JIT=1): the same pure-Python arithmetic on both
-sides, so they compare exactly, and no numba cache of the edited kernel is involved (the cache
-is keyed on kernel.py, which is why the definition lives there).
+sides, so they compare exactly, and no compiled kernel is involved (the edited copy has no C
+extension; a stale one would be refused by its layout fingerprint, core/backend.py).
 """
 
 from __future__ import annotations
@@ -25,7 +25,7 @@ _PROBE = r'''
 import json, sys
 import numpy as np, pyarrow.csv as pacsv
 from pathlib import Path
-from tiltrotor_sitl.core import kernel
+from tiltrotor_sitl.core import backend, layout
 from tiltrotor_sitl.core.sim import Simulation
 from tiltrotor_sitl.core.events import SegmentReference, SetReference
 from tiltrotor_sitl.core.snapshot import Snapshot
@@ -38,8 +38,8 @@ sim.advance(150)
 sim.advance(100, [SetReference(SegmentReference(position_enu_m=(1.0, -0.5, 2.5), velocity_enu_m_s=(0.3, 0.2, 0.1),
                                                  yaw_rad=0.4, t0_us=sim.t_us))])
 snap = sim.snapshot()
-row = np.empty(kernel.N_LOG)
-kernel.write_log_row(row, sim.t_us * 1e-6, sim.X, sim.D)
+row = np.empty(layout.N_LOG)
+backend.write_log_row(row, sim.t_us * 1e-6, sim.X, sim.D)
 status = VehicleStatus(system_id=1, mode="OFFBOARD", armed=True, landed_state="IN_AIR")
 sample = zenoh_sink.state_sample(0, snap, status, 1)
 logged, problem = log_schema.validate_state(json.loads(zenoh_sink.encode_json(sample)), 1)
@@ -49,8 +49,8 @@ rec.close()
 csv = pacsv.read_csv(out / "state.csv")
 fields = {f: getattr(snap, f) for f in Snapshot._fields if f not in ("exit_reason", "measured", "values")}
 print(json.dumps({
-    "row": dict(zip(kernel.LOG_COLUMNS, row.tolist())),
-    "snapshot_columns": dict(zip(kernel.SNAPSHOT_COLUMNS, snap.values)),
+    "row": dict(zip(layout.LOG_COLUMNS, row.tolist())),
+    "snapshot_columns": dict(zip(layout.SNAPSHOT_COLUMNS, snap.values)),
     "fields": fields, "sample": sample, "logged": logged, "problem": problem,
     "csv": {c: csv.column(c)[0].as_py() for c in csv.column_names},
 }))
@@ -71,8 +71,8 @@ def _inserted_copy(dst: Path) -> Path:
     """The package with a two-column group inserted near the front of STATE_ROW (in the
     state table, the Zenoh sample and so the logger) and a one-column extra before the others."""
     shutil.copytree(ROOT / "tiltrotor_sitl", dst / "tiltrotor_sitl",
-                    ignore=shutil.ignore_patterns("__pycache__", "*.nbi", "*.nbc"))
-    k = dst / "tiltrotor_sitl" / "core" / "kernel.py"
+                    ignore=shutil.ignore_patterns("__pycache__", "*.nbi", "*.nbc", "*.so"))
+    k = dst / "tiltrotor_sitl" / "core" / "layout.py"
     text = k.read_text()
     anchor = '    ("position_enu_m", ("x_m", "y_m", "z_m"), TABLE | SAMPLE),\n'
     extra = '    ("reference_clamped", ("ref_clamped",), FLAG),'

@@ -1,4 +1,4 @@
-"""Golden trajectories of the compiled core (tiltrotor_sitl/core/kernel.py), one lap per case.
+"""Golden trajectories of the compiled core (core/backend.py: the C extension and the numba kernel.py), one lap per case.
 
 The kernel may be rewritten for speed (issue 14), never for behaviour: tests/unit/test_kernel_golden.py
 runs every case below on the current kernel and holds its trajectory within 1e-12 m of the one
@@ -20,7 +20,7 @@ rate limit + acceleration feed-forward, and a take-off from a ground plane to a 
 segment reference.  A case that fails (gait2: LOST_CONTROL) is recorded up to its failure, with its
 named exit.
 
-Per case the file holds the state table (kernel.LOG_COLUMNS) at every 1 kHz step for the first
+Per case the file holds the state table (layout.LOG_COLUMNS) at every 1 kHz step for the first
 200 ms, then at 5 Hz (the decimation is the ``log_interval_us`` the kernel itself logs at, so the
 rows are exact kernel output, not interpolated), the final state X, diagnostics D and counters C
 at full precision, the exit reason, end time and counts.  5 Hz keeps the file small (~1.5 MB)
@@ -37,7 +37,7 @@ from pathlib import Path
 
 import numpy as np
 
-from tiltrotor_sitl.core import kernel
+from tiltrotor_sitl.core import layout
 from tiltrotor_sitl.core.events import SegmentReference
 from tiltrotor_sitl.core.gait import BUILTIN_GAITS
 from tiltrotor_sitl.core.params import SimConfig
@@ -88,7 +88,7 @@ def run_case(sim: Simulation) -> dict[str, np.ndarray]:
 def main() -> None:
     commit = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True,
                             cwd=Path(__file__).parent).stdout.strip()
-    arrays = {"commit": np.array(commit), "columns": np.array(kernel.LOG_COLUMNS)}
+    arrays = {"commit": np.array(commit), "columns": np.array(layout.LOG_COLUMNS)}
     for name, sim in cases().items():
         for key, value in run_case(sim).items():
             arrays[f"{name}/{key}"] = value

@@ -7,7 +7,9 @@
   ``if TYPE_CHECKING:`` are annotations, not imports at run time);
 * the pure layers (core, flight, the parameter table) open no sockets, read no clock, print
   nothing and do no I/O, except the core's config readers (``core/config.py``,
-  ``core/safe_files.py``, ``core/presets.py``), which read files and nothing else;
+  ``core/safe_files.py``, ``core/presets.py``), which read files and nothing else, and the
+  kernel's backend choice (``core/backend.py``), which reads its environment variable and
+  nothing else;
 * ``mission/`` scripts speak MAVLink only: from the package they may import the PX4 mode
   table (``tiltrotor_sitl.mavlink.px4``) and the argparse types (``tiltrotor_sitl.argtypes``,
   the standard library only), nothing else.
@@ -35,6 +37,8 @@ PURE_MODULES = {f"{NAME}.service.param_table"}
 #: the only pure-layer modules that may read files (config and presets), and what they may use for it
 CONFIG_READERS = {f"{NAME}.core.config", f"{NAME}.core.safe_files", f"{NAME}.core.presets"}
 READER_MODULES = {"os", "stat", "tomllib", "importlib", "pathlib"}
+#: pure-layer modules that read the process environment (os.environ), and nothing else
+ENV_READERS = {f"{NAME}.core.backend"}
 #: what a pure module may never import (top-level names)
 FORBIDDEN_IMPORTS = {"socket", "time", "datetime", "pymavlink", "zenoh", "asyncio", "threading", "select",
                      "selectors", "logging", "subprocess", "signal", "sys", "os", "io", "shutil", "tempfile",
@@ -176,7 +180,7 @@ def test_cycle_finder_finds_a_circle():
 
 def _io_violations(name: str, tree: ast.Module) -> list[str]:
     reader = name in CONFIG_READERS
-    allowed = READER_MODULES if reader else set()
+    allowed = READER_MODULES if reader else ({"os"} if name in ENV_READERS else set())
     where = modules()[name].relative_to(PACKAGE.parent)
     bad = []
     for node in ast.walk(tree):

@@ -99,13 +99,13 @@ def _seconds(t_us: int | None) -> float | None:
 
 
 def _run(config):
-    from ..core import kernel
+    from ..core import layout
     from ..core.sim import Simulation
     from ..core.events import CircleReference
 
     sim = Simulation(config, reference=CircleReference(PAPER_RADIUS_M, PAPER_OMEGA_RAD_S))
     result = sim.run(PAPER_DURATION_US, LOG_INTERVAL_US)
-    cols = metrics.columns_of(result.table, kernel.LOG_COLUMNS)
+    cols = metrics.columns_of(result.table, layout.LOG_COLUMNS)
     s = metrics.tracking_summary(cols, PAPER_LAP_S)
     s.update({"gait": sim.gait.name,
               "feedforward_acceleration": config.controller.feedforward_acceleration,

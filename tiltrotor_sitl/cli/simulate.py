@@ -113,7 +113,7 @@ def build_run(args: argparse.Namespace):
 
 
 def simulate_main(args: argparse.Namespace) -> int:
-    from ..core import kernel
+    from ..core import layout
     from ..analysis.metrics import tracking_summary
     from ..core.sim import Simulation
     from ..telemetry import state_table
@@ -162,8 +162,8 @@ def simulate_main(args: argparse.Namespace) -> int:
 
     table = result.table
     cols = state_table.contiguous_columns(table)
-    columns = dict(zip(kernel.LOG_COLUMNS, cols))
-    arrow = state_table.arrow_table(cols, kernel.LOG_COLUMNS)
+    columns = dict(zip(layout.LOG_COLUMNS, cols))
+    arrow = state_table.arrow_table(cols, layout.LOG_COLUMNS)
     written = []
     if not args.no_csv:
         state_table.write_csv(arrow, out / "state.csv")
@@ -275,14 +275,26 @@ def figures_main(args: argparse.Namespace) -> int:
 
 
 def warmup_main(args: argparse.Namespace) -> int:
-    """Compile every kernel entry point once; numba caches them next to kernel.py
-    (or in $NUMBA_CACHE_DIR), so later runs start in well under a second."""
+    """Load the kernel of this process's backend, and compile every entry point of the numba kernel
+    (the fallback, TILTROTOR_KERNEL=numba: core/backend.py) once; numba caches them next to
+    kernel.py (or in $NUMBA_CACHE_DIR), so later runs start in well under a second either way."""
+    from ..core import backend
     from ..core.sim import Simulation
 
+    def fly() -> None:
+        sim = Simulation()
+        sim.run(100_000, 10_000)
+        sim.advance(10)
+
+    chosen = backend.BACKEND
     t0 = time.perf_counter()
-    sim = Simulation()
-    sim.run(100_000, 10_000)
-    sim.advance(10)
-    print(f"numba kernels ready ({time.perf_counter() - t0:.1f} s; cache: "
-          f"{os.environ.get('NUMBA_CACHE_DIR', 'next to the package')})")
+    try:
+        backend.select(backend.Backend.NUMBA)
+        fly()
+    finally:
+        backend.select(chosen)
+    t1 = time.perf_counter()
+    fly()
+    print(f"numba kernels ready ({t1 - t0:.1f} s; cache: {os.environ.get('NUMBA_CACHE_DIR', 'next to the package')}); "
+          f"this process runs the {chosen.value} kernel ({time.perf_counter() - t1:.2f} s)")
     return 0

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import kernel
+from . import layout
 from .params import SimConfig
 
 
@@ -62,24 +62,24 @@ Reference = CircleReference | SegmentReference
 
 
 def reference_array(ref: Reference) -> np.ndarray:
-    R = np.zeros(kernel.N_R)
+    R = np.zeros(layout.N_R)
     if isinstance(ref, CircleReference):
-        R[kernel.R_KIND] = kernel.REF_CIRCLE
-        R[kernel.R_PX:kernel.R_PX + 3] = ref.center_enu_m
-        R[kernel.R_RADIUS] = ref.radius_m
-        R[kernel.R_OMEGA] = ref.omega_rad_s
-        R[kernel.R_PHASE] = ref.phase_rad
-        R[kernel.R_YAW] = ref.yaw_rad
+        R[layout.R_KIND] = layout.REF_CIRCLE
+        R[layout.R_PX:layout.R_PX + 3] = ref.center_enu_m
+        R[layout.R_RADIUS] = ref.radius_m
+        R[layout.R_OMEGA] = ref.omega_rad_s
+        R[layout.R_PHASE] = ref.phase_rad
+        R[layout.R_YAW] = ref.yaw_rad
     else:
-        R[kernel.R_KIND] = kernel.REF_SEGMENT
-        R[kernel.R_T0] = ref.t0_us * 1e-6
-        R[kernel.R_PX:kernel.R_PX + 3] = ref.position_enu_m
-        R[kernel.R_VX:kernel.R_VX + 3] = ref.velocity_enu_m_s
-        R[kernel.R_AX:kernel.R_AX + 3] = ref.acceleration_enu_m_s2
-        R[kernel.R_YAW] = ref.yaw_rad
-        R[kernel.R_YAW_RATE] = ref.yaw_rate_rad_s
-    if not np.all(np.abs(R) <= kernel.STATE_LIMIT):
-        raise ValueError(f"reference has a non-finite field or one beyond {kernel.STATE_LIMIT:g}: {ref!r}")
+        R[layout.R_KIND] = layout.REF_SEGMENT
+        R[layout.R_T0] = ref.t0_us * 1e-6
+        R[layout.R_PX:layout.R_PX + 3] = ref.position_enu_m
+        R[layout.R_VX:layout.R_VX + 3] = ref.velocity_enu_m_s
+        R[layout.R_AX:layout.R_AX + 3] = ref.acceleration_enu_m_s2
+        R[layout.R_YAW] = ref.yaw_rad
+        R[layout.R_YAW_RATE] = ref.yaw_rate_rad_s
+    if not np.all(np.abs(R) <= layout.STATE_LIMIT):
+        raise ValueError(f"reference has a non-finite field or one beyond {layout.STATE_LIMIT:g}: {ref!r}")
     return R
 
 

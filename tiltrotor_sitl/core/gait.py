@@ -30,7 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import kernel
+from . import backend, layout
 from .colour_map import Colour, plane_a_residual, residual_curve_slope, residual_sign_factor
 from .model import d_components, hover_det, thrust_matrix, torque_matrix
 from .params import SimConfig, VehicleParams
@@ -209,38 +209,38 @@ def get_gait(name: str) -> GaitSpec:
 # --------------------------------------------------------------------- evaluation
 def gait_array(spec: GaitSpec, vehicle: VehicleParams) -> np.ndarray:
     """Pack a gait into the kernel's G array, choosing l so D_z has the gait's sign at t = 0."""
-    G = np.zeros(kernel.N_G)
+    G = np.zeros(layout.N_G)
     p = spec.path
     if isinstance(p, ConstantPath):
-        G[kernel.G_KIND] = kernel.GAIT_CONSTANT
-        G[kernel.G_C1], G[kernel.G_C2] = p.point_rad
+        G[layout.G_KIND] = layout.GAIT_CONSTANT
+        G[layout.G_C1], G[layout.G_C2] = p.point_rad
     elif isinstance(p, RectanglePath):
-        G[kernel.G_KIND] = kernel.GAIT_RECTANGLE
-        G[kernel.G_C1], G[kernel.G_C2] = p.center_rad
-        G[kernel.G_H1], G[kernel.G_H2] = p.half_width_rad
-        G[kernel.G_DIR] = -1.0 if p.clockwise else 1.0
+        G[layout.G_KIND] = layout.GAIT_RECTANGLE
+        G[layout.G_C1], G[layout.G_C2] = p.center_rad
+        G[layout.G_H1], G[layout.G_H2] = p.half_width_rad
+        G[layout.G_DIR] = -1.0 if p.clockwise else 1.0
     elif isinstance(p, CirclePath):
-        G[kernel.G_KIND] = kernel.GAIT_CIRCLE
-        G[kernel.G_C1], G[kernel.G_C2] = p.center_rad
-        G[kernel.G_H1], G[kernel.G_H2] = p.radius_rad
-        G[kernel.G_DIR] = -1.0 if p.clockwise else 1.0
+        G[layout.G_KIND] = layout.GAIT_CIRCLE
+        G[layout.G_C1], G[layout.G_C2] = p.center_rad
+        G[layout.G_H1], G[layout.G_H2] = p.radius_rad
+        G[layout.G_DIR] = -1.0 if p.clockwise else 1.0
     else:  # pragma: no cover - the type union is closed
         raise GaitError(spec.name, f"unknown path type {type(p).__name__}")
-    G[kernel.G_PERIOD] = spec.period_s
-    G[kernel.G_K3] = 0.0 if spec.colour == "blue" else 1.0
-    G[kernel.G_BIAS] = 1.0
-    a0, _ = kernel.gait_alpha_many(np.zeros(1), G)
+    G[layout.G_PERIOD] = spec.period_s
+    G[layout.G_K3] = 0.0 if spec.colour == "blue" else 1.0
+    G[layout.G_BIAS] = 1.0
+    a0, _ = backend.gait_alpha_many(np.zeros(1), G)
     base = float(np.sign(plane_a_residual(a0[0, 0], a0[0, 1], vehicle)))
-    k = G[kernel.G_K3]
-    G[kernel.G_L4] = 0.0 if ((-1) ** k) * base == spec.residual_sign else 1.0
-    G[kernel.G_BIAS] = spec.bias
+    k = G[layout.G_K3]
+    G[layout.G_L4] = 0.0 if ((-1) ** k) * base == spec.residual_sign else 1.0
+    G[layout.G_BIAS] = spec.bias
     return G
 
 
 def alpha_at(spec: GaitSpec, t_s, vehicle: VehicleParams) -> tuple[np.ndarray, np.ndarray]:
     """alpha(t) (n, 4) and the gait phase (n,) for an array of instants."""
     t = np.atleast_1d(np.asarray(t_s, dtype=float))
-    return kernel.gait_alpha_many(t, gait_array(spec, vehicle))
+    return backend.gait_alpha_many(t, gait_array(spec, vehicle))
 
 
 @dataclass(frozen=True)

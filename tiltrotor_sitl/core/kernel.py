@@ -1,7 +1,7 @@
 """The compiled per-step core: gait alpha(t), reference, FL controller, plant, RK4.
 
 Everything here is a pure function of flat float64 arrays, compiled by numba with
-``cache=True`` (the compiled code is written next to this file, or to
+``cache=_CACHE`` (the compiled code is written next to this file, or to
 ``$NUMBA_CACHE_DIR``, and loaded in well under a second by later runs).  The Python
 layer (sim.py) packs the frozen parameter dataclasses into these arrays through
 :func:`pack_params`, so the index constants below are the whole contract.
@@ -34,11 +34,26 @@ non-finite is ever logged or reported.
 from __future__ import annotations
 
 import math
+import warnings
 
 import numpy as np
 from numba import config as _numba_config
 from numba import njit
 from numba.np.unsafe.ndarray import to_fixed_tuple
+
+from . import layout
+from .layout import *  # noqa: F403 - the names numba freezes into the compiled step (layout.py)
+
+#: layout.fingerprint() of the layout this kernel's numba cache is valid for.  numba keys its cache
+#: on this file only (its path, size and time stamp), so an edit of layout.py alone would load
+#: compiled code with stale offsets; with the fingerprint stale the cache is off (correct, only
+#: slower) until this line is updated, which also changes this file and so numba's key.
+#: tests/unit/test_kernel_backends.py fails while it is stale.
+LAYOUT_SHA256 = "eb8d599c1d64edbd24d5cec74f209060c65f7874169170a0eb26d8d543a9ccab"
+_CACHE = layout.fingerprint() == LAYOUT_SHA256
+if not _CACHE:
+    warnings.warn("tiltrotor-sitl: kernel.LAYOUT_SHA256 is not layout.fingerprint(): numba's cache is off "
+                  "(update LAYOUT_SHA256 in tiltrotor_sitl/core/kernel.py)", RuntimeWarning, stacklevel=2)
 
 if _numba_config.DISABLE_JIT:
     # The kernel run as plain Python (NUMBA_DISABLE_JIT=1: tests/integration/test_state_row_insertion.py
@@ -46,150 +61,6 @@ if _numba_config.DISABLE_JIT:
     # this is what it does there: the first ``length`` values as a tuple.
     def to_fixed_tuple(array, length):  # noqa: F811 - the pure-Python stand-in of the intrinsic
         return tuple(array[:length])
-
-# ---------------------------------------------------------------- parameter array P
-(P_M, P_L, P_G, P_IXX, P_IYY, P_IZZ, P_KF, P_KM, P_S1, P_S2, P_S3, P_S4,
- P_GYRO, P_TAU_ROTOR, P_TAU_TILT, P_TILT_RATE, P_DRAG, P_WIND_X, P_WIND_Y, P_WIND_Z, P_GROUND,
- P_WMIN, P_WMAX, P_REVERSIBLE, P_TILT_MIN, P_TILT_MAX,
- P_KP_PHI, P_KP_THETA, P_KP_PSI, P_KD_PHI, P_KD_THETA, P_KD_PSI,
- P_KP_XY, P_KD_XY, P_KP_Z, P_KD_Z, P_TILT_REF_MAX, P_FF_ACC, P_FF_VEL, P_SINGULAR, P_DIVERGE,
- P_DET_HOVER, P_ARMED) = range(43)
-N_P = 43
-
-# ---------------------------------------------------------------- gait array G
-(G_KIND, G_PERIOD, G_C1, G_C2, G_H1, G_H2, G_DIR, G_K3, G_L4, G_BIAS, G_PHASE0) = range(11)
-N_G = 11
-GAIT_CONSTANT, GAIT_RECTANGLE, GAIT_CIRCLE = 0, 1, 2
-
-# ---------------------------------------------------------------- reference array R
-# kind SEGMENT: p(t) = p0 + v0 tau + a0 tau^2 / 2, tau = t - t0 (held setpoints extrapolate
-#   along their own velocity/acceleration, so a 20 Hz position+velocity stream is smooth).
-# kind CIRCLE: paper eqs. (5)-(7) generalised: centre + radius (cos, sin)(omega t + phase).
-(R_KIND, R_T0, R_PX, R_PY, R_PZ, R_VX, R_VY, R_VZ, R_AX, R_AY, R_AZ, R_YAW, R_YAW_RATE,
- R_RADIUS, R_OMEGA, R_PHASE) = range(16)
-N_R = 16
-REF_SEGMENT, REF_CIRCLE = 0, 1
-
-# ---------------------------------------------------------------- state X
-X_P, X_V, X_Q, X_W, X_ROT, X_TILT = 0, 3, 6, 10, 13, 17
-N_X = 21
-
-# ---------------------------------------------------------------- per-step diagnostics D
-(D_DET_RATIO, D_CLIPPED, D_PHI_REF, D_THETA_REF, D_REF_CLAMPED, D_REF_PX, D_REF_PY, D_REF_PZ,
- D_REF_VX, D_REF_VY, D_REF_VZ, D_REF_YAW, D_PHASE, D_CMD1, D_CMD2, D_CMD3, D_CMD4) = range(17)
-N_D = 17
-
-# ---------------------------------------------------------------- counters C
-# C_FIRST_CLIP_US is -1 until a rotor clips; C_PREV_DET is the signed det Delta of the last
-# control step (0: none yet, e.g. after arming); C_LOSS_CAUSE is a LOSS_* code once control is lost.
-C_SAT_STEPS, C_LAST_CLIP_US, C_CLAMP_STEPS, C_FIRST_CLIP_US, C_PREV_DET, C_LOSS_CAUSE = range(6)
-N_C = 6
-LOSS_NONE, LOSS_ROLL, LOSS_PITCH, LOSS_DET_SIGN = range(4)
-
-# ---------------------------------------------------------------- exit codes
-EXIT_RUNNING, EXIT_SINGULAR, EXIT_SATURATED_SINGULAR, EXIT_DIVERGED, EXIT_NONFINITE, EXIT_LOST_CONTROL = range(6)
-
-# ---------------------------------------------------------------- the state row (ONE definition)
-# Every number of the state an edge sees, named once, here: each entry is (group, columns,
-# where).  Everything else is derived from it by name: the state table's columns and the
-# offsets write_log_row writes at (state.csv, simulate's table), the layout of
-# snapshot_values, the Snapshot fields that are row groups (snapshot.py), the Zenoh state sample
-# and so the logger's columns (telemetry/zenoh_sink.py, log_schema.py), and the rows the
-# logger builds from MAVLink (telemetry/log_sources.py).  A group's columns are contiguous
-# by construction.  It lives in this file, not a module of its own, because numba freezes the
-# offsets below into its cache, and that cache is keyed on this file only (docs/architecture.md).
-#   where TABLE:  in the state table (and so in every snapshot), in this order;
-#   where SAMPLE: in the Zenoh state sample (and the logger's table), in this order;
-#   a group in neither is a snapshot extra (after the table columns in snapshot_values);
-#   INTEGER: a count (the Snapshot field and the sample's value are ints);
-#   FLAG: 1.0 or 0.0 (the Snapshot field is a bool, true when > 0).
-TABLE, SAMPLE, INTEGER, FLAG = 1, 2, 4, 8
-STATE_ROW = (
-    ("t_s", ("t_s",), TABLE | SAMPLE),
-    ("position_enu_m", ("x_m", "y_m", "z_m"), TABLE | SAMPLE),
-    ("velocity_enu_m_s", ("vx_m_s", "vy_m_s", "vz_m_s"), TABLE | SAMPLE),
-    ("euler_rad", ("roll_rad", "pitch_rad", "yaw_rad"), TABLE | SAMPLE),
-    ("quat_enu_flu", ("qw", "qx", "qy", "qz"), TABLE | SAMPLE),
-    ("omega_flu_rad_s", ("p_rad_s", "q_rad_s", "r_rad_s"), TABLE | SAMPLE),
-    ("rotor_speed_rad_s", ("rotor1_rad_s", "rotor2_rad_s", "rotor3_rad_s", "rotor4_rad_s"), TABLE | SAMPLE),
-    ("tilt_rad", ("tilt1_rad", "tilt2_rad", "tilt3_rad", "tilt4_rad"), TABLE | SAMPLE),
-    ("reference_position_enu_m", ("ref_x_m", "ref_y_m", "ref_z_m"), TABLE | SAMPLE),
-    ("reference_velocity_enu_m_s", ("ref_vx_m_s", "ref_vy_m_s", "ref_vz_m_s"), TABLE | SAMPLE),
-    ("reference_yaw_rad", ("ref_yaw_rad",), SAMPLE),
-    ("error_enu_m", ("err_x_m", "err_y_m", "err_z_m"), TABLE | SAMPLE),  # reference - position
-    ("error_m", ("err_m",), TABLE | SAMPLE),
-    ("det_ratio", ("det_ratio",), TABLE | SAMPLE),  # |det Delta| / |det Delta_hover|
-    ("clipped", ("saturated",), TABLE | SAMPLE | FLAG),  # a rotor clipped at this step
-    ("saturated_steps", ("saturated_steps",), SAMPLE | INTEGER),  # C_SAT_STEPS
-    ("gait_phase", ("gait_phase",), TABLE | SAMPLE),
-    ("roll_ref_rad", ("roll_ref_rad",), TABLE),
-    ("pitch_ref_rad", ("pitch_ref_rad",), TABLE),
-    ("reference_clamped", ("ref_clamped",), FLAG),  # the decoupler clamped the roll/pitch references
-    ("specific_force_flu_m_s2", ("fx_flu_m_s2", "fy_flu_m_s2", "fz_flu_m_s2"), 0),  # f_B / m
-)
-
-
-def row_layout(state_row):
-    """(table columns, sample columns, snapshot columns, {group: (start, stop)} in the snapshot
-    layout) of a state-row definition: the table columns first, then the others in order.
-    Pure Python, so a test can derive the layout of an edited definition."""
-    table = tuple(c for _, cols, where in state_row if where & TABLE for c in cols)
-    sample = tuple(c for _, cols, where in state_row if where & SAMPLE for c in cols)
-    order = [g for g in state_row if g[2] & TABLE] + [g for g in state_row if not g[2] & TABLE]
-    groups, at = {}, 0
-    for name, cols, _ in order:
-        groups[name] = (at, at + len(cols))
-        at += len(cols)
-    snapshot = tuple(c for _, cols, _ in order for c in cols)
-    if len(set(snapshot)) != len(snapshot) or len(groups) != len(state_row):
-        raise ValueError("a state-row column or group is named twice")
-    return table, sample, snapshot, groups
-
-
-LOG_COLUMNS, SAMPLE_COLUMNS, SNAPSHOT_COLUMNS, ROW_GROUPS = row_layout(STATE_ROW)
-N_LOG = len(LOG_COLUMNS)
-N_SNAPSHOT = len(SNAPSHOT_COLUMNS)
-#: column name -> its index in a snapshot_values array (the same in a state-table row for a TABLE column)
-LOG_INDEX = {name: i for i, name in enumerate(SNAPSHOT_COLUMNS)}
-#: the columns that hold counts (ints in a Snapshot and a Zenoh sample)
-INTEGER_COLUMNS = frozenset(c for _, cols, where in STATE_ROW if where & INTEGER for c in cols)
-# the offsets the compiled writers use (numba freezes these module globals at compile time)
-ROW_T = ROW_GROUPS["t_s"][0]
-ROW_P = ROW_GROUPS["position_enu_m"][0]
-ROW_V = ROW_GROUPS["velocity_enu_m_s"][0]
-ROW_EULER = ROW_GROUPS["euler_rad"][0]
-ROW_Q = ROW_GROUPS["quat_enu_flu"][0]
-ROW_W = ROW_GROUPS["omega_flu_rad_s"][0]
-ROW_ROT = ROW_GROUPS["rotor_speed_rad_s"][0]
-ROW_TILT = ROW_GROUPS["tilt_rad"][0]
-ROW_REF_P = ROW_GROUPS["reference_position_enu_m"][0]
-ROW_REF_V = ROW_GROUPS["reference_velocity_enu_m_s"][0]
-ROW_REF_YAW = ROW_GROUPS["reference_yaw_rad"][0]
-ROW_ERR = ROW_GROUPS["error_enu_m"][0]
-ROW_ERR_NORM = ROW_GROUPS["error_m"][0]
-ROW_DET = ROW_GROUPS["det_ratio"][0]
-ROW_CLIPPED = ROW_GROUPS["clipped"][0]
-ROW_SAT_STEPS = ROW_GROUPS["saturated_steps"][0]
-ROW_PHASE = ROW_GROUPS["gait_phase"][0]
-ROW_PHI_REF = ROW_GROUPS["roll_ref_rad"][0]
-ROW_THETA_REF = ROW_GROUPS["pitch_ref_rad"][0]
-ROW_REF_CLAMPED = ROW_GROUPS["reference_clamped"][0]
-ROW_FORCE = ROW_GROUPS["specific_force_flu_m_s2"][0]
-
-# A clip within this window before a singular Delta names the failure SATURATED_SINGULAR, and
-# makes an attitude crossing Delta's singular set a loss of control (LOST_CONTROL, see advance).
-SATURATION_BLAME_WINDOW_US = 1_000_000
-# On the gait surface det Delta = cos(phi) D_z / m (docs/model.md §4): zero at roll +-90 deg.
-ROLL_LIMIT_RAD = 0.5 * math.pi
-# Beyond this pitch the Euler-rate map T(eta) (1/cos theta) is unusable.
-PITCH_LIMIT_RAD = math.radians(85.0)
-# |cos theta| is never taken below this in T(eta): the controller never sees |theta| > 85 deg
-# (advance ends the run DIVERGED first), so the floor only keeps the arithmetic total.
-COS_THETA_FLOOR = 1e-9
-# No state component of a tilt-rotor comes near this in SI units (m, m/s, rad/s).  A state
-# beyond it has blown up numerically (e.g. a rotor lag much shorter than the step, which RK4
-# cannot integrate) and ends the run NONFINITE before its squares overflow.
-STATE_LIMIT = 1e12
 
 
 # ---------------------------------------------------------------- style of the compiled step
@@ -202,7 +73,7 @@ STATE_LIMIT = 1e12
 # trajectories are bit-for-bit those of tests/data/kernel_golden.npz (tests/unit/test_kernel_golden.py).
 
 
-@njit(cache=True)
+@njit(cache=_CACHE)
 def gait_at(t_s, G):
     """(phase in [0, 1), alpha1, alpha2, alpha3, alpha4) of a gait given as data.
 
@@ -238,7 +109,7 @@ def gait_at(t_s, G):
     return s, a1, a2, bias * (a1 + G[G_K3] * math.pi), bias * (a2 + G[G_L4] * math.pi)
 
 
-@njit(cache=True)
+@njit(cache=_CACHE)
 def gait_alpha(t_s, G, alpha_out):
     """alpha(t) into alpha_out (4 long); returns the gait phase in [0, 1) (see gait_at)."""
     s, a1, a2, a3, a4 = gait_at(t_s, G)
@@ -249,7 +120,7 @@ def gait_alpha(t_s, G, alpha_out):
     return s
 
 
-@njit(cache=True)
+@njit(cache=_CACHE)
 def gait_alpha_many(t_s, G):
     """alpha(t) for an array of instants: shape (n, 4), and the phases (n,)."""
     n = t_s.shape[0]
@@ -260,7 +131,7 @@ def gait_alpha_many(t_s, G):
     return out, phase
 
 
-@njit(cache=True)
+@njit(cache=_CACHE)
 def reference_at(t_s, R):
     """Reference at t: (px, py, pz, vx, vy, vz, ax, ay, az, yaw, yaw_rate) (ENU)."""
     kind = int(R[R_KIND])
@@ -286,7 +157,7 @@ def reference_at(t_s, R):
             R[R_YAW] + R[R_YAW_RATE] * tau, R[R_YAW_RATE])
 
 
-@njit(cache=True)
+@njit(cache=_CACHE)
 def reference(t_s, R, out):
     """Reference at t into out (11 long, the order of reference_at)."""
     ref = reference_at(t_s, R)
@@ -294,7 +165,7 @@ def reference(t_s, R, out):
         out[i] = ref[i]
 
 
-@njit(cache=True, inline="always")
+@njit(cache=_CACHE, inline="always")
 def reference_to_D(t_s, R, D):
     """The reference at t_s (returned, as reference_at) with its position, velocity and yaw
     written into the diagnostics D: what a step reports, flown or idle."""
@@ -309,7 +180,7 @@ def reference_to_D(t_s, R, D):
     return ref
 
 
-@njit(cache=True)
+@njit(cache=_CACHE)
 def report_reference(t_s, R, ref, D):
     """reference_to_D, with the reference also written into ``ref`` (11 long): the
     Simulation's report before its first step."""
@@ -318,7 +189,7 @@ def report_reference(t_s, R, ref, D):
         ref[i] = got[i]
 
 
-@njit(cache=True)
+@njit(cache=_CACHE)
 def tilt_trig(a1, a2, a3, a4):
     """(sin a1, sin a2, sin a3, sin a4, cos a1, cos a2, cos a3, cos a4): the trigonometry of one
     instant's tilts, shared by everything evaluated at that instant."""
@@ -326,7 +197,7 @@ def tilt_trig(a1, a2, a3, a4):
             math.cos(a1), math.cos(a2), math.cos(a3), math.cos(a4))
 
 
-@njit(cache=True)
+@njit(cache=_CACHE)
 def wrench_of(tr, w1, w2, w3, w4, P):
     """(f_B, tau_B) = (F(alpha) w, tau(alpha) w), paper eqs. (2) and (4), body FLU, from the
     tilts' trigonometry ``tr`` (tilt_trig) and the inputs w_i = varpi_i |varpi_i|."""
@@ -341,7 +212,7 @@ def wrench_of(tr, w1, w2, w3, w4, P):
              + (L * kf * s3 - km * c3) * w3 + (-L * kf * s4 - km * c4) * w4))
 
 
-@njit(cache=True)
+@njit(cache=_CACHE)
 def thrust_torque(alpha, w, P, f_out, tau_out):
     """f_B = F(alpha) w (paper eq. 2) and tau_B = tau(alpha) w (paper eq. 4), body FLU."""
     f = wrench_of(tilt_trig(alpha[0], alpha[1], alpha[2], alpha[3]), w[0], w[1], w[2], w[3], P)
@@ -350,7 +221,7 @@ def thrust_torque(alpha, w, P, f_out, tau_out):
         tau_out[i] = f[3 + i]
 
 
-@njit(cache=True, inline="always")
+@njit(cache=_CACHE, inline="always")
 def state_wrench(X, tr, P):
     """(f_B, tau_B) of the rotor speeds in the state X, w_i = varpi_i |varpi_i| (paper eq. 1),
     at the tilts whose trigonometry is ``tr``."""
@@ -358,13 +229,13 @@ def state_wrench(X, tr, P):
     return wrench_of(tr, o1 * abs(o1), o2 * abs(o2), o3 * abs(o3), o4 * abs(o4), P)
 
 
-@njit(cache=True)
+@njit(cache=_CACHE)
 def state_trig(X):
     """tilt_trig of the tilts in the state X."""
     return tilt_trig(X[X_TILT], X[X_TILT + 1], X[X_TILT + 2], X[X_TILT + 3])
 
 
-@njit(cache=True)
+@njit(cache=_CACHE)
 def body_wrench(X, P, w, f_out, tau_out):
     """f_B and tau_B of the rotor speeds and tilts in the state X (w: scratch for
     w_i = varpi_i |varpi_i|, paper eq. 1; kept for the callers' signature)."""
@@ -374,7 +245,7 @@ def body_wrench(X, P, w, f_out, tau_out):
         tau_out[i] = f[3 + i]
 
 
-@njit(cache=True)
+@njit(cache=_CACHE)
 def f_tau_nonzero(tr, P):
     """The non-zero entries of the 3x4 matrices of paper eqs. (2) and (4), written out:
     (F01, F03, F10, F12, F20, F21, F22, F23, T01, T03, T10, T12, T20, T21, T22, T23)."""
@@ -385,7 +256,7 @@ def f_tau_nonzero(tr, P):
             L * kf * s1 - km * c1, -L * kf * s2 - km * c2, L * kf * s3 - km * c3, -L * kf * s4 - km * c4)
 
 
-@njit(cache=True)
+@njit(cache=_CACHE)
 def fill_F_tau(alpha, P, F, TAU):
     """The 3x4 matrices of paper eqs. (2) and (4) (f_tau_nonzero, zeros elsewhere)."""
     (F01, F03, F10, F12, F20, F21, F22, F23,
@@ -398,7 +269,7 @@ def fill_F_tau(alpha, P, F, TAU):
     TAU[2, 0], TAU[2, 1], TAU[2, 2], TAU[2, 3] = T20, T21, T22, T23
 
 
-@njit(cache=True)
+@njit(cache=_CACHE)
 def rotate(qw, qx, qy, qz, fx, fy, fz):
     """R f for the unit quaternion (w, x, y, z), world <- body (docs/model.md §2)."""
     r00 = 1.0 - 2.0 * (qy * qy + qz * qz)
@@ -413,7 +284,7 @@ def rotate(qw, qx, qy, qz, fx, fy, fz):
     return (r00 * fx + r01 * fy + r02 * fz, r10 * fx + r11 * fy + r12 * fz, r20 * fx + r21 * fy + r22 * fz)
 
 
-@njit(cache=True)
+@njit(cache=_CACHE)
 def euler_of(w, x, y, z):
     """(phi, theta, psi) of R = R_z(psi) R_y(theta) R_x(phi), from the quaternion (w, x, y, z)."""
     sp = 2.0 * (w * y - z * x)
@@ -427,19 +298,19 @@ def euler_of(w, x, y, z):
     return phi, theta, psi
 
 
-@njit(cache=True)
+@njit(cache=_CACHE)
 def euler_zyx(q):
     """euler_of the quaternion array q = (w, x, y, z)."""
     return euler_of(q[0], q[1], q[2], q[3])
 
 
-@njit(cache=True)
+@njit(cache=_CACHE)
 def state_euler(X):
     """euler_of the attitude in the state X."""
     return euler_of(X[X_Q], X[X_Q + 1], X[X_Q + 2], X[X_Q + 3])
 
 
-@njit(cache=True, inline="always")
+@njit(cache=_CACHE, inline="always")
 def all_bounded(a, limit):
     for i in range(a.shape[0]):
         if not abs(a[i]) <= limit:  # False for NaN too
@@ -447,7 +318,7 @@ def all_bounded(a, limit):
     return True
 
 
-@njit(cache=True)
+@njit(cache=_CACHE)
 def chart_cos(theta):
     """cos theta for the 1/cos theta of T(eta), kept at least COS_THETA_FLOOR in magnitude
     (pitch at +-90 deg, the edge of the Euler chart: evaluate T at the edge, keeping the sign)."""
@@ -457,7 +328,7 @@ def chart_cos(theta):
     return ct
 
 
-@njit(cache=True)
+@njit(cache=_CACHE)
 def clamp(x, limit):
     """(x clipped to [-limit, limit], 1.0 if it was clipped else 0.0)."""
     if x > limit:
@@ -467,12 +338,12 @@ def clamp(x, limit):
     return x, 0.0
 
 
-@njit(cache=True)
+@njit(cache=_CACHE)
 def wrap(a):
     return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
-@njit(cache=True)
+@njit(cache=_CACHE)
 def eliminate_below(row, piv, k):
     """Row ``row`` (a0, a1, a2, a3, b) of an augmented 4x4 system minus f = row[k] / piv[k]
     times the pivot row, in the columns j >= k and the right-hand side."""
@@ -484,14 +355,14 @@ def eliminate_below(row, piv, k):
             row[4] - f * piv[4])
 
 
-@njit(cache=True)
+@njit(cache=_CACHE)
 def larger_pivot(best, piv, row, i, k):
     """(|row[k]|, i) when it beats the best pivot so far (strictly: the first largest wins)."""
     a = abs(row[k])
     return (a, i) if a > best else (best, piv)
 
 
-@njit(cache=True)
+@njit(cache=_CACHE)
 def solve4_rows(r0, r1, r2, r3):
     """Solve A x = b, the rows of [A | b] given as 5-tuples, by Gaussian elimination with
     partial pivoting (the first largest |pivot| of each column; rows swapped, not reordered).
@@ -546,7 +417,7 @@ def solve4_rows(r0, r1, r2, r3):
     return det, (x0, x1, x2, x3), True
 
 
-@njit(cache=True)
+@njit(cache=_CACHE)
 def solve4(A, b, x, M, r):
     """solve4_rows of the 4x4 array A and b into x (M, r: unused, kept for the callers'
     signature); returns det A.  x is left untouched when A is exactly singular (det 0)."""
@@ -558,7 +429,7 @@ def solve4(A, b, x, M, r):
     return det
 
 
-@njit(cache=True)
+@njit(cache=_CACHE)
 def saturate(wi, i, P):
     """(varpi_i, 1.0 if clipped): varpi_i = sign(w_i) sqrt|w_i|, then the non-zero saturation:
     each rotor keeps its spin sign and min <= |varpi| <= max (docs/model.md §3)."""
@@ -579,7 +450,7 @@ def saturate(wi, i, P):
     return s * mag, 0.0
 
 
-@njit(cache=True, inline="always")
+@njit(cache=_CACHE, inline="always")
 def control(X, t_s, phi, theta, psi, tr, P, Rf):
     """One control update: modified decoupler + feedback linearisation + saturation.
 
@@ -706,7 +577,7 @@ def control(X, t_s, phi, theta, psi, tr, P, Rf):
     return det, (o1, o2, o3, o4), (det_ratio, max(k1, k2, k3, k4), phi_d, theta_d, clamped), ref
 
 
-@njit(cache=True, inline="always")
+@njit(cache=_CACHE, inline="always")
 def derivative(Y, ga, tr, rotor_cmd, P, dY):
     """Plant derivative at the state Y, paper eqs. (1) and (3), with the optional effects [ours].
 
@@ -766,7 +637,7 @@ def derivative(Y, ga, tr, rotor_cmd, P, dY):
     dY[X_Q + 3] = 0.5 * (qw * r_ + qx * q_ - qy * p_)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=_CACHE, inline="always")
 def rk4(X, t_s, h, rotor_cmd, G, P, ga0, tr0, k1, k2, k3, k4, tmp):
     """One classical RK4 step of length h with the rotor command held (zero-order hold).
 
@@ -798,7 +669,7 @@ def rk4(X, t_s, h, rotor_cmd, G, P, ga0, tr0, k1, k2, k3, k4, tmp):
     return t_end, g_end, tr_end
 
 
-@njit(cache=True, inline="always")
+@njit(cache=_CACHE, inline="always")
 def ground_contact(X, P):
     """Z = 0 is solid.  Returns 1.0 while the vehicle rests on it.
 
@@ -822,7 +693,7 @@ def ground_contact(X, P):
     return 1.0
 
 
-@njit(cache=True)
+@njit(cache=_CACHE)
 def write_log_row(row, t_s, X, D):
     """The state-table row (LOG_COLUMNS, offsets ROW_* from STATE_ROW) of the state X at t_s
     with the diagnostics D of the control step that ended there."""
@@ -856,7 +727,7 @@ def write_log_row(row, t_s, X, D):
     row[ROW_THETA_REF] = D[D_THETA_REF]
 
 
-@njit(cache=True)
+@njit(cache=_CACHE)
 def snapshot_values(t_s, X, D, C, P):
     """Every number of a snapshot.Snapshot in one array, laid out as SNAPSHOT_COLUMNS: the
     state-table row, then the extras of STATE_ROW (the reference yaw, the saturated-step
@@ -873,7 +744,7 @@ def snapshot_values(t_s, X, D, C, P):
     return out
 
 
-@njit(cache=True)
+@njit(cache=_CACHE)
 def advance(X, t_us, dt_us, n_steps, P_in, G, Rf, D, C, log, log_interval_us):
     """Run up to n_steps physics steps from t_us.  Returns (t_us, exit_code, rows_logged).
 

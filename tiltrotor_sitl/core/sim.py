@@ -27,7 +27,7 @@ from typing import Callable, Iterable, Sequence
 
 import numpy as np
 
-from . import kernel
+from . import backend, layout
 from .gait import GaitCheck, GaitSpec, check_gait, gait_array, resolve_gait
 from .model import hover_det
 from .params import SimConfig
@@ -35,33 +35,33 @@ from .events import Arm, CircleReference, Disarm, Event, Reference, ResetState, 
 from .sensors import NoiseStd, SensorStage, Truth
 from .snapshot import ExitReason, Snapshot, build_snapshot
 
-_G = kernel.ROW_GROUPS  # every offset below is looked up by name in the one state-row definition
+_G = layout.ROW_GROUPS  # every offset below is looked up by name in the one state-row definition
 _NO_FORCE = (0.0, 0.0, 0.0)
-#: the state X from a state-table row (the groups of kernel.STATE_ROW that hold X's parts)
-_ROW_TO_X = np.empty(kernel.N_X, dtype=np.int64)
-for _x, _n, _group in ((kernel.X_P, 3, "position_enu_m"), (kernel.X_V, 3, "velocity_enu_m_s"),
-                       (kernel.X_Q, 4, "quat_enu_flu"), (kernel.X_W, 3, "omega_flu_rad_s"),
-                       (kernel.X_ROT, 4, "rotor_speed_rad_s"), (kernel.X_TILT, 4, "tilt_rad")):
+#: the state X from a state-table row (the groups of layout.STATE_ROW that hold X's parts)
+_ROW_TO_X = np.empty(layout.N_X, dtype=np.int64)
+for _x, _n, _group in ((layout.X_P, 3, "position_enu_m"), (layout.X_V, 3, "velocity_enu_m_s"),
+                       (layout.X_Q, 4, "quat_enu_flu"), (layout.X_W, 3, "omega_flu_rad_s"),
+                       (layout.X_ROT, 4, "rotor_speed_rad_s"), (layout.X_TILT, 4, "tilt_rad")):
     _ROW_TO_X[_x:_x + _n] = range(*_G[_group])
 #: what the sensors read of a row: Truth's position, velocity, attitude, body rates, f_B / m
 _POS, _VEL, _QUAT, _RATES, _FORCE = (slice(*_G[g]) for g in (
     "position_enu_m", "velocity_enu_m_s", "quat_enu_flu", "omega_flu_rad_s", "specific_force_flu_m_s2"))
-_Z = kernel.ROW_P + 2
+_Z = layout.ROW_P + 2
 
 _EXIT_BY_CODE = {
-    kernel.EXIT_RUNNING: ExitReason.RUNNING,
-    kernel.EXIT_SINGULAR: ExitReason.SINGULAR,
-    kernel.EXIT_SATURATED_SINGULAR: ExitReason.SATURATED_SINGULAR,
-    kernel.EXIT_DIVERGED: ExitReason.DIVERGED,
-    kernel.EXIT_NONFINITE: ExitReason.NONFINITE,
-    kernel.EXIT_LOST_CONTROL: ExitReason.LOST_CONTROL,
+    layout.EXIT_RUNNING: ExitReason.RUNNING,
+    layout.EXIT_SINGULAR: ExitReason.SINGULAR,
+    layout.EXIT_SATURATED_SINGULAR: ExitReason.SATURATED_SINGULAR,
+    layout.EXIT_DIVERGED: ExitReason.DIVERGED,
+    layout.EXIT_NONFINITE: ExitReason.NONFINITE,
+    layout.EXIT_LOST_CONTROL: ExitReason.LOST_CONTROL,
 }
 
-#: what crossed the line when control was lost (kernel.C_LOSS_CAUSE), for the failure detail
+#: what crossed the line when control was lost (layout.C_LOSS_CAUSE), for the failure detail
 _LOSS_CAUSE = {
-    kernel.LOSS_ROLL: "roll {phi:+.1f} deg reached +-90 deg, where det Delta = cos(phi) D_z / m is zero",
-    kernel.LOSS_PITCH: "pitch {theta:+.1f} deg left the 85 deg Euler chart",
-    kernel.LOSS_DET_SIGN: "det Delta changed sign between two control steps (roll {phi:+.1f} deg, pitch {theta:+.1f} "
+    layout.LOSS_ROLL: "roll {phi:+.1f} deg reached +-90 deg, where det Delta = cos(phi) D_z / m is zero",
+    layout.LOSS_PITCH: "pitch {theta:+.1f} deg left the 85 deg Euler chart",
+    layout.LOSS_DET_SIGN: "det Delta changed sign between two control steps (roll {phi:+.1f} deg, pitch {theta:+.1f} "
                           "deg): the attitude crossed Delta's singular set",
 }
 
@@ -69,39 +69,39 @@ _LOSS_CAUSE = {
 def pack_params(config: SimConfig, armed: bool) -> np.ndarray:
     """Flatten the frozen parameter dataclasses into the kernel's P array."""
     v, pl, lim, c = config.vehicle, config.plant, config.limits, config.controller
-    P = np.zeros(kernel.N_P)
-    P[kernel.P_M] = v.mass_kg
-    P[kernel.P_L] = v.arm_length_m
-    P[kernel.P_G] = v.gravity_m_s2
-    P[kernel.P_IXX:kernel.P_IZZ + 1] = v.inertia_kg_m2
-    P[kernel.P_KF] = v.k_f_N_s2_rad2
-    P[kernel.P_KM] = v.k_m_N_m_s2_rad2
-    P[kernel.P_S1:kernel.P_S4 + 1] = v.spin_signs
-    P[kernel.P_GYRO] = float(pl.gyroscopic)
-    P[kernel.P_TAU_ROTOR] = pl.rotor_time_constant_s
-    P[kernel.P_TAU_TILT] = pl.tilt_time_constant_s
-    P[kernel.P_TILT_RATE] = pl.tilt_rate_max_rad_s if math.isfinite(pl.tilt_rate_max_rad_s) else 1e300
-    P[kernel.P_DRAG] = pl.drag_N_s_m
-    P[kernel.P_WIND_X:kernel.P_WIND_Z + 1] = pl.wind_enu_m_s
-    P[kernel.P_GROUND] = float(pl.ground)
-    P[kernel.P_WMIN] = lim.rotor_speed_min_rad_s
-    P[kernel.P_WMAX] = lim.rotor_speed_max_rad_s
-    P[kernel.P_REVERSIBLE] = float(lim.reversible_motors)
-    P[kernel.P_TILT_MIN] = lim.tilt_min_rad
-    P[kernel.P_TILT_MAX] = lim.tilt_max_rad
-    P[kernel.P_KP_PHI:kernel.P_KP_PSI + 1] = c.kp_attitude_1_s2
-    P[kernel.P_KD_PHI:kernel.P_KD_PSI + 1] = c.kd_attitude_1_s
-    P[kernel.P_KP_XY] = c.kp_xy_1_s2
-    P[kernel.P_KD_XY] = c.kd_xy_1_s
-    P[kernel.P_KP_Z] = c.kp_z_1_s2
-    P[kernel.P_KD_Z] = c.kd_z_1_s
-    P[kernel.P_TILT_REF_MAX] = c.tilt_ref_max_rad
-    P[kernel.P_FF_ACC] = float(c.feedforward_acceleration)
-    P[kernel.P_FF_VEL] = float(c.feedforward_velocity)
-    P[kernel.P_SINGULAR] = c.singular_det_ratio
-    P[kernel.P_DIVERGE] = c.divergence_error_m
-    P[kernel.P_DET_HOVER] = hover_det(v)
-    P[kernel.P_ARMED] = float(armed)
+    P = np.zeros(layout.N_P)
+    P[layout.P_M] = v.mass_kg
+    P[layout.P_L] = v.arm_length_m
+    P[layout.P_G] = v.gravity_m_s2
+    P[layout.P_IXX:layout.P_IZZ + 1] = v.inertia_kg_m2
+    P[layout.P_KF] = v.k_f_N_s2_rad2
+    P[layout.P_KM] = v.k_m_N_m_s2_rad2
+    P[layout.P_S1:layout.P_S4 + 1] = v.spin_signs
+    P[layout.P_GYRO] = float(pl.gyroscopic)
+    P[layout.P_TAU_ROTOR] = pl.rotor_time_constant_s
+    P[layout.P_TAU_TILT] = pl.tilt_time_constant_s
+    P[layout.P_TILT_RATE] = pl.tilt_rate_max_rad_s if math.isfinite(pl.tilt_rate_max_rad_s) else 1e300
+    P[layout.P_DRAG] = pl.drag_N_s_m
+    P[layout.P_WIND_X:layout.P_WIND_Z + 1] = pl.wind_enu_m_s
+    P[layout.P_GROUND] = float(pl.ground)
+    P[layout.P_WMIN] = lim.rotor_speed_min_rad_s
+    P[layout.P_WMAX] = lim.rotor_speed_max_rad_s
+    P[layout.P_REVERSIBLE] = float(lim.reversible_motors)
+    P[layout.P_TILT_MIN] = lim.tilt_min_rad
+    P[layout.P_TILT_MAX] = lim.tilt_max_rad
+    P[layout.P_KP_PHI:layout.P_KP_PSI + 1] = c.kp_attitude_1_s2
+    P[layout.P_KD_PHI:layout.P_KD_PSI + 1] = c.kd_attitude_1_s
+    P[layout.P_KP_XY] = c.kp_xy_1_s2
+    P[layout.P_KD_XY] = c.kd_xy_1_s
+    P[layout.P_KP_Z] = c.kp_z_1_s2
+    P[layout.P_KD_Z] = c.kd_z_1_s
+    P[layout.P_TILT_REF_MAX] = c.tilt_ref_max_rad
+    P[layout.P_FF_ACC] = float(c.feedforward_acceleration)
+    P[layout.P_FF_VEL] = float(c.feedforward_velocity)
+    P[layout.P_SINGULAR] = c.singular_det_ratio
+    P[layout.P_DIVERGE] = c.divergence_error_m
+    P[layout.P_DET_HOVER] = hover_det(v)
+    P[layout.P_ARMED] = float(armed)
     return P
 
 
@@ -113,7 +113,7 @@ class RunResult:
     """A batch run.  The table's last row is the instant the run ended: the requested end, or
     the failure (the state at which it was detected, never integrated past)."""
 
-    table: np.ndarray  # (rows, len(kernel.LOG_COLUMNS))
+    table: np.ndarray  # (rows, len(layout.LOG_COLUMNS))
     exit_reason: ExitReason
     t_end_us: int
     saturated_steps: int
@@ -128,7 +128,7 @@ class RunResult:
 
     @property
     def columns(self) -> tuple[str, ...]:
-        return kernel.LOG_COLUMNS
+        return layout.LOG_COLUMNS
 
 
 class Simulation:
@@ -144,21 +144,21 @@ class Simulation:
         self.exit_reason = ExitReason.RUNNING
         self.sensors = SensorStage(self.config.simulation.seed, self.dt_us, noise_std(self.config), origin_alt_m,
                                    self.config.vehicle.gravity_m_s2)
-        self._sensor_rows = np.empty((0, kernel.N_LOG))
+        self._sensor_rows = np.empty((0, layout.N_LOG))
         self._wrench = np.empty((3, 4))  # scratch for kernel.body_wrench
-        self._wrench_x = np.zeros(kernel.N_X)
+        self._wrench_x = np.zeros(layout.N_X)
         self._set_gait(gait or resolve_gait(self.config.gait))
         self.reference: Reference = reference or CircleReference()
         self._R = reference_array(self.reference)
         self._P = pack_params(self.config, armed)
-        self.X = np.zeros(kernel.N_X)
-        self.D = np.zeros(kernel.N_D)
-        self.C = np.zeros(kernel.N_C)
+        self.X = np.zeros(layout.N_X)
+        self.D = np.zeros(layout.N_D)
+        self.C = np.zeros(layout.N_C)
         self._clear_counters()
         sim = self.config.simulation
         self._reset(sim.initial_position_enu_m, sim.initial_yaw_rad, sim.initial_rotor_speed_rad_s,
                     sim.initial_roll_rad, sim.initial_pitch_rad, sim.initial_omega_flu_rad_s)
-        self._no_log = np.zeros((0, kernel.N_LOG))
+        self._no_log = np.zeros((0, layout.N_LOG))
         self._on_ground = False
 
     # ------------------------------------------------------------ internals
@@ -169,27 +169,27 @@ class Simulation:
 
     def _clear_counters(self) -> None:
         self.C[:] = 0.0
-        self.C[kernel.C_LAST_CLIP_US] = -1e18
-        self.C[kernel.C_FIRST_CLIP_US] = -1.0
+        self.C[layout.C_LAST_CLIP_US] = -1e18
+        self.C[layout.C_FIRST_CLIP_US] = -1.0
 
     def _reset(self, position, yaw, rotor_speed, roll=0.0, pitch=0.0, omega_flu=(0.0, 0.0, 0.0)) -> None:
         self.X[:] = 0.0
-        self.X[kernel.X_P:kernel.X_P + 3] = position
+        self.X[layout.X_P:layout.X_P + 3] = position
         # q = q_z(yaw) q_y(pitch) q_x(roll): the ZYX Euler angles of docs/model.md §7
         cr, sr = math.cos(0.5 * roll), math.sin(0.5 * roll)
         cp, sp = math.cos(0.5 * pitch), math.sin(0.5 * pitch)
         cy, sy = math.cos(0.5 * yaw), math.sin(0.5 * yaw)
-        self.X[kernel.X_Q:kernel.X_Q + 4] = (cy * cp * cr + sy * sp * sr, cy * cp * sr - sy * sp * cr,
+        self.X[layout.X_Q:layout.X_Q + 4] = (cy * cp * cr + sy * sp * sr, cy * cp * sr - sy * sp * cr,
                                              cy * sp * cr + sy * cp * sr, sy * cp * cr - cy * sp * sr)
-        self.X[kernel.X_W:kernel.X_W + 3] = omega_flu
+        self.X[layout.X_W:layout.X_W + 3] = omega_flu
         signs = np.asarray(self.config.vehicle.spin_signs, float)
-        self.X[kernel.X_ROT:kernel.X_ROT + 4] = signs * rotor_speed
-        alpha, _ = kernel.gait_alpha_many(np.array([self.t_us * 1e-6]), self._G)
-        self.X[kernel.X_TILT:kernel.X_TILT + 4] = alpha[0]
+        self.X[layout.X_ROT:layout.X_ROT + 4] = signs * rotor_speed
+        alpha, _ = backend.gait_alpha_many(np.array([self.t_us * 1e-6]), self._G)
+        self.X[layout.X_TILT:layout.X_TILT + 4] = alpha[0]
         # diagnostics of "no step yet": references at t, margin of the current attitude
         self.D[:] = 0.0
-        kernel.report_reference(self.t_us * 1e-6, self._R, np.empty(11), self.D)
-        self.D[kernel.D_DET_RATIO] = 1.0
+        backend.report_reference(self.t_us * 1e-6, self._R, np.empty(11), self.D)
+        self.D[layout.D_DET_RATIO] = 1.0
 
     def apply(self, events: Iterable[Event]) -> None:
         """Apply events; they take effect at the next control step.
@@ -235,12 +235,12 @@ class Simulation:
         if repack:
             self._P = pack_params(self.config, self.armed)
             # new gains, gait or arming: det Delta's sign is compared afresh from the next step
-            self.C[kernel.C_PREV_DET] = 0.0
+            self.C[layout.C_PREV_DET] = 0.0
 
     def _run_kernel(self, n_steps: int, log: np.ndarray, log_interval_us: int) -> int:
         if self.exit_reason.failed or n_steps <= 0:
             return 0
-        t_us, code, rows = kernel.advance(self.X, self.t_us, self.dt_us, n_steps, self._P, self._G, self._R,
+        t_us, code, rows = backend.advance(self.X, self.t_us, self.dt_us, n_steps, self._P, self._G, self._R,
                                           self.D, self.C, log, log_interval_us)
         self.t_us = int(t_us)
         self.exit_reason = _EXIT_BY_CODE[int(code)]
@@ -261,7 +261,7 @@ class Simulation:
         grid = self.sensors.grid_us
         need = max(0, n_steps) * self.dt_us // grid + 2
         if self._sensor_rows.shape[0] < need:
-            self._sensor_rows = np.empty((max(need, 2 * self._sensor_rows.shape[0]), kernel.N_LOG))
+            self._sensor_rows = np.empty((max(need, 2 * self._sensor_rows.shape[0]), layout.N_LOG))
         t0 = self.t_us
         rows = self._run_kernel(n_steps, self._sensor_rows, grid)
         return self.snapshot(self._sensor_rows[:rows], t0)
@@ -274,7 +274,7 @@ class Simulation:
         if log_interval_us <= 0 or log_interval_us % self.dt_us:
             raise ValueError(f"log interval {log_interval_us} us must be a positive multiple of the step {self.dt_us} us")
         n_rows = (until_us - self.t_us) // log_interval_us + 2
-        table = np.empty((max(n_rows, 1), kernel.N_LOG))
+        table = np.empty((max(n_rows, 1), layout.N_LOG))
         rows = 0
         while self.t_us < until_us and not self.exit_reason.failed:
             n = min(chunk_us, until_us - self.t_us) // self.dt_us
@@ -287,18 +287,18 @@ class Simulation:
         # run's last row is the state at which the failure was detected, off the log grid
         final = self.exit_reason.failed or self.t_us % log_interval_us == 0
         if final and rows < table.shape[0] and (rows == 0 or table[rows - 1, 0] < self.t_us * 1e-6):
-            kernel.write_log_row(table[rows], self.t_us * 1e-6, self.X, self.D)
+            backend.write_log_row(table[rows], self.t_us * 1e-6, self.X, self.D)
             rows += 1
         if self.exit_reason == ExitReason.RUNNING:
             self.exit_reason = ExitReason.COMPLETED
-        return RunResult(table[:rows].copy(), self.exit_reason, self.t_us, int(self.C[kernel.C_SAT_STEPS]),
-                         int(self.C[kernel.C_CLAMP_STEPS]), self.gait_check, self.first_saturation_us,
+        return RunResult(table[:rows].copy(), self.exit_reason, self.t_us, int(self.C[layout.C_SAT_STEPS]),
+                         int(self.C[layout.C_CLAMP_STEPS]), self.gait_check, self.first_saturation_us,
                          self.t_us if self.exit_reason is ExitReason.LOST_CONTROL else None, self.failure_detail)
 
     @property
     def first_saturation_us(self) -> int | None:
         """The first control step (since start or the last ResetState) that clipped a rotor."""
-        t = self.C[kernel.C_FIRST_CLIP_US]
+        t = self.C[layout.C_FIRST_CLIP_US]
         return None if t < 0 else int(t)
 
     @property
@@ -312,8 +312,8 @@ class Simulation:
         sat = f"first rotor saturation at t = {first / 1e6:.3f} s" if first is not None else "no rotor saturated"
         if self.exit_reason is not ExitReason.LOST_CONTROL:
             return f"{self.exit_reason.name} at {t} ({sat})"
-        phi, theta, _ = (math.degrees(a) for a in kernel.euler_zyx(self.X[kernel.X_Q:kernel.X_Q + 4]))
-        cause = _LOSS_CAUSE.get(int(self.C[kernel.C_LOSS_CAUSE]), "the attitude reached Delta's singular set")
+        phi, theta, _ = (math.degrees(a) for a in backend.euler_zyx(self.X[layout.X_Q:layout.X_Q + 4]))
+        cause = _LOSS_CAUSE.get(int(self.C[layout.C_LOSS_CAUSE]), "the attitude reached Delta's singular set")
         return f"LOST_CONTROL at {t}: {cause.format(phi=phi, theta=theta)}; {sat}"
 
     # ------------------------------------------------------------ the sensor stage
@@ -328,8 +328,8 @@ class Simulation:
             X = self._wrench_x
             X[:] = row[_ROW_TO_X]
             w = self._wrench
-            kernel.body_wrench(X, self._P, w[2], w[0, :3], w[1, :3])
-            m = self._P[kernel.P_M]
+            backend.body_wrench(X, self._P, w[2], w[0, :3], w[1, :3])
+            m = self._P[layout.P_M]
             fx, fy, fz = w[0, :3].tolist()
             f = (fx / m, fy / m, fz / m)
         return Truth(t_us, tuple(v[_POS]), tuple(v[_VEL]), tuple(v[_QUAT]), tuple(v[_RATES]), f, on_ground)
@@ -364,7 +364,7 @@ class Simulation:
         """The state now, with the latest sensor samples (``rows``/``t0_us``: what ``advance`` logged)."""
         # One compiled call gathers every number (adapters snapshot thousands of times per
         # wall second at high speed-up), then one tolist() and the generated builder.
-        v = kernel.snapshot_values(self.t_us * 1e-6, self.X, self.D, self.C, self._P).tolist()
+        v = backend.snapshot_values(self.t_us * 1e-6, self.X, self.D, self.C, self._P).tolist()
         on_ground = self._on_ground_row(v)
         if rows is None:
             rows, t0_us = self._no_log, self.t_us

@@ -1,6 +1,6 @@
 """The Snapshot: the immutable state an adapter may see, and why a run ended (ExitReason).
 
-Every Snapshot field named as a group of ``kernel.STATE_ROW`` is read from that group's
+Every Snapshot field named as a group of ``layout.STATE_ROW`` is read from that group's
 columns by name; its constructor is generated once from that one definition.
 """
 
@@ -9,7 +9,7 @@ from __future__ import annotations
 import enum
 from typing import Callable, NamedTuple
 
-from . import kernel
+from . import layout
 from .sensors import Measured
 
 
@@ -40,7 +40,7 @@ class Snapshot(NamedTuple):
     iteration (thousands per wall second at --speedup max), and a frozen dataclass's
     __init__ (one object.__setattr__ per field) cost more than the numbers inside.
 
-    A field named as a group of kernel.STATE_ROW (the one state-row definition) holds that
+    A field named as a group of layout.STATE_ROW (the one state-row definition) holds that
     group's columns; :func:`_snapshot_builder` finds each by name, never by position."""
 
     t_us: int
@@ -66,30 +66,30 @@ class Snapshot(NamedTuple):
     #: the sensor stage's latest samples (each at its own instant <= t_us, with its noise);
     #: everything above is the true state, which the controller flies on
     measured: Measured
-    #: every number above and more, laid out as kernel.SNAPSHOT_COLUMNS (the state-table row
+    #: every number above and more, laid out as layout.SNAPSHOT_COLUMNS (the state-table row
     #: first): what the state table, the Zenoh sample and the logger take, by column name
     values: tuple[float, ...]
 
     def column(self, name: str) -> float:
-        """One named column of kernel.STATE_ROW (e.g. ``"err_x_m"``)."""
-        return self.values[kernel.LOG_INDEX[name]]
+        """One named column of layout.STATE_ROW (e.g. ``"err_x_m"``)."""
+        return self.values[layout.LOG_INDEX[name]]
 
     @property
     def table_row(self) -> tuple[float, ...]:
-        """The state-table row (kernel.LOG_COLUMNS), as kernel.write_log_row writes it."""
-        return self.values[:kernel.N_LOG]
+        """The state-table row (layout.LOG_COLUMNS), as kernel.write_log_row writes it."""
+        return self.values[:layout.N_LOG]
 
 
-#: how a Snapshot field that is a group of kernel.STATE_ROW is read from its columns (a FLAG
+#: how a Snapshot field that is a group of layout.STATE_ROW is read from its columns (a FLAG
 #: is true when > 0; an INTEGER is an int); the fields not in STATE_ROW are the loop's own
-_FLAGS = frozenset(name for name, _, where in kernel.STATE_ROW if where & kernel.FLAG)
-_COUNTS = frozenset(name for name, _, where in kernel.STATE_ROW if where & kernel.INTEGER)
+_FLAGS = frozenset(name for name, _, where in layout.STATE_ROW if where & layout.FLAG)
+_COUNTS = frozenset(name for name, _, where in layout.STATE_ROW if where & layout.INTEGER)
 _OWN = ("t_us", "armed", "on_ground", "exit_reason", "measured")
 
 
 def _snapshot_builder() -> Callable[..., Snapshot]:
     """``build(v, t_us, armed, on_ground, exit_reason, measured)``: a Snapshot from the list
-    ``v`` of kernel.snapshot_values, every field found by its name in kernel.STATE_ROW.
+    ``v`` of kernel.snapshot_values, every field found by its name in layout.STATE_ROW.
 
     The constructor's source is generated once from the definition (as collections.namedtuple
     does), so a Snapshot costs one call with constant indices: the service builds thousands
@@ -101,7 +101,7 @@ def _snapshot_builder() -> Callable[..., Snapshot]:
         elif name == "values":
             args.append("tuple(v)")
         else:
-            a, b = kernel.ROW_GROUPS[name]  # a Snapshot field not in STATE_ROW fails here, at import
+            a, b = layout.ROW_GROUPS[name]  # a Snapshot field not in STATE_ROW fails here, at import
             if name in _FLAGS:
                 args.append(f"v[{a}] > 0.0")
             elif name in _COUNTS:

@@ -2,8 +2,9 @@
 summarised by :func:`analysis.metrics.tracking_summary` (the numbers ``simulate`` prints).
 
 A case that raises becomes a row with ``exit_reason = "ERROR"`` and the error's one line; the
-batch goes on.  The worker's numba kernels are loaded once, by :class:`WarmKernels` (a Dask
-worker plugin) when the worker joins, so no case pays for it.
+batch goes on.  The worker's kernel (core/backend.py: the C extension, or the numba fallback's cache)
+is loaded once, by :class:`WarmKernels` (a Dask worker plugin) when the worker joins, so no case
+pays for it.
 """
 
 from __future__ import annotations
@@ -14,7 +15,7 @@ from typing import Any
 import numpy as np
 
 from ..analysis.metrics import tracking_summary
-from ..core import kernel
+from ..core import layout
 from ..core.scenario import LAP_S, ReferenceKind, reference_of
 from ..core.sim import Simulation
 from ..errors import REASON_MAX_CHARS
@@ -50,7 +51,7 @@ def run_case(case: Case, keep_table: bool = False) -> tuple[dict[str, Any], np.n
         until_us -= until_us % dt_us
         sim = Simulation(config, reference=reference_of(ReferenceKind(run.reference)))
         result = sim.run(until_us, interval_us)
-        cols = {name: result.table[:, i] for i, name in enumerate(kernel.LOG_COLUMNS)}
+        cols = {name: result.table[:, i] for i, name in enumerate(layout.LOG_COLUMNS)}
         summary = tracking_summary(cols, LAP_S)
         row.update({k: summary.get(k) for k in ("last_lap_rms_m", "last_lap_max_error_m", "rms_error_m",
                                                  "max_error_m", "final_error_m", "laps_complete", "min_det_ratio")})

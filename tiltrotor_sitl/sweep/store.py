@@ -34,7 +34,7 @@ import pyarrow.dataset as ds
 import pyarrow.parquet as pq
 
 from ..analysis.sweep_report import MCAP_DIR, RESULTS_DIR, SWEEP_JSON, TABLES_DIR
-from ..core import kernel
+from ..core import layout
 from ..errors import CliError
 from .cases import Case
 from .runner import METRICS
@@ -170,7 +170,7 @@ class SweepFolder:
         for row, table in results:
             if table is None:
                 continue
-            columns = {n: table[:, i] for i, n in enumerate(kernel.LOG_COLUMNS)}
+            columns = {n: table[:, i] for i, n in enumerate(layout.LOG_COLUMNS)}
             if self.parquet_tables:
                 folder = self.tables / f"case_id={row['case_id']}"
                 folder.mkdir(parents=True, exist_ok=True)

@@ -83,10 +83,10 @@ def zenoh_samples(args: argparse.Namespace, recorder: Recorder, stop: Callable[[
 
 
 def _named(group: str, values) -> dict[str, float]:
-    """The columns of one group of the core's state-row definition (kernel.STATE_ROW), by name."""
-    from ..core import kernel
-    a, b = kernel.ROW_GROUPS[group]
-    return dict(zip(kernel.SNAPSHOT_COLUMNS[a:b], (float(x) for x in values), strict=True))
+    """The columns of one group of the core's state-row definition (layout.STATE_ROW), by name."""
+    from ..core import layout
+    a, b = layout.ROW_GROUPS[group]
+    return dict(zip(layout.SNAPSHOT_COLUMNS[a:b], (float(x) for x in values), strict=True))
 
 
 class _ServoDecoder:
@@ -121,7 +121,7 @@ def _mavlink_rows(conn, sysid: int | None, is_file: bool) -> Iterator[dict[str, 
     SERVO_OUTPUT_RAW, see :class:`_ServoDecoder`) and NAMED_VALUE_FLOAT DET_RATIO (sample
     and hold), so a tlog gives the tilt-rotor's rotors, tilts and margin as Zenoh does.
     Frames: MAVLink NED/FRD -> the state table's ENU/FLU via frames.py; the columns are named
-    by the groups of kernel.STATE_ROW they fill."""
+    by the groups of layout.STATE_ROW they fill."""
     from pymavlink import mavutil
 
     from ..core import frames

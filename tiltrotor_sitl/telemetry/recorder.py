@@ -13,7 +13,7 @@
   dataflash log record at the logger's own rates, not the GCS's.  Received frames, replies
   and STATUSTEXT are recorded in full (the operator messages are rate-limited at their
   source, :mod:`tiltrotor_sitl.service.textlimit`).
-* ``state.csv``: the core's state table (kernel.LOG_COLUMNS: the table row of the
+* ``state.csv``: the core's state table (layout.LOG_COLUMNS: the table row of the
   :class:`~tiltrotor_sitl.core.snapshot.Snapshot`, which the core's own ``kernel.write_log_row``
   wrote) every ``interval_us`` of simulation time.  Each row is the state at t with the
   controller diagnostics (reference, det ratio, ...) of the control step that ended at t.
@@ -47,7 +47,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.csv as pacsv
 
-from ..core import kernel
+from ..core import layout
 from ..core.snapshot import Snapshot
 from ..service.sinks import VehicleStatus
 from . import state_table
@@ -243,9 +243,9 @@ class StateTableWriter(_Writer):
     def __init__(self, path: Path, interval_us: int, budget: LogBudget | None = None):
         super().__init__(path, budget or LogBudget(DEFAULT_MAX_LOG_MB << 20))
         self.interval_us = interval_us
-        self.columns = kernel.LOG_COLUMNS
+        self.columns = layout.LOG_COLUMNS
         self._schema = state_table.schema(self.columns)
-        self._buf = np.empty((self.BLOCK, kernel.N_LOG))
+        self._buf = np.empty((self.BLOCK, layout.N_LOG))
         self._n = 0
         self.rows = 0
         self.next_us = 0

@@ -3,7 +3,7 @@
 Every payload is one JSON object carrying ``schema`` (name/version, e.g. ``tiltrotor.state/1``),
 ``seq`` (a per-topic counter from 0) and ``t_us`` (simulation time).  The state sample's
 numeric fields are the SAMPLE columns of the core's one state-row definition
-(``kernel.STATE_ROW``: world ENU, body FLU, SI units), taken from the Snapshot's values by
+(``layout.STATE_ROW``: world ENU, body FLU, SI units), taken from the Snapshot's values by
 name; :data:`STATE_FIELDS`, :data:`STATE_INT_FIELDS` and :data:`STATE_META_TYPES` are the
 machine-readable schema the logger checks every sample against (``log_schema.py``).  The
 sink that publishes them is ``zenoh_sink.py``; the README (section zenoh-missions-logs)
@@ -17,7 +17,7 @@ from typing import Any, Mapping
 
 import orjson
 
-from ..core import kernel
+from ..core import layout
 from ..core.snapshot import Snapshot
 from ..service.sinks import VehicleStatus
 
@@ -28,12 +28,12 @@ GAIT_SCHEMA = f"tiltrotor.gait/{SCHEMA_VERSION}"
 PARAM_SCHEMA = f"tiltrotor.param/{SCHEMA_VERSION}"
 
 #: numeric fields of a state sample, in order: the SAMPLE columns of the core's one state-row
-#: definition (kernel.STATE_ROW; world frame ENU, body frame FLU, SI units)
-STATE_FIELDS = kernel.SAMPLE_COLUMNS
+#: definition (layout.STATE_ROW; world frame ENU, body frame FLU, SI units)
+STATE_FIELDS = layout.SAMPLE_COLUMNS
 #: the numeric fields above that are integers (the others are floats; null = not finite)
-STATE_INT_FIELDS = frozenset(kernel.INTEGER_COLUMNS & set(STATE_FIELDS))
+STATE_INT_FIELDS = frozenset(layout.INTEGER_COLUMNS & set(STATE_FIELDS))
 #: each state field's value, found by name in a Snapshot's values
-_STATE_VALUES = operator.itemgetter(*(kernel.LOG_INDEX[name] for name in STATE_FIELDS))
+_STATE_VALUES = operator.itemgetter(*(layout.LOG_INDEX[name] for name in STATE_FIELDS))
 #: non-numeric fields of a state sample and their JSON types (what a subscriber checks)
 STATE_META_TYPES: Mapping[str, type] = {
     "schema": str, "seq": int, "t_us": int, "sysid": int, "mode": str, "armed": bool,
