@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import os
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -236,3 +237,23 @@ def test_another_spec_into_the_same_folder_is_refused(tmp_path):
     r = run_cli("sweep", str(b), "--out", str(out), "--workers", "1")
     assert r.returncode == 2 and "holds the results of another spec" in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1
+
+
+def test_a_second_sweep_beside_a_busy_8787_says_nothing_of_it(tmp_path):
+    # the scheduler's HTTP API wants 8787 by default; a sweep without --dashboard takes a free
+    # loopback port instead of warning that "you already have a cluster running"
+    holder = socket.socket()
+    holder.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+    try:
+        holder.bind(("127.0.0.1", 8787))
+        holder.listen()
+    except OSError:  # something else holds it: the same condition
+        pass
+    try:
+        spec = _spec(tmp_path, LONG.replace("30.0", "0.2").replace(", 30]", ", 2]"), "busy.toml")
+        r = run_cli("sweep", str(spec), "--out", str(tmp_path / "busy"), "--workers", "1", "--progress", "never",
+                    timeout=SWEEP_TIMEOUT_S)
+    finally:
+        holder.close()
+    assert r.returncode == 0 and "2 run now" in r.stdout, r.stderr
+    assert "8787" not in r.stderr and "already have a cluster" not in r.stderr, r.stderr

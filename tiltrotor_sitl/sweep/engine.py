@@ -56,9 +56,13 @@ def dask_client(scheduler: str | None, n_workers: int | None, dashboard_port: in
         with Client(scheduler, timeout="30s") as client:
             yield client
         return
+    # Without --dashboard the scheduler still serves its small HTTP API (health, metrics), by
+    # default on 8787 with a "Perhaps you already have a cluster running?" warning when a second
+    # sweep or a dashboard holds it: a free loopback port instead, and no dashboard
+    http = ({"dashboard": False, "dashboard_address": "127.0.0.1:0"} if dashboard_port is None
+            else {"dashboard": True, "dashboard_address": f"127.0.0.1:{dashboard_port}"})
     with LocalCluster(n_workers=n_workers or os.cpu_count() or 1, threads_per_worker=1, processes=True,
-                      host="127.0.0.1", scheduler_port=0,
-                      dashboard_address=None if dashboard_port is None else f"127.0.0.1:{dashboard_port}",
+                      host="127.0.0.1", scheduler_port=0, scheduler_kwargs=http,
                       silence_logs=logging.ERROR) as cluster, Client(cluster) as client:
         yield client
 
