@@ -6,6 +6,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from tiltrotor_sitl.analysis import metrics as analysis
 
@@ -208,3 +210,11 @@ def test_acceptable_mask_agrees_with_det_delta_at_sampled_attitudes():
         det = np.array([model.det_delta(a, phi[jp], theta[it], V) for a in alpha]) / model.hover_det(V)
         expected = bool(np.all(det > 1e-3) or np.all(det < -1e-3))
         assert ok[it, jp] == expected
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.lists(st.floats(-1e6, 1e6), min_size=1, max_size=60))
+def test_finite_median_is_numpys_median_to_the_bit(values):
+    """metrics.finite_median stands in for np.median (which imports numpy.ma at its first call)."""
+    x = np.array(values)
+    assert np.array_equal(np.array(analysis.finite_median(x)).view(np.int64), np.array(float(np.median(x))).view(np.int64))

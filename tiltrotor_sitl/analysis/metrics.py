@@ -28,6 +28,18 @@ from ..core.params import VehicleParams
 # --------------------------------------------------------------------- tracking metrics
 
 
+def finite_median(x: np.ndarray) -> float:
+    """``np.median`` of a non-empty 1-D array of finite numbers, to the bit (the mean of the two
+    middle values of the partitioned array), without np.median's NaN check, which imports
+    ``numpy.ma`` (~20 ms of ``simulate``'s start-up, issue 14)."""
+    n = x.size
+    k = n // 2
+    if n % 2:
+        return float(np.partition(x, k)[k])
+    part = np.partition(x, (k - 1, k))
+    return float((part[k - 1] + part[k]) / 2.0)
+
+
 def lap_rms(t_s, err_m, lap_s: float) -> list[float]:
     """RMS of ``err_m`` over each complete lap [k lap_s, (k+1) lap_s), k = 0, 1, ..., from t = 0.
 
@@ -45,7 +57,7 @@ def lap_rms(t_s, err_m, lap_s: float) -> list[float]:
     t, e = t[keep], e[keep]
     if t.size == 0:
         return []
-    dt = float(np.median(np.diff(t))) if t.size > 1 else 0.0  # the typical sampling interval
+    dt = finite_median(np.diff(t)) if t.size > 1 else 0.0  # the typical sampling interval
     n_complete = int(math.floor((t.max() + dt) / lap_s + 1e-9))
     if n_complete <= 0:
         return []
