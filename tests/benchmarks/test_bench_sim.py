@@ -11,8 +11,11 @@ Figures, each printed:
   twenty laps (start-up is a fixed ~1 s, so long runs approach the loop's rate);
 * the cost of one ``Simulation.snapshot()`` and one ``step()`` while hovering (what the
   service pays per loop iteration at --speedup max), best of 7 batches;
-* the core's ns per 1 kHz step over a lap, with RotorPy flying its circle at sim_rate=1000
-  as the baseline, alternated run by run (5 each), and the ratio of the medians.
+* the core's ns per 1 kHz step over a lap on each kernel (core/backend.py: the C extension and
+  the numba kernel), with RotorPy flying its circle at sim_rate=1000 as the baseline, the three
+  alternated run by run (7 each), in CPU time of this process (``time.process_time``: the
+  machine is shared and a benchmark may run at nice 19, so wall time waits for the CPU), with
+  the wall-time figures beside them; the ratios of the medians.
 """
 
 import importlib.metadata
@@ -25,6 +28,7 @@ import time
 import numpy as np
 import pytest
 
+from tiltrotor_sitl.core import backend
 from tiltrotor_sitl.core.sim import Simulation
 
 TWO_LAPS_US = int(4 * math.pi / 0.1 * 1e6) // 1000 * 1000
@@ -97,29 +101,49 @@ def _rotorpy_circle():
 
 def test_core_step_ns_against_rotorpy():
     """ns per 1 kHz step of the core (Simulation.run over one lap of the paper's circle with the
-    default configuration and the 100 Hz state table, i.e. the simulate loop), and RotorPy at
-    sim_rate=1000 as the baseline, alternated run by run (5 each) so the load of the shared machine
-    falls on both; medians, and the ratio of the medians.  Issue 14's goal: <= 500 ns (>= 2,000x)."""
+    default configuration and the 100 Hz state table, i.e. the simulate loop) on every kernel this
+    installation has, and RotorPy at sim_rate=1000 as the baseline, alternated run by run (7 each)
+    so the load of the shared machine falls on all; medians of CPU time (and of wall time), and
+    the ratios of the medians.  Issue 14's goal: <= 500 ns (>= 2,000x real time)."""
     pytest.importorskip("rotorpy", reason="pip install -e '.[bench]' for the RotorPy comparison")
     lap_us = int(2 * math.pi / 0.1 * 1e6) // 1000 * 1000
     steps = lap_us // 1000
     rotorpy_s = 1.0
-    Simulation().run(1_000_000, 10_000)  # load the numba cache outside the timing
-    ours_ns, theirs_rtf = [], []
-    for _ in range(5):
-        sim = Simulation()
-        t0 = time.perf_counter()
-        sim.run(lap_us, 10_000)
-        ours_ns.append((time.perf_counter() - t0) / steps * 1e9)
-        env = _rotorpy_circle()
-        t0 = time.perf_counter()
-        env.run(t_final=rotorpy_s, terminate=False)
-        theirs_rtf.append(rotorpy_s / (time.perf_counter() - t0))
-    ns, rtf_rotorpy = statistics.median(ours_ns), statistics.median(theirs_rtf)
-    rtf = 1e6 / ns  # 1000 steps per simulated second
-    print(f"\n[bench] core, 1 kHz step (plant + gait + controller + 100 Hz table), one lap of the paper circle: "
-          f"median {ns:.0f} ns/step = {rtf:.0f}x real time over 5 runs ({', '.join(f'{v:.0f}' for v in ours_ns)} ns)"
-          f"\n[bench] baseline, same run, alternated: RotorPy {importlib.metadata.version('rotorpy')} circle at "
-          f"sim_rate=1000: median {rtf_rotorpy:.2f}x real time ({', '.join(f'{v:.2f}' for v in theirs_rtf)}); "
-          f"ratio {rtf / rtf_rotorpy:.0f}x")
-    assert ns > 0
+    kernels = backend.available()
+    chosen = backend.BACKEND
+    cpu_ns = {b: [] for b in kernels}
+    wall_ns = {b: [] for b in kernels}
+    rotorpy_cpu, rotorpy_wall = [], []
+    try:
+        for b in kernels:  # load the numba cache (and the extension) outside the timing
+            backend.select(b)
+            Simulation().run(1_000_000, 10_000)
+        for _ in range(7):
+            for b in kernels:
+                backend.select(b)
+                sim = Simulation()
+                c0, t0 = time.process_time(), time.perf_counter()
+                sim.run(lap_us, 10_000)
+                cpu_ns[b].append((time.process_time() - c0) / steps * 1e9)
+                wall_ns[b].append((time.perf_counter() - t0) / steps * 1e9)
+            env = _rotorpy_circle()
+            c0, t0 = time.process_time(), time.perf_counter()
+            env.run(t_final=rotorpy_s, terminate=False)
+            rotorpy_cpu.append(rotorpy_s / (time.process_time() - c0))
+            rotorpy_wall.append(rotorpy_s / (time.perf_counter() - t0))
+    finally:
+        backend.select(chosen)
+    med_rotorpy_cpu, med_rotorpy_wall = statistics.median(rotorpy_cpu), statistics.median(rotorpy_wall)
+    print(f"\n[bench] core, 1 kHz step (plant + gait + controller + 100 Hz table), one lap of the paper circle, "
+          f"7 runs per variant alternated; RotorPy {importlib.metadata.version('rotorpy')} circle at sim_rate=1000: "
+          f"median {med_rotorpy_cpu:.2f}x real time in CPU time ({med_rotorpy_wall:.2f}x wall)")
+    for b in kernels:
+        ns, wall = statistics.median(cpu_ns[b]), statistics.median(wall_ns[b])
+        rtf = 1e6 / ns  # 1000 steps per simulated second
+        print(f"[bench]   {b.value:>5} kernel: median {ns:.0f} ns/step CPU = {rtf:,.0f}x real time "
+              f"({', '.join(f'{v:.0f}' for v in cpu_ns[b])}); wall {wall:.0f} ns; "
+              f"{rtf / med_rotorpy_cpu:,.0f}x RotorPy (CPU), {1e6 / wall / med_rotorpy_wall:,.0f}x (wall)")
+    if len(kernels) == 2:
+        c, nb = (statistics.median(cpu_ns[b]) for b in (backend.Backend.C, backend.Backend.NUMBA))
+        print(f"[bench]   C kernel / numba kernel, CPU per step: {c / nb:.2f} (numba {nb / c:.2f}x the C time)")
+    assert all(statistics.median(v) > 0 for v in cpu_ns.values())
