@@ -32,7 +32,13 @@ SETTINGS = settings(max_examples=500, deadline=None, suppress_health_check=[Heal
 
 
 def _bits(a) -> np.ndarray:
-    return np.asarray(a, dtype=np.float64).view(np.int64)
+    """The float64 bits of ``a``, every NaN as one pattern: a NaN's sign and payload are not part of
+    IEEE 754's results (x86 propagates one operand's NaN, and which operand is the compiler's
+    choice once the operation commutes), and no kernel output a user sees is NaN (kernel.py,
+    Totality); everything else compares to the bit, signed zeros included."""
+    a = np.array(a, dtype=np.float64)
+    a[np.isnan(a)] = np.nan
+    return a.view(np.int64)
 
 
 def test_the_numba_cache_key_covers_layout_py():

@@ -1,4 +1,4 @@
-"""Plots of any tracking state table (columns named as kernel.LOG_COLUMNS).
+"""Plots of any tracking state table (columns named as layout.LOG_COLUMNS).
 
 Matplotlib is used through ``matplotlib.figure.Figure`` (the Agg canvas), never pyplot, so
 nothing needs a display and no global figure state is kept.  ``simulate``'s tables, the logger's
@@ -76,7 +76,7 @@ def missing_tracking_plots(columns: Mapping[str, Any], lap_s: float | None = Non
 def plot_tracking_figures(columns: Mapping[str, Any], out_dir, prefix: str = "", lap_s: float | None = None,
                           *, file_names: Mapping[str, str] | None = None, title: str = "",
                           skipped: dict[str, str] | None = None, start_s: float | None = None) -> list[Path]:
-    """Plot a tracking state table given as columns named as kernel.LOG_COLUMNS.
+    """Plot a tracking state table given as columns named as layout.LOG_COLUMNS.
 
     Writes ``<prefix><stem>.png`` into ``out_dir`` for each plot of TRACKING_PLOTS whose
     columns are present (``file_names`` overrides a plot's stem), and returns the paths.

@@ -4,7 +4,7 @@ Pure, vectorised NumPy: no I/O, no clocks, no printing.  The figures (figures.py
 the ``simulate`` / ``analyze`` commands are built on these functions.
 
 * :func:`lap_rms`, :func:`tracking_summary`: metrics of a state table given as columns
-  named as ``kernel.LOG_COLUMNS`` (any subset that carries time and error).
+  named as ``layout.LOG_COLUMNS`` (any subset that carries time and error).
 * :func:`colour_map_grid`: the data of paper Figs. 2-3.
 * :func:`unacceptable_attitudes`: the singular set of a gait in the (phi, theta) plane,
   docs/model.md §5 (paper Figs. 5-7).
@@ -29,15 +29,14 @@ from ..core.params import VehicleParams
 
 
 def finite_median(x: np.ndarray) -> float:
-    """``np.median`` of a non-empty 1-D array of finite numbers, to the bit (the mean of the two
-    middle values of the partitioned array), without np.median's NaN check, which imports
-    ``numpy.ma`` (~20 ms of ``simulate``'s start-up, issue 14)."""
+    """``np.median`` of a non-empty 1-D array of finite numbers, to the bit (np.median's own path:
+    the mean of the middle value or two of the partitioned array), without its NaN check, which
+    imports ``numpy.ma`` (~20 ms of ``simulate``'s start-up, issue 14)."""
     n = x.size
     k = n // 2
     if n % 2:
-        return float(np.partition(x, k)[k])
-    part = np.partition(x, (k - 1, k))
-    return float((part[k - 1] + part[k]) / 2.0)
+        return float(np.mean(np.partition(x, k)[k:k + 1]))
+    return float(np.mean(np.partition(x, (k - 1, k))[k - 1:k + 1]))
 
 
 def lap_rms(t_s, err_m, lap_s: float) -> list[float]:
@@ -159,7 +158,7 @@ def tracking_summary(table_columns: Mapping[str, Any], lap_s: float | None) -> d
 
 
 def columns_of(table: np.ndarray, names) -> dict[str, np.ndarray]:
-    """A (rows, n) table as a dict of named columns (``names`` as kernel.LOG_COLUMNS)."""
+    """A (rows, n) table as a dict of named columns (``names`` as layout.LOG_COLUMNS)."""
     table = np.asarray(table)
     if table.ndim != 2 or table.shape[1] != len(names):
         raise ValueError(f"table of shape {table.shape} does not match {len(names)} column names")

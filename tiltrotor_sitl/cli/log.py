@@ -8,7 +8,7 @@ Sources:
 * ``--mavlink URL``: a live MAVLink link (pymavlink URL, e.g. ``udpin:127.0.0.1:14550``);
 * ``--tlog FILE``: a MAVLink telemetry log written by the service or MAVProxy.
 
-The columns are those of the core's state table (``kernel.LOG_COLUMNS``: t_s, x_m ...,
+The columns are those of the core's state table (``layout.LOG_COLUMNS``: t_s, x_m ...,
 ref_x_m ..., err_m, rotor1_rad_s ..., tilt1_rad ..., det_ratio) wherever the quantity is the
 same, plus t_us, seq, sysid, mode and armed, so ``tiltrotor-sitl analyze`` and the paper
 figures apply to a logged flight as to a headless run.

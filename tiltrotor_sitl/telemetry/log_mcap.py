@@ -173,7 +173,7 @@ TABLE_ROWS_PER_FLUSH = 10_000
 
 
 def write_table_mcap(path: Path, columns: Mapping[str, np.ndarray], *, source: str, sysid: int = 1) -> None:
-    """A state table (``kernel.LOG_COLUMNS`` by name, as ``simulate`` and ``sweep`` hold it) as an
+    """A state table (``layout.LOG_COLUMNS`` by name, as ``simulate`` and ``sweep`` hold it) as an
     MCAP log with the logger's channels: one row per table row, ``t_us`` from ``t_s``, ``seq``
     its index (a headless run has no mode: those columns are null).  DiskError if a write fails."""
     writer = McapWriter(path)

@@ -2,7 +2,7 @@
 
 The columns come from the publisher's own definition of the state payload
 (``schema.STATE_FIELDS``, ``STATE_INT_FIELDS``, ``STATE_META_TYPES``; the numeric fields
-are the SAMPLE columns of the core's one state-row definition, ``kernel.STATE_ROW``): t_us,
+are the SAMPLE columns of the core's one state-row definition, ``layout.STATE_ROW``): t_us,
 seq, sysid, the numeric state fields, then mode, armed, landed_state and failsafe.  Nothing
 here keeps a second list of field names.
 

@@ -1,4 +1,4 @@
-"""The core's state table (one float64 row per logged step, ``kernel.LOG_COLUMNS``) as Arrow,
+"""The core's state table (one float64 row per logged step, ``layout.LOG_COLUMNS``) as Arrow,
 and from there as CSV and Parquet: the one encoder ``simulate`` and the run recorder share.
 
 * **Arrow from contiguous columns.**  The table is transposed once into one contiguous

@@ -17,7 +17,7 @@ Every payload is one JSON object (encoding ``application/json;<schema>``, e.g.
 ``application/json;tiltrotor.state/1``) carrying ``schema`` (name/version), ``seq`` (a
 per-topic counter from 0, so a subscriber can count gaps) and ``t_us`` (simulation time).
 Field names carry frame and unit; the state's numeric fields are the SAMPLE columns of the
-core's one state-row definition (``kernel.STATE_ROW``: world ENU, body FLU), taken from the
+core's one state-row definition (``layout.STATE_ROW``: world ENU, body FLU), taken from the
 Snapshot by name, so a log of the stream is analysed like a headless run.  The payloads and
 their machine-readable schema are in :mod:`tiltrotor_sitl.telemetry.schema`; the README
 (section zenoh-missions-logs) documents them.
