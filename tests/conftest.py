@@ -15,6 +15,7 @@ files import the helpers as ``from support.x import ...``.
 
 from __future__ import annotations
 
+import gc
 from pathlib import Path
 
 import pytest
@@ -36,6 +37,29 @@ def pytest_collection_modifyitems(config, items):
         kind = KIND_OF_FOLDER.get(folder)
         if kind is not None:
             item.add_marker(getattr(pytest.mark, kind))
+
+
+@pytest.fixture(autouse=True)
+def _no_collector_pause_from_earlier_tests():
+    """Each test starts with every object that earlier tests left alive moved out of the cyclic
+    collector's reach (``gc.freeze``).  Late in a session this process holds ~2e5 such objects,
+    and a full collection walked them all: pauses of 100-200 ms beside two burners (measured with
+    a gc.callbacks probe over tests/hardening + test_mavlink_flight).  At --speedup 10 that is
+    1-2 s of vehicle time with no fresh setpoint from the test, longer than COM_OF_LOSS_T, so
+    the vehicle rightly re-anchored the stale setpoint and the circle test saw 0.5-2.2 m of
+    error (the harness rule, README "Tests": the client must not starve).  Garbage the earlier
+    tests left in cycles stays uncollected: memory, bounded by the session, not time."""
+    gc.freeze()
+    yield
+
+
+@pytest.fixture(autouse=True)
+def _a_setpoint_stream_ends_with_its_test(request):
+    """A test that fails mid-flight leaves its setpoint streamer (support/setpoint_streamer.py)
+    running; the module's next test on the same service would see OFFBOARD kept alive."""
+    yield
+    if "svc" in request.fixturenames:
+        request.getfixturevalue("svc").client.stop_streaming()
 
 
 @pytest.fixture(scope="session")

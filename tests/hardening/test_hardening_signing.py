@@ -145,7 +145,7 @@ def _state(c):
 
 def test_signed_client_commands_and_verifies_the_vehicle(keyed):
     c = keyed.client
-    assert "MAVLink signing on (key from file" in keyed.log()
+    assert "MAVLink signing on (key from file" in keyed.wait_log("MAVLink signing on (key from file")
     hb = c.wait_type("HEARTBEAT", 5)
     assert hb._signed  # pymavlink checked the vehicle's signature with our key
     assert c.command(M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_AUTOPILOT_VERSION).result == M.MAV_RESULT_ACCEPTED
@@ -227,7 +227,7 @@ def test_key_change_while_armed_is_refused_and_allowed_disarmed(keyed, tmp_path)
     _sign(c, KEY2, link_id=2)
     hb = c.wait_type("HEARTBEAT", 5)
     assert hb._signed
-    assert "Signing key set by SETUP_SIGNING" in keyed.log()
+    assert "Signing key set by SETUP_SIGNING" in keyed.wait_log("Signing key set by SETUP_SIGNING")
     assert c.command(M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_AUTOPILOT_VERSION).result == M.MAV_RESULT_ACCEPTED
     # the old key is now a wrong key
     old = Raw(keyed.addr, key=KEY, link_id=3)
@@ -286,7 +286,7 @@ def test_key_from_the_environment_signs_everything_sent(tmp_path):
         assert all(signed)
         ack = client.command(M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
         assert ack.result == M.MAV_RESULT_ACCEPTED and ack._signed
-        assert "key from $TILTROTOR_SIGNING_KEY" in svc.log()
+        assert "key from $TILTROTOR_SIGNING_KEY" in svc.wait_log("key from $TILTROTOR_SIGNING_KEY")
     finally:
         svc.close()
 
@@ -296,7 +296,9 @@ def test_setup_signing_sets_a_key_on_a_vehicle_started_without_one(tmp_path):
     c = svc.client
     try:
         svc.up()
-        assert "MAVLink signing on" not in svc.log()
+        # the console writes its lines in order: once the warning that follows it is there, a
+        # "signing on" line would be too
+        assert "MAVLink signing on" not in svc.wait_log("--allow-setup-signing: the first SETUP_SIGNING")
         c.mav.setup_signing_send(0, 1, list(KEY), 0)  # a broadcast is not taken
         c.mav.setup_signing_send(1, 1, list(KEY), 0)
         c.wait(lambda m: m.get_type() == "STATUSTEXT" and "Signing key set" in m.text, 5, "key set")
@@ -315,7 +317,7 @@ def test_setup_signing_sets_a_key_on_a_vehicle_started_without_one(tmp_path):
         c.conn.disable_signing()
         assert c.command(M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_AUTOPILOT_VERSION).result == \
             M.MAV_RESULT_ACCEPTED
-        assert "Signing off (SETUP_SIGNING with a zero key)" in svc.log()
+        assert "Signing off (SETUP_SIGNING with a zero key)" in svc.wait_log("Signing off (SETUP_SIGNING")
     finally:
         svc.close()
     assert "2 key changes, 0 refused" in svc.log()

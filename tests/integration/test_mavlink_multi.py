@@ -74,7 +74,8 @@ def test_default_links_use_px4_ports(tmp_path):
         # 14549 is every instance above 9's API port: wait for this vehicle's (sysid n+1) among any others
         api.wait_type("HEARTBEAT", STARTUP_TIMEOUT_S, lambda m: m.get_srcSystem() == n + 1)
         assert ("127.0.0.1", 14580 + n) in api.conn.clients
-        log = s.log()
+        log = s.wait_log(f"udpout -> 127.0.0.1:14550 (local 127.0.0.1:{18570 + n}",
+                         f"udpout -> 127.0.0.1:{api_port} (local 127.0.0.1:{14580 + n}")
         assert f"udpout -> 127.0.0.1:14550 (local 127.0.0.1:{18570 + n}" in log
         assert f"udpout -> 127.0.0.1:{api_port} (local 127.0.0.1:{14580 + n}" in log
         # the API link streams PX4's onboard set: HIGHRES_IMU arrives unasked

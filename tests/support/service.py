@@ -67,6 +67,18 @@ class ServiceProc:
     def log(self) -> str:
         return self.log_path.read_text()
 
+    def wait_log(self, *needles: str, timeout: float = STARTUP_TIMEOUT_S) -> str:
+        """The log once it holds every needle (or the service has exited, or ``timeout`` wall
+        seconds, a bound on a hang only).  The service's console is written by a thread of its own
+        (service/console.py), so a line may reach the file after the MAVLink message it announces:
+        a test that reads the log at once on a loaded machine can see it empty."""
+        end = time.monotonic() + timeout
+        while True:
+            log = self.log()
+            if all(n in log for n in needles) or not self.alive() or time.monotonic() > end:
+                return log
+            time.sleep(0.05)
+
     def alive(self) -> bool:
         return self.proc.poll() is None
 
