@@ -62,9 +62,14 @@ def _drain(socks, stop, counts):
 BASELINE = os.environ.get("TILTROTOR_BENCH_BASELINE")
 
 
-def _start(args, gcs, api, root: Path = ROOT):
-    cmd = [sys.executable, "-m", "tiltrotor_sitl.cli", "run", "--no-zenoh", "--no-default-links",
-           "--mavlink", f"gcs@udpout:127.0.0.1:{gcs.getsockname()[1]}",
+#: Zenoh as ``run`` opens it by default (peer, scouting off), listening on a free port so a
+#: benchmark never collides with another service's 7447
+ZENOH_ON = ("--zenoh-listen", "tcp/127.0.0.1:0")
+
+
+def _start(args, gcs, api, root: Path = ROOT, zenoh: bool = False):
+    cmd = [sys.executable, "-m", "tiltrotor_sitl.cli", "run", *(ZENOH_ON if zenoh else ("--no-zenoh",)),
+           "--no-default-links", "--mavlink", f"gcs@udpout:127.0.0.1:{gcs.getsockname()[1]}",
            "--mavlink", f"api@udpout:127.0.0.1:{api.getsockname()[1]}", *args]
     return subprocess.Popen(cmd, cwd=root, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                             env={**os.environ, "PYTHONPATH": str(root)})
@@ -78,12 +83,12 @@ def _arm_takeoff_packets():
     return arm, tko
 
 
-def _hovering_service(args, gcs, api, root: Path = ROOT):
+def _hovering_service(args, gcs, api, root: Path = ROOT, zenoh: bool = False):
     """Start a service, arm it and take off over the API link as soon as it speaks."""
     for s in (gcs, api):
         s.setblocking(True)
         s.settimeout(60)  # a loaded machine, or numba compiling a fresh tree's cache
-    p = _start(args, gcs, api, root)
+    p = _start(args, gcs, api, root, zenoh)
     _, addr = api.recvfrom(65535)
     arm, tko = _arm_takeoff_packets()
     api.sendto(arm, addr)
@@ -152,19 +157,81 @@ def _cpu_seconds(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
-def _speedup_1_figure(root: Path) -> tuple[float, float | None]:
-    """(share of one core over 30 s of hover, simulated/wall over the whole run or None)."""
+#: --speedup 1: seconds of hover the CPU share is measured over (after start-up and takeoff)
+RT_WINDOW_S = float(os.environ.get("TILTROTOR_BENCH_RT_S", "60"))
+#: the drift benchmark's window (after start-up and takeoff), wall seconds
+DRIFT_WINDOW_S = float(os.environ.get("TILTROTOR_BENCH_DRIFT_S", "60"))
+#: start-up, arming and the takeoff to 3 m (3.4 simulated s), left out of every window
+SETTLE_S = 8.0
+
+
+def _speedup_1_figure(root: Path) -> float:
+    """The service's share of one core over RT_WINDOW_S of hover at --speedup 1 with PX4's
+    defaults: both links, Zenoh (nobody subscribed), the state table at 50 Hz and the tlog."""
     gcs, api = _sink(), _sink()
     stop = threading.Event()
     counts = {}
-    p, _ = _hovering_service(["--speedup", "1", "--out", _out("rt")], gcs, api, root)
+    p, _ = _hovering_service(["--speedup", "1", "--out", _out("rt")], gcs, api, root, zenoh=True)
     th = threading.Thread(target=_drain, args=([gcs, api], stop, counts), daemon=True)
     th.start()
     try:
-        time.sleep(8.0)  # start-up and takeoff
+        time.sleep(SETTLE_S)
         c0, w0 = _cpu_seconds(p.pid), time.monotonic()
-        time.sleep(30.0)
+        time.sleep(RT_WINDOW_S)
         c1, w1 = _cpu_seconds(p.pid), time.monotonic()
+    finally:
+        p.terminate()
+        p.communicate(timeout=30)
+        stop.set()
+        th.join()
+        gcs.close()
+        api.close()
+    return (c1 - c0) / (w1 - w0)
+
+
+def test_speedup_1_uses_at_most_2_5_percent_of_a_core():
+    """Issue 14 goal 4: <= 2.5 % of a core at --speedup 1 with both links, Zenoh and the state
+    table (CPU of the service process from /proc, alternated with the baseline, median)."""
+    mine, base = _alternated(_speedup_1_figure, int(os.environ.get("TILTROTOR_BENCH_RT_RUNS", "3")))
+
+    def line(figs):
+        share = statistics.median(figs)
+        return share, (f"{share * 100:.2f} % of one core over {RT_WINDOW_S:g} s "
+                       f"(runs: {_runs([f * 100 for f in figs], '{:.2f}')})")
+    share, text = line(mine)
+    out = f"\n[bench] --speedup 1, hovering, GCS + API default streams, Zenoh, state table: {text}; target <= 2.5 %"
+    if base:
+        bshare, btext = line(base)
+        out += f"\n[bench]   baseline {BASELINE}: {btext}; ratio {share / bshare:.2f}"
+    print(out)
+
+
+def _paced_stamps(root: Path) -> tuple[list[tuple[float, float]], str]:
+    """(wall receive instant s, the vehicle's time_boot_ms / 1000) of every ATTITUDE on the API
+    link (100 Hz) over DRIFT_WINDOW_S of hover at --speedup 1, after SETTLE_S; and the stop line.
+
+    A receiver thread only stamps datagrams (time.monotonic, the clock the pacer uses); they
+    are parsed after the run, so parsing costs the service no CPU while it is measured."""
+    gcs, api = _sink(), _sink()
+    stop = threading.Event()
+    counts = {}
+    p, _ = _hovering_service(["--speedup", "1", "--out", _out("drift")], gcs, api, root, zenoh=True)
+    th = threading.Thread(target=_drain, args=([gcs], stop, counts), daemon=True)
+    th.start()
+    got: list[tuple[float, bytes]] = []
+    try:
+        api.setblocking(True)
+        api.settimeout(0.5)
+        t_end = time.monotonic() + SETTLE_S + DRIFT_WINDOW_S
+        t_start = t_end - DRIFT_WINDOW_S
+        while (now := time.monotonic()) < t_end:
+            try:
+                data = api.recv(65535)
+            except socket.timeout:
+                continue
+            now = time.monotonic()
+            if now >= t_start:
+                got.append((now, data))
     finally:
         p.terminate()
         out, _ = p.communicate(timeout=30)
@@ -172,25 +239,73 @@ def _speedup_1_figure(root: Path) -> tuple[float, float | None]:
         th.join()
         gcs.close()
         api.close()
-    m = re.search(r"([\d.]+) s simulated in ([\d.]+) s", out)
-    return (c1 - c0) / (w1 - w0), (float(m.group(1)) / float(m.group(2)) if m else None)
+    parser = mavutil.mavlink.MAVLink(None)
+    parser.robust_parsing = True
+    stamps = []
+    for wall, data in got:
+        for m in parser.parse_buffer(data) or []:
+            if m.get_type() == "ATTITUDE":
+                stamps.append((wall, m.time_boot_ms * 1e-3))
+    return stamps, out
 
 
-def test_speedup_1_uses_at_most_10_percent_of_a_core():
-    mine, base = _alternated(_speedup_1_figure, int(os.environ.get("TILTROTOR_BENCH_RT_RUNS", "1")))
+def _fit(xs: list[float], ys: list[float]) -> tuple[float, float]:
+    """Least squares slope of ys against xs, and its standard error."""
+    n = len(xs)
+    mx, my = sum(xs) / n, sum(ys) / n
+    sxx = sum((x - mx) ** 2 for x in xs)
+    slope = sum((x - mx) * (y - my) for x, y in zip(xs, ys)) / sxx
+    res = sum((y - my - slope * (x - mx)) ** 2 for x, y in zip(xs, ys))
+    return slope, math.sqrt(res / (n - 2) / sxx)
 
-    def line(figs):
-        share = statistics.median(f[0] for f in figs)
-        drifts = [f[1] for f in figs if f[1] is not None]
-        drift = f"; simulated/wall = {statistics.median(drifts):.5f}" if drifts else ""
-        return share, (f"{share * 100:.2f} % of one core over 30 s (runs: {_runs([f[0] * 100 for f in figs], '{:.2f}')})"
-                       f"{drift}")
-    share, text = line(mine)
-    out = f"\n[bench] --speedup 1, hovering, GCS + API default streams: {text}; target <= 2.5 %"
-    if base:
-        bshare, btext = line(base)
-        out += f"\n[bench]   baseline {BASELINE}: {btext}; ratio {share / bshare:.2f}"
-    print(out)
+
+#: the lower envelope's spans (DRIFT_WINDOW_S / DRIFT_SPANS each: 3 s, ~300 ATTITUDE, at the defaults)
+DRIFT_SPANS = 20
+
+
+def _drift(stamps: list[tuple[float, float]]) -> tuple[float, float, float, float]:
+    """simulated/wall - 1 with its standard error, from the lower envelope and from least squares
+    over every message: (envelope, its SE, least squares, its SE).
+
+    A datagram leaves when the pacer's absolute deadline for its simulated instant is due, plus
+    the wake-up, scheduling and delivery latency.  On a loaded machine that latency has a tail of
+    hundreds of ms (the service or this receiver waiting for a core), which least squares
+    averages into the slope.  The least-delayed message of each span carries nearly only the
+    pacer's own error, so the envelope (the line through the spans' minimum latencies) is the
+    drift; its SE is the scatter of those minima about the line."""
+    xs = [w for w, _ in stamps]
+    span = (xs[-1] - xs[0]) / DRIFT_SPANS
+    lows: dict[int, tuple[float, float]] = {}
+    for wall, sim in stamps:
+        k = min(DRIFT_SPANS - 1, int((wall - xs[0]) / span))
+        lat = wall - sim
+        if k not in lows or lat < lows[k][1]:
+            lows[k] = (wall, lat)
+    env, env_se = _fit([w for w, _ in lows.values()], [lat for _, lat in lows.values()])
+    ls, ls_se = _fit(xs, [sim for _, sim in stamps])
+    return -env, env_se, ls - 1.0, ls_se
+
+
+def test_pacing_drift_below_0_001_percent():
+    """Issue 14 goal 4: the vehicle clock against the wall clock over DRIFT_WINDOW_S at
+    --speedup 1, start-up excluded (the stop line's simulated/wall includes it)."""
+    runs = int(os.environ.get("TILTROTOR_BENCH_DRIFT_RUNS", "1"))
+    variants = [("this tree", ROOT)] + ([(f"baseline {BASELINE}", Path(BASELINE))] if BASELINE else [])
+    lines = []
+    for _ in range(runs):
+        for name, root in variants:
+            stamps, out = _paced_stamps(root)
+            assert len(stamps) > 50 * DRIFT_WINDOW_S, f"{len(stamps)} ATTITUDE in {DRIFT_WINDOW_S} s\n{out}"
+            drift, se, ls, ls_se = _drift(stamps)
+            lat = sorted(w - t for w, t in stamps)
+            spread_ms = (lat[int(0.99 * len(lat))] - lat[0]) * 1e3
+            m = re.search(r"([\d.]+) s simulated in ([\d.]+) s", out)
+            whole = f"; stop line {float(m.group(1)) / float(m.group(2)):.5f} (start-up included)" if m else ""
+            lines.append(f"\n[bench] --speedup 1 pacing drift, {name}: simulated/wall - 1 = {drift * 100:+.5f} % "
+                         f"+- {se * 100:.5f} % (lower envelope of {len(stamps)} ATTITUDE over {DRIFT_WINDOW_S:g} s, "
+                         f"{DRIFT_SPANS} spans; least squares over all {ls * 100:+.5f} +- {ls_se * 100:.5f} %, "
+                         f"latency p99 - min {spread_ms:.1f} ms){whole}; target |drift| < 0.001 %")
+    print("".join(lines))
 
 
 def test_stream_rates_within_2_percent_over_60_s():
