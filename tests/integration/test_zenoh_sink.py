@@ -156,6 +156,33 @@ def test_queryables_params_and_latest_state(pair):
     assert json.loads(state[0].payload.to_bytes())["t_us"] == 20_000  # the last 50 Hz sample (t = 20 ms)
 
 
+def test_samples_nobody_subscribed_to_are_counted_not_sent(pair):
+    """With no subscriber the state and gait samples are counted, not built or sent (zenoh's
+    matching status); a subscriber that arrives later gets the vehicle's sequence numbers, and a
+    state query meanwhile the latest sample."""
+    sink, client = pair
+    built = []
+    real = zp.state_sample
+    zp.state_sample = lambda *a: built.append(a[0]) or real(*a)
+    try:
+        sim = Simulation()
+        for _ in range(1000):  # 1 simulated s, nobody subscribed: state at t = 1, 20, ..., 1000 ms
+            sink.publish(sim.advance(1), status())
+        assert built == []
+        state = [r.ok for r in client.get("tt/3/state", timeout=3)]
+        assert [json.loads(s.payload.to_bytes())["seq"] for s in state] == [50] and built == [50]
+        subs = {t: client.declare_subscriber(f"tt/3/{t}", zenoh.handlers.FifoChannel(1000)) for t in ("state", "gait")}
+        wait_matched(sink._pub_state, sink._pub_gait)
+        for _ in range(1000):  # t = 1.001 .. 2 s: state at 1020, ..., 2000 ms; gait at 1100, ..., 2000
+            sink.publish(sim.advance(1), status())
+        docs = [json.loads(s.payload.to_bytes()) for s in drain(subs["state"], want=50)]
+        assert [(d["seq"], d["t_us"]) for d in docs] == [(51 + k, 1_020_000 + 20_000 * k) for k in range(50)]
+        gait = [json.loads(s.payload.to_bytes()) for s in drain(subs["gait"], want=10)]
+        assert [(g["seq"], g["t_us"]) for g in gait] == [(11 + k, 1_100_000 + 100_000 * k) for k in range(10)]
+    finally:
+        zp.state_sample = real
+
+
 def test_liveliness_token_comes_and_goes():
     port = free_port()
     watcher = zenoh.open(zc.build_config(mode="peer", listen=[f"tcp/127.0.0.1:{port}"]))

@@ -13,6 +13,10 @@ Key expressions (``<prefix>`` defaults to ``tiltrotor``, ``<sysid>`` is the MAVL
 * ``<prefix>/<sysid>/state`` is also queryable: the latest state sample;
 * ``<prefix>/<sysid>/alive``  : a liveliness token, present while the service runs.
 
+While no subscriber matches ``state`` or ``gait`` (zenoh's matching status), their samples
+are counted but neither built nor sent (:func:`_matched`); a ``state`` query then gets the
+latest sample encoded on demand.
+
 Every payload is one JSON object (encoding ``application/json;<schema>``, e.g.
 ``application/json;tiltrotor.state/1``) carrying ``schema`` (name/version), ``seq`` (a
 per-topic counter from 0, so a subscriber can count gaps) and ``t_us`` (simulation time).
@@ -62,6 +66,18 @@ def _gait_colour(name: str) -> str:
         return ""
 
 
+def _matched(publisher) -> bool:
+    """Whether a subscriber matches ``publisher`` (zenoh's matching status, ~0.5 us).
+
+    Zenoh's matching status is there so a publisher need not compute what nobody receives:
+    with no subscriber the state and gait samples are counted (``seq`` goes on, so a
+    subscriber that arrives later sees the sequence of the vehicle's samples) but not built,
+    encoded or put; building and encoding them was about a tenth of the service's CPU at
+    --speedup 1 (issue 14).  A subscription counts once its declaration reached the
+    publisher, as a put before that would not reach it either."""
+    return publisher.matching_status.matching
+
+
 # ------------------------------------------------------------------ the sink
 def _period_us(rate_hz: float) -> int:
     return max(1, int(round(1e6 / rate_hz)))
@@ -94,6 +110,8 @@ class ZenohTelemetrySink:
         self._last_failed = False
         self._colour_cache: dict[str, str] = {}
         self._latest_state: bytes | None = None
+        #: the latest state sample not encoded (nobody subscribed): (seq, snapshot, status)
+        self._latest_unsent: tuple | None = None
         self._params: Mapping[str, float] = {}
         self._config = config
         # a fleet's vehicles may share one session (README "Fleets"): its owner closes it, not the sink
@@ -138,18 +156,23 @@ class ZenohTelemetrySink:
                                   "text": snapshot.exit_reason.value})
             if t_us >= self._next_state_us:
                 self._next_state_us = (t_us // self.state_period_us + 1) * self.state_period_us
-                payload = encode_json(state_sample(self._seq["state"], snapshot, status, self.system_id))
-                self._seq["state"] += 1
-                self._latest_state = payload
-                self._pub_state.put(payload)
-            if t_us >= self._next_gait_us:
-                self._next_gait_us = (t_us // self.gait_period_us + 1) * self.gait_period_us
+                seq = self._seq["state"]
+                self._seq["state"] = seq + 1
+                if _matched(self._pub_state):
+                    payload = encode_json(state_sample(seq, snapshot, status, self.system_id))
+                    self._latest_state, self._latest_unsent = payload, None
+                    self._pub_state.put(payload)
+                else:  # nobody subscribed: encoded only if a query asks for it (_answer_state)
+                    self._latest_unsent = (seq, snapshot, status)
+            if t_us >= self._next_gait_us and _matched(self._pub_gait):
                 colour = self._colour_cache.get(status.gait)
                 if colour is None:
                     colour = self._colour_cache[status.gait] = _gait_colour(status.gait)
                 payload = encode_json(gait_sample(self._seq["gait"], snapshot, status, colour, self.system_id))
-                self._seq["gait"] += 1
                 self._pub_gait.put(payload)
+            if t_us >= self._next_gait_us:
+                self._next_gait_us = (t_us // self.gait_period_us + 1) * self.gait_period_us
+                self._seq["gait"] += 1
         except Exception as exc:  # never into the service loop
             self._report(exc)
 
@@ -219,7 +242,8 @@ class ZenohTelemetrySink:
 
     def _answer_state(self, query: zenoh.Query) -> None:
         try:
-            latest = self._latest_state
+            unsent = self._latest_unsent
+            latest = encode_json(state_sample(*unsent, self.system_id)) if unsent is not None else self._latest_state
             if latest is None:
                 query.reply_err(b"no state published yet")
             else:
