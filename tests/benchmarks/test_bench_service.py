@@ -301,6 +301,8 @@ def test_pacing_drift_below_0_001_percent():
             spread_ms = (lat[int(0.99 * len(lat))] - lat[0]) * 1e3
             m = re.search(r"([\d.]+) s simulated in ([\d.]+) s", out)
             whole = f"; stop line {float(m.group(1)) / float(m.group(2)):.5f} (start-up included)" if m else ""
+            rebased = re.search(r"behind the wall clock (\d+) times", out)
+            whole += f"; RE-BASED {rebased.group(1)} times (more than 1 s behind)" if rebased else ""
             lines.append(f"\n[bench] --speedup 1 pacing drift, {name}: simulated/wall - 1 = {drift * 100:+.5f} % "
                          f"+- {se * 100:.5f} % (lower envelope of {len(stamps)} ATTITUDE over {DRIFT_WINDOW_S:g} s, "
                          f"{DRIFT_SPANS} spans; least squares over all {ls * 100:+.5f} +- {ls_se * 100:.5f} %, "

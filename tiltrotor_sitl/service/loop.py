@@ -29,6 +29,7 @@ console itself never blocks the loop (:mod:`tiltrotor_sitl.service.console`).
 
 from __future__ import annotations
 
+import gc
 import selectors
 import signal
 import socket
@@ -222,6 +223,10 @@ class Service:
         waited = 0.0
         load_t0 = self.wall_start = time.monotonic()
         self.sim_start_us = v.sim.t_us
+        # Everything start-up made (numba, numpy, zenoh, pymavlink: ~10^5 objects) is kept for
+        # the whole run: out of the cyclic collector's reach, a full collection walks only what
+        # the loop allocates (one took 60 ms, 3.5 % of a 40 s window at --speedup 1, issue 14).
+        gc.freeze()
         try:
             self._publish(v.snapshot)  # the first HEARTBEAT goes out at t = 0
             while not self.stop_requested:
