@@ -21,6 +21,7 @@ import tempfile
 import time
 from pathlib import Path
 
+import pytest
 from pymavlink import mavutil
 
 from support.service import ROOT  # noqa: E402
@@ -189,6 +190,12 @@ def _speedup_1_figure(root: Path) -> float:
     return (c1 - c0) / (w1 - w0)
 
 
+def _bound_s(runs_env: str, default_runs: str, window_s: float) -> float:
+    """pytest-timeout's bound for a benchmark of alternated runs (the suite's default is 300 s)."""
+    return int(os.environ.get(runs_env, default_runs)) * (2 if BASELINE else 1) * (SETTLE_S + window_s + 120)
+
+
+@pytest.mark.timeout(_bound_s("TILTROTOR_BENCH_RT_RUNS", "3", RT_WINDOW_S))
 def test_speedup_1_uses_at_most_2_5_percent_of_a_core():
     """Issue 14 goal 4: <= 2.5 % of a core at --speedup 1 with both links, Zenoh and the state
     table (CPU of the service process from /proc, alternated with the baseline, median)."""
@@ -286,6 +293,7 @@ def _drift(stamps: list[tuple[float, float]]) -> tuple[float, float, float, floa
     return -env, env_se, ls - 1.0, ls_se
 
 
+@pytest.mark.timeout(_bound_s("TILTROTOR_BENCH_DRIFT_RUNS", "1", DRIFT_WINDOW_S))
 def test_pacing_drift_below_0_001_percent():
     """Issue 14 goal 4: the vehicle clock against the wall clock over DRIFT_WINDOW_S at
     --speedup 1, start-up excluded (the stop line's simulated/wall includes it)."""
@@ -301,7 +309,7 @@ def test_pacing_drift_below_0_001_percent():
             spread_ms = (lat[int(0.99 * len(lat))] - lat[0]) * 1e3
             m = re.search(r"([\d.]+) s simulated in ([\d.]+) s", out)
             whole = f"; stop line {float(m.group(1)) / float(m.group(2)):.5f} (start-up included)" if m else ""
-            rebased = re.search(r"behind the wall clock (\d+) times", out)
+            rebased = re.search(r"behind the wall clock (\d+) times?", out)
             whole += f"; RE-BASED {rebased.group(1)} times (more than 1 s behind)" if rebased else ""
             lines.append(f"\n[bench] --speedup 1 pacing drift, {name}: simulated/wall - 1 = {drift * 100:+.5f} % "
                          f"+- {se * 100:.5f} % (lower envelope of {len(stamps)} ATTITUDE over {DRIFT_WINDOW_S:g} s, "

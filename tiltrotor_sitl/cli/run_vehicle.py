@@ -292,8 +292,8 @@ def report_vehicle(built: BuiltVehicle, console: con.Console) -> None:
     rebases = getattr(service.pacer, "rebases", 0)
     if rebases:
         from ..service.pacing import MAX_LAG_S
-        console.final(f"tiltrotor-sitl: pacing: fell more than {MAX_LAG_S:g} s behind the wall clock {rebases} times "
-                      f"and re-based (the vehicle clock did not sprint to catch up)")
+        console.final(f"tiltrotor-sitl: pacing: fell more than {MAX_LAG_S:g} s behind the wall clock {rebases} "
+                      f"time{'s' if rebases != 1 else ''} and re-based (the vehicle clock did not sprint to catch up)")
     for err in recorder.errors:
         console.final(f"tiltrotor-sitl: warning: the run folder is incomplete: {err}")
     if policy.enabled or policy.counters.key_changes:
