@@ -121,7 +121,9 @@ def test_a_step_that_raises_is_a_crash_and_the_service_carries_on(in_process_ser
         c.wait_type("AUTOPILOT_VERSION", 30)
         c.wait_sim(c.t_ms + 2000, 60)
         end = time.time() + 30
-        while time.time() < end and (tlog.stat().st_size, table.stat().st_size) <= sizes:
+        # both must grow (a tuple <= compares the tlog alone once it grew; the state table is
+        # written once a wall second, recorder.STATE_FLUSH_EVERY)
+        while time.time() < end and not (tlog.stat().st_size > sizes[0] and table.stat().st_size > sizes[1]):
             c.recv(0.2)
         assert tlog.stat().st_size > sizes[0] and table.stat().st_size > sizes[1]
         end = time.time() + 30
