@@ -196,8 +196,8 @@ def test_telemetry_builder_against_the_python_path():
     def replay(compiled: bool) -> tuple[float, int]:
         ep = MavlinkEndpoint(v, links(), recorded[0][0].t_us, 0)
         ep.coalesce_bytes = 8000  # what run --speedup max sets (cli/run_vehicle.py)
-        if compiled:
-            ep.use_compiled()  # as run --speedup max does
+        if not compiled:
+            ep.compiled = None
         frames = [0]
         ep.record = lambda t, fr, link=None: frames.__setitem__(0, frames[0] + len(fr))
         c0 = time.process_time()

@@ -243,10 +243,8 @@ def build_vehicle(args, n: int, home: Home, out: Path, *, zenoh_session=None) ->
                                link_rate_B_s=args.mavlink_rate or DEFAULT_BUDGET_B_S)
     recorder.tlog.thin_ids = endpoint.telemetry.streamable  # the tlog's rate floor (recorder module doc)
     if args.speedup is None:
-        # as fast as possible: fill datagrams across loop iterations (endpoint.flush), and build the
-        # telemetry in one compiled call per iteration (mavlink/compiled.py)
+        # as fast as possible: fill datagrams across loop iterations (endpoint.flush)
         endpoint.coalesce_bytes = COALESCE_BYTES
-        endpoint.use_compiled()
     try:
         extra = build_extra_sinks(args, system_id, n, zenoh_session=zenoh_session)
     except CliError:

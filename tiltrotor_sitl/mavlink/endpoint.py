@@ -32,6 +32,7 @@ from ..flight.manual import Sticks
 from ..flight.types import FlightMode, Setpoint, Severity
 from . import codec, px4
 from .codec import P, Telemetry
+from .compiled import CompiledTelemetry
 from .setpoints import SetpointError, setpoint_from_global, setpoint_from_local
 from .commands import CommandProtocol
 from .links import MAX_DATAGRAM, FrameSplitter, Link
@@ -90,8 +91,8 @@ class MavlinkEndpoint(StreamRequests):
         self.system_id = vehicle.system_id
         self.telemetry = Telemetry(vehicle, vehicle.geo, epoch_us)
         self.links = [LinkState(l, self.system_id, t0_us, self.telemetry.streamable, link_rate_B_s) for l in links]
-        #: the compiled telemetry path (compiled.py), on with use_compiled(); None: codec.Telemetry builds every frame
-        self.compiled = None
+        #: the compiled telemetry path (compiled.py; None: every frame is built by codec.Telemetry)
+        self.compiled: CompiledTelemetry | None = CompiledTelemetry(self.telemetry, len(self.links))
         self._framers = [ls.framer for ls in self.links]
         self._budget_checked = False
         self._apply_signing()
@@ -202,14 +203,6 @@ class MavlinkEndpoint(StreamRequests):
             if chunk:
                 ls.link.send(b"".join(chunk))
             ls.pending, ls.pending_size = [], 0
-
-    def use_compiled(self) -> None:
-        """Build telemetry with the compiled path (compiled.py: the same bytes).  The service turns
-        it on at --speedup max, where telemetry is most of the loop's work; a paced run waits most
-        of the time, and its start-up then skips numba's import and the kernel's cache load
-        (~1 s together, more on a loaded machine)."""
-        from .compiled import CompiledTelemetry
-        self.compiled = CompiledTelemetry(self.telemetry, len(self.links))
 
     # ================================================================ TelemetrySink
     def publish(self, snapshot, status) -> None:
