@@ -23,7 +23,7 @@ $(CKERNEL): $(STAMP) setup.py tiltrotor_sitl/core/_ckernel.c tiltrotor_sitl/core
 
 # Compile and cache the numba kernels once (again whenever the kernel or its layout changes), so
 # no run pays for it (the numba kernel is the fallback: TILTROTOR_KERNEL=numba, README).
-$(WARM): $(CKERNEL) tiltrotor_sitl/core/kernel.py tiltrotor_sitl/core/layout.py tiltrotor_sitl/mavlink/telemetry_kernel.py
+$(WARM): $(CKERNEL) tiltrotor_sitl/core/kernel.py tiltrotor_sitl/core/layout.py
 	$(BIN)/tiltrotor-sitl warmup
 	touch $(WARM)
 

@@ -103,9 +103,8 @@ def _speedup_max_figure(root: Path) -> float:
     gcs, api = _sink(), _sink()
     stop = threading.Event()
     counts = {}
-    # the issue's configuration: both PX4 links, Zenoh (its default session on loopback), the state table
     p, _ = _hovering_service(["--speedup", "max", "--duration", "300", "--out", _out("max"),
-                              "--state-rate", "50"], gcs, api, root, zenoh=True)
+                              "--state-rate", "50"], gcs, api, root)
     th = threading.Thread(target=_drain, args=([gcs, api], stop, counts), daemon=True)
     th.start()
     cpu0 = resource.getrusage(resource.RUSAGE_CHILDREN)
@@ -144,7 +143,7 @@ def test_speedup_max_with_default_streams_on_both_links():
     lines = []
     for what, k in (("x real time", 0), ("x per CPU second", 1)):
         med = statistics.median(f[k] for f in mine)
-        line = (f"\n[bench] --speedup max, hovering, GCS + API default streams, Zenoh, state table 50 Hz, tlog: "
+        line = (f"\n[bench] --speedup max, hovering, GCS + API default streams, state table 50 Hz, tlog: "
                 f"{med:.0f}{what} (runs: {_runs([f[k] for f in mine], '{:.0f}')}); target >= 200x real time")
         if base:
             bmed = statistics.median(f[k] for f in base)
@@ -152,74 +151,6 @@ def test_speedup_max_with_default_streams_on_both_links():
                      f" ratio {med / bmed:.2f}")
         lines.append(line)
     print("".join(lines))
-
-
-def test_telemetry_builder_against_the_python_path():
-    """In process: the endpoint's publish over the same recorded hover (30 s of simulation on two
-    links, PX4's default streams), with the compiled telemetry path (mavlink/compiled.py) and with
-    the Python path (codec.Telemetry + wire.Framer), alternated; CPU time, median of runs.  The
-    figure covers everything publish does: scheduling, fields, payloads, frames, the tlog
-    callback (a no-op here) and the datagrams (sent to a socket nobody reads)."""
-    from tiltrotor_sitl.cli.run import load_settings
-    from tiltrotor_sitl.core.geodesy import Home
-    from tiltrotor_sitl.mavlink.endpoint import MavlinkEndpoint
-    from tiltrotor_sitl.mavlink.links import LinkSpec
-    from tiltrotor_sitl.mavlink.transports import open_link
-    from tiltrotor_sitl.service.loop import Service
-    from tiltrotor_sitl.service.pacing import Pacer
-    from tiltrotor_sitl.service.vehicle import Vehicle
-
-    sinks = [_sink(), _sink()]
-
-    def links():
-        return [open_link(LinkSpec("udpout", "127.0.0.1", s.getsockname()[1], prof)) for s, prof in zip(sinks, ("gcs", "api"))]
-    v = Vehicle(load_settings(None, None), Home(), 1)
-    v.console = lambda line: None
-    recorded = []
-
-    class Recorder:
-        def publish(self, snap, status):
-            if snap.t_us > 10_000_000:
-                recorded.append((snap, status))
-
-        def status_text(self, *_a):
-            pass
-
-        def close(self):
-            pass
-    svc = Service(v, MavlinkEndpoint(v, links(), 0, 0), Pacer(None), extra_sinks=[Recorder()], duration_us=40_000_000)
-    v.flight.arm(0, v.snapshot)
-    v.flight.takeoff(0, v.snapshot, 3.0)
-    v.events.extend(v.flight.drain()[0])
-    svc.run()
-
-    def replay(compiled: bool) -> tuple[float, int]:
-        ep = MavlinkEndpoint(v, links(), recorded[0][0].t_us, 0)
-        ep.coalesce_bytes = 8000  # what run --speedup max sets (cli/run_vehicle.py)
-        if not compiled:
-            ep.compiled = None
-        frames = [0]
-        ep.record = lambda t, fr, link=None: frames.__setitem__(0, frames[0] + len(fr))
-        c0 = time.process_time()
-        for snap, status in recorded:
-            ep.publish(snap, status)
-        dt = time.process_time() - c0
-        ep.close()
-        return dt, frames[0]
-    runs = {True: [], False: []}
-    for _ in range(int(os.environ.get("TILTROTOR_BENCH_RUNS", "5"))):
-        for compiled in (False, True):
-            runs[compiled].append(replay(compiled))
-    for s in sinks:
-        s.close()
-    n_frames = runs[True][0][1]
-    assert n_frames == runs[False][0][1]
-    med = {k: statistics.median(r[0] for r in rs) for k, rs in runs.items()}
-    it = len(recorded)
-    print(f"\n[bench] telemetry publish over {it} iterations ({n_frames / it:.1f} frames each, GCS + API): "
-          f"compiled {med[True] / it * 1e6:.1f} us/iteration = {med[True] / n_frames * 1e9:.0f} ns/frame; "
-          f"Python path {med[False] / it * 1e6:.1f} us/iteration = {med[False] / n_frames * 1e9:.0f} ns/frame; "
-          f"ratio {med[False] / med[True]:.2f}x (target <= 3000 ns/frame)")
 
 
 def _cpu_seconds(pid: int) -> float:

@@ -280,8 +280,6 @@ def warmup_main(args: argparse.Namespace) -> int:
     kernel.py (or in $NUMBA_CACHE_DIR), so later runs start in well under a second either way."""
     from ..core import backend
     from ..core.sim import Simulation
-    from ..mavlink.codec import Telemetry
-    from ..mavlink.compiled import CompiledTelemetry
 
     def fly() -> None:
         sim = Simulation()
@@ -297,7 +295,6 @@ def warmup_main(args: argparse.Namespace) -> int:
         backend.select(chosen)
     t1 = time.perf_counter()
     fly()
-    CompiledTelemetry(Telemetry(None, None, 0), 1)  # the service's telemetry kernel (mavlink/telemetry_kernel.py)
     print(f"numba kernels ready ({t1 - t0:.1f} s; cache: {os.environ.get('NUMBA_CACHE_DIR', 'next to the package')}); "
           f"this process runs the {chosen.value} kernel ({time.perf_counter() - t1:.2f} s)")
     return 0

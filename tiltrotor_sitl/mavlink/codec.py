@@ -64,40 +64,12 @@ _GEOFENCE = mav.MAV_SYS_STATUS_GEOFENCE
 
 UINT16_MAX = 65535
 INT16_MAX = 32767
-#: HIGHRES_IMU fields_updated: every field but the differential pressure's neighbours (bits 0-12)
-HIGHRES_IMU_FIELDS = 0x1FFF
-#: the named values' names (NAMED_VALUE_FLOAT / NAMED_VALUE_INT, char[10])
-NAME_DET_RATIO, NAME_GAIT_PHASE, NAME_SAT_COUNT = b"DET_RATIO", b"GAIT_PHASE", b"SAT_COUNT"
 
 # battery model (see the module doc)
 BATTERY_CELLS = 3
 BATTERY_CAPACITY_MAH = 5000.0
 BATTERY_EFFICIENCY = 0.7
 CELL_FULL_V, CELL_EMPTY_V = 4.2, 3.5
-
-
-def system_status(st) -> int:
-    """HEARTBEAT's system_status for a VehicleStatus."""
-    return mav.MAV_STATE_CRITICAL if st.failsafe else mav.MAV_STATE_ACTIVE if st.armed else mav.MAV_STATE_STANDBY
-
-
-def mission_mode(st) -> int:
-    """MISSION_CURRENT's mission_mode: 1 while the mission is flown."""
-    return 1 if st.mode == "AUTO.MISSION" else 0
-
-
-def sensors_present(v) -> int:
-    """SYS_STATUS' present (= enabled) sensor bits; the fence bit while a fence is configured."""
-    return _SENSORS | _PREARM | (_GEOFENCE if v.flight.geofence_enabled else 0)
-
-
-def sensors_health(v) -> int:
-    return _SENSORS | (_PREARM if v.prearm_ok else 0) | (0 if v.flight.geofence_breached else _GEOFENCE)
-
-
-def gps_accuracy_mm(noise_m: float) -> int:
-    """GPS_RAW_INT h_acc/v_acc from the configured GNSS noise (at least 1 mm)."""
-    return max(1, int(noise_m * 1000))
 
 
 def _clamp_i(v: float, lo: int, hi: int) -> int:
@@ -156,6 +128,7 @@ class Telemetry(Px4Messages):
         self._failed: set[int] = set()
         self._att = None
         self._euler = None
+        self._rot = None
         self._pos = None
         self._geo = None
         self.builders = {
@@ -189,7 +162,7 @@ class Telemetry(Px4Messages):
         self.snap = snap
         self.status = status
         self._cache.clear()
-        self._att = self._pos = self._geo = self._euler = None
+        self._att = self._pos = self._geo = self._euler = self._rot = None
         self.battery.update(snap.t_us, snap, self.vehicle.config.vehicle.k_m_N_m_s2_rad2)
 
     def payloads(self, msgid: int) -> list[bytes]:
@@ -224,6 +197,12 @@ class Telemetry(Px4Messages):
             self._att = (q, rpy, rates)
         return self._att
 
+    def rot(self):
+        """R_ned_frd (world NED <- body FRD) as a matrix."""
+        if self._rot is None:
+            self._rot = frames.quat_to_matrix(self.att()[0])
+        return self._rot
+
     def pos(self):
         """(position NED, velocity NED)."""
         if self._pos is None:
@@ -244,14 +223,17 @@ class Telemetry(Px4Messages):
     # ------------------------------------------------------------------ builders
     def _heartbeat(self) -> bytes:
         st = self.status
+        system_status = (mav.MAV_STATE_CRITICAL if st.failsafe else
+                         mav.MAV_STATE_ACTIVE if st.armed else mav.MAV_STATE_STANDBY)
         return P[mav.MAVLINK_MSG_ID_HEARTBEAT].payload(mav.MAV_TYPE_QUADROTOR, mav.MAV_AUTOPILOT_PX4, px4.base_mode(st.mode, st.armed),
-                            px4.custom_mode(st.mode), system_status(st), 3)
+                            px4.custom_mode(st.mode), system_status, 3)
 
     def _sys_status(self) -> bytes:
         v = self.vehicle
-        present = sensors_present(v)
+        fence = _GEOFENCE if v.flight.geofence_enabled else 0
+        health = _SENSORS | (_PREARM if v.prearm_ok else 0) | (0 if v.flight.geofence_breached else _GEOFENCE)
         b = self.battery
-        return P[mav.MAVLINK_MSG_ID_SYS_STATUS].payload(present, present, sensors_health(v),
+        return P[mav.MAVLINK_MSG_ID_SYS_STATUS].payload(_SENSORS | _PREARM | fence, _SENSORS | _PREARM | fence, health,
                             int(v.load_permille),
                             int(b.cell_voltage * BATTERY_CELLS * 1000), _clamp_i(b.current_a * 100, -1, 32767),
                             int(round(b.remaining * 100)), 0, min(v.errors_comm, UINT16_MAX), 0, 0, 0, 0, 0, 0, 0)
@@ -289,7 +271,8 @@ class Telemetry(Px4Messages):
         vn, ve, _ = frames.enu_to_ned(ms.gnss_velocity_enu_m_s)
         speed = math.hypot(vn, ve)
         cog = int(round(math.degrees(math.atan2(ve, vn)) * 100)) % 36000 if speed > 0.2 else UINT16_MAX
-        acc_mm = gps_accuracy_mm(self.vehicle.config.simulation.gps_noise_m)
+        noise = self.vehicle.config.simulation.gps_noise_m
+        acc_mm = max(1, int(noise * 1000))
         return P[mav.MAVLINK_MSG_ID_GPS_RAW_INT].payload(ms.gnss_t_us, mav.GPS_FIX_TYPE_3D_FIX, int(round(lat * 1e7)), int(round(lon * 1e7)),
                              int(round(alt * 1000)), 80, 120, _clamp_i(speed * 100, 0, 65534), cog, 12,
                              int(round(alt * 1000)), acc_mm, acc_mm, 10, 0, 0)
@@ -333,7 +316,7 @@ class Telemetry(Px4Messages):
         gyr = frames.flu_to_frd(ms.gyro_flu_rad_s)
         mag = frames.flu_to_frd(ms.mag_flu_gauss)
         return P[mav.MAVLINK_MSG_ID_HIGHRES_IMU].payload(ms.imu_t_us, acc[0], acc[1], acc[2], gyr[0], gyr[1], gyr[2], mag[0], mag[1], mag[2],
-                              ms.pressure_hpa, 0.0, ms.pressure_altitude_m, ms.temperature_c, HIGHRES_IMU_FIELDS, 0)
+                              ms.pressure_hpa, 0.0, ms.pressure_altitude_m, ms.temperature_c, 0x1FFF, 0)
 
     def _vfr_hud(self) -> bytes:
         s = self.snap
@@ -341,11 +324,9 @@ class Telemetry(Px4Messages):
         (_, _, yaw), _ = self.euler()
         wind = self.vehicle.config.plant.wind_enu_m_s
         v = s.velocity_enu_m_s
-        # sums written out (left to right; Python >= 3.12's sum() compensates): telemetry_kernel's order
-        air = math.sqrt((v[0] - wind[0]) ** 2 + (v[1] - wind[1]) ** 2 + (v[2] - wind[2]) ** 2)
+        air = math.sqrt(sum((v[k] - wind[k]) ** 2 for k in range(3)))
         wmax = self.vehicle.config.limits.rotor_speed_max_rad_s
-        w1, w2, w3, w4 = s.rotor_speed_rad_s
-        thr = (abs(w1) + abs(w2) + abs(w3) + abs(w4)) / (4 * wmax) * 100
+        thr = sum(abs(x) for x in s.rotor_speed_rad_s) / (4 * wmax) * 100
         heading = int(round(math.degrees(yaw))) % 360
         return P[mav.MAVLINK_MSG_ID_VFR_HUD].payload(air, math.hypot(vn, ve), heading, _clamp_i(thr, 0, 100),
                              self.vehicle.home.alt_m + s.position_enu_m[2], -vd)
@@ -369,7 +350,7 @@ class Telemetry(Px4Messages):
     def _odometry(self) -> bytes:
         (x, y, z), v_ned = self.pos()
         q, _, (wr, wp, wy) = self.att()
-        v_frd = frames.world_to_body(q, v_ned)  # PX4 reports the velocity in the body frame
+        v_frd = self.rot().T @ v_ned  # PX4 reports the velocity in the body frame
         nan_cov = (math.nan,) + (0.0,) * 20
         return P[mav.MAVLINK_MSG_ID_ODOMETRY].payload(self.snap.t_us, mav.MAV_FRAME_LOCAL_NED, mav.MAV_FRAME_BODY_FRD, x, y, z, q,
                               float(v_frd[0]), float(v_frd[1]), float(v_frd[2]), wr, wp, wy, nan_cov, nan_cov,
@@ -378,16 +359,15 @@ class Telemetry(Px4Messages):
     def _named_value_float(self) -> list[bytes]:
         s = self.snap
         t = self.time_boot_ms
-        nvf = P[mav.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT].payload
-        return [nvf(t, NAME_DET_RATIO, s.det_ratio), nvf(t, NAME_GAIT_PHASE, s.gait_phase)]
+        return [P[mav.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT].payload(t, b"DET_RATIO", s.det_ratio), P[mav.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT].payload(t, b"GAIT_PHASE", s.gait_phase)]
 
     def _named_value_int(self) -> bytes:
-        return P[mav.MAVLINK_MSG_ID_NAMED_VALUE_INT].payload(self.time_boot_ms, NAME_SAT_COUNT, min(self.snap.saturated_steps, 2 ** 31 - 1))
+        return P[mav.MAVLINK_MSG_ID_NAMED_VALUE_INT].payload(self.time_boot_ms, b"SAT_COUNT", min(self.snap.saturated_steps, 2 ** 31 - 1))
 
     def _mission_current(self) -> bytes:
         v = self.vehicle
-        return P[mav.MAVLINK_MSG_ID_MISSION_CURRENT].payload(v.mission_seq, v.mission_total, v.mission_state,
-                                                             mission_mode(self.status))
+        return P[mav.MAVLINK_MSG_ID_MISSION_CURRENT].payload(v.mission_seq, v.mission_total, v.mission_state, 1 if self.status.mode == "AUTO.MISSION"
+                             else 0)
 
 
 #: STATUSTEXT's text field (char[50])

@@ -32,7 +32,6 @@ from ..flight.manual import Sticks
 from ..flight.types import FlightMode, Setpoint, Severity
 from . import codec, px4
 from .codec import P, Telemetry
-from .compiled import CompiledTelemetry
 from .setpoints import SetpointError, setpoint_from_global, setpoint_from_local
 from .commands import CommandProtocol
 from .links import MAX_DATAGRAM, FrameSplitter, Link
@@ -91,9 +90,6 @@ class MavlinkEndpoint(StreamRequests):
         self.system_id = vehicle.system_id
         self.telemetry = Telemetry(vehicle, vehicle.geo, epoch_us)
         self.links = [LinkState(l, self.system_id, t0_us, self.telemetry.streamable, link_rate_B_s) for l in links]
-        #: the compiled telemetry path (compiled.py; None: every frame is built by codec.Telemetry)
-        self.compiled: CompiledTelemetry | None = CompiledTelemetry(self.telemetry, len(self.links))
-        self._framers = [ls.framer for ls in self.links]
         self._budget_checked = False
         self._apply_signing()
         #: every socket of every link (the service adds its wake-up socket); see links.py
@@ -222,33 +218,17 @@ class MavlinkEndpoint(StreamRequests):
         if not self._budget_checked:
             self._check_budgets()
         self._expire_client_rates()
-        dues = [ls.schedule.due(t) for ls in self.links]
-        built = self._compiled_frames(snapshot, dues) if self.compiled is not None else None
-        if built is not None:
-            for ls, frames_ in zip(self.links, built):
-                ls.out.extend(frames_)
-        else:
-            for ls, due in zip(self.links, dues):
-                frame = ls.framer.frame
-                out = ls.out
-                for msgid in due:
-                    crc = P[msgid].crc_extra
-                    for payload in tel.payloads(msgid):
-                        out.append(frame(msgid, crc, payload))
+        for ls in self.links:
+            due = ls.schedule.due(t)
+            if not due:
+                continue
+            frame = ls.framer.frame
+            out = ls.out
+            for msgid in due:
+                crc = P[msgid].crc_extra
+                for payload in tel.payloads(msgid):
+                    out.append(frame(msgid, crc, payload))
         self.flush(coalesce=True)
-
-    def _compiled_frames(self, snapshot, dues: list[list[int]]) -> list[list[bytes]] | None:
-        """The iteration's frames from the compiled path, or None for the Python path: signed
-        links (signing.py signs in Python), nothing due, or a case compiled.py hands back.  A
-        fault in it is reported once and the Python path serves from then on."""
-        if self.signing.enabled or not any(dues):
-            return None
-        try:
-            return self.compiled.frames(snapshot, dues, self._framers)
-        except Exception as exc:  # never the vehicle's end: the Python path builds the same frames
-            self.compiled = None
-            self.vehicle.report_exception("the compiled telemetry path (the Python path serves from now on)", exc)
-            return None
 
     def status_text(self, t_us: int, severity: int, text: str) -> None:
         self._text_id = (self._text_id % 65535) + 1
