@@ -5,14 +5,14 @@ and a Zenoh logger recording ``state``.  Checked:
 * memory: the service's RSS grows by < 5% from the end of the warm-up (first 20%) to the end;
 * no time-dependent slowdown: the service's CPU time per simulated second (utime + stime from
   /proc, sampled against the vehicle clock) in the last quarter of the run is at most 1.2x the
-  first quarter's over the hour (2x in the 5-minute CI run, whose quarters are a few seconds).
+  first quarter's over the hour (2x in the 15-minute CI run, whose quarters are a few seconds).
   CPU time, not wall time: the work per simulated second is what grows if something leaks
   into the loop, and other jobs on a shared machine stretch wall time but hardly CPU time.
   The real-time factors of the first and last quarters are reported, not asserted;
 * zero gaps: the logger found no missing sequence number and got every 50 Hz sample; the
   service's state table has a row every 20 ms; its heartbeat never skipped.
 
-The default run simulates 5 minutes (CI); the full hour is ``@pytest.mark.slow``:
+The default run simulates 15 minutes (CI); the full hour is ``@pytest.mark.slow``:
     .venv/bin/python -m pytest -s -m slow tests/hardening/test_soak.py
 """
 
@@ -262,8 +262,11 @@ def check(res: dict, sim_s: float, cpu_ratio: float) -> str:
     return summary
 
 
-def test_soak_five_minutes(tmp_path):
-    sim_s = float(os.environ.get("TILTROTOR_SOAK_S", 300))
+def test_soak_fifteen_minutes(tmp_path):
+    # 15 simulated minutes (~15 s at --speedup max), not 5: after 5 the allocator has not yet
+    # settled (RSS +4.4 to +7.9 % from the first 20 % to the end, on main and on the commit before;
+    # 900 s: +0.53 %, 1800 s: +0.11 %, 2026-12-15): growth that stops is warm-up, not a leak
+    sim_s = float(os.environ.get("TILTROTOR_SOAK_S", 900))
     check(soak(tmp_path, sim_s), sim_s, cpu_ratio=2.0)
 
 

@@ -245,9 +245,7 @@ class StateTableWriter(_Writer):
         self.interval_us = interval_us
         self.columns = layout.LOG_COLUMNS
         self._schema = state_table.schema(self.columns)
-        #: the snapshots' values tuples since the last flush (layout.SNAPSHOT_COLUMNS, the table
-        #: row first): a list append per row, one array of the block at flush
-        self._rows: list[tuple[float, ...]] = []
+        self._buf = np.empty((self.BLOCK, layout.N_LOG))
         self._n = 0
         self.rows = 0
         self.next_us = 0
@@ -275,7 +273,7 @@ class StateTableWriter(_Writer):
         if self.stopped:
             self.dropped += 1
             return
-        self._rows.append(snapshot.values)
+        self._buf[self._n] = snapshot.table_row
         self._n += 1
         self.rows += 1
         if self._n == self.BLOCK:
@@ -287,10 +285,7 @@ class StateTableWriter(_Writer):
             self._header = b""
         if not self._n and not (header_only and self._header):
             return
-        block = (np.array(self._rows, dtype=np.float64)[:, :layout.N_LOG] if self._rows
-                 else np.empty((0, layout.N_LOG)))
-        self._rows = []
-        table = state_table.arrow_table(state_table.contiguous_columns(block), self.columns)
+        table = state_table.arrow_table(state_table.contiguous_columns(self._buf[:self._n]), self.columns)
         data = state_table.csv_rows(table) if self._n else b""
         header, self._header = self._header, b""
         self._header_in_block = bool(header)
