@@ -1,13 +1,15 @@
 """`tiltrotor-sitl simulate` as a user runs it (README "The paper's simulation")."""
 
 import json
+import os
+import subprocess
 
 import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
 from tiltrotor_sitl.core import kernel
-from support.service import run_cli
+from support.service import CLI, ROOT, run_cli
 
 
 
@@ -109,9 +111,6 @@ def test_unwritable_output_folder_exits_2(tmp_path):
 
 def test_a_reader_that_goes_away_ends_simulate_quietly_with_141(tmp_path):
     # stdout is a pipe whose reader is already gone: the first line cannot be written
-    import os
-    import subprocess
-    from support.service import CLI, ROOT
     r, w = os.pipe()
     os.close(r)
     try:

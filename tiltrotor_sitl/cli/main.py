@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import os
+import signal
 import sys
 
 from ..errors import CliError
@@ -85,15 +86,16 @@ def _stdout_gone() -> int:
     """The reader of stdout went away (``simulate | head -1``).  End as a C tool killed by SIGPIPE
     would: exit 141 and no traceback.  Nothing written is lost: ``simulate`` prints one line
     before its run and its summary only after its files are closed, so a reader gone before the
-    first line stops it before any file exists, and one gone later cuts only the summary.  stdout is pointed at /dev/null first, so the
-    interpreter's final flush of what is still buffered cannot fail a second time."""
+    first line stops it before any file exists, and one gone later cuts only the summary.  stdout
+    is pointed at /dev/null first, so the interpreter's final flush of what is still buffered
+    cannot fail a second time."""
     try:
         devnull = os.open(os.devnull, os.O_WRONLY)
         os.dup2(devnull, sys.stdout.fileno())
         os.close(devnull)
     except (OSError, ValueError):  # stdout closed or replaced by something without a descriptor
         pass
-    return 128 + 13  # 128 + SIGPIPE, as the shell reports a process its signal ended
+    return 128 + signal.SIGPIPE  # as the shell reports a process its signal ended
 
 
 def _exit_now(code: int) -> None:
