@@ -188,3 +188,23 @@ def test_tlog_from_the_service_converts_to_the_same_columns(tmp_path):
     assert 140 <= len(t["t_s"]) <= 160
     assert np.all(np.diff(t["t_us"]) > 0) and t["mode"][-1] == "AUTO.LOITER"
     assert all(abs(z) < 1e-6 for z in t["z_m"])  # landed at home
+
+
+def test_a_log_that_reaches_max_mb_stops_by_itself_and_stays_whole(sink, tmp_path):
+    """No --samples, no --duration: only the size cap can end this recording."""
+    global _current_sink
+    _current_sink = sink
+    out = tmp_path / "cap.csv"
+    proc = start_logger(sink.port, out, "--max-mb", "0.1", "--flush-s", "0.05")
+    sim = Simulation()
+    publish(sink, sim, 3000)
+    stdout, stderr = proc.communicate(timeout=60)
+    assert proc.returncode == 0, stderr
+    assert "stopped at --max-mb 0.1 MB (" in stdout and "Traceback" not in stderr
+    with open(out, newline="") as f:
+        seqs = [int(r["seq"]) for r in csv.DictReader(f)]
+    assert seqs == list(range(len(seqs)))  # whole: every row parses, none lost before the cap
+    meta = json.loads(out.with_name("cap.csv.meta.json").read_text())
+    on_disk = out.stat().st_size + sum(p.stat().st_size for p in tmp_path.glob("cap.csv.*"))
+    assert on_disk >= 0.1 * (1 << 20) and meta["samples_written"] == len(seqs)
+    assert meta["status"].startswith("stopped at --max-mb 0.1 MB")

@@ -30,7 +30,9 @@ cut back to its last complete line, Parquet parts complete), the stop line says 
 lost, and the exit code is 1.  A sidecar ``<log>.meta.json``, rewritten at every flush, says
 how many samples were received and written, the gaps by sequence number, and how many rows
 at most were still in memory (what a hard kill, e.g. SIGKILL, could lose).  Status events
-(mode changes, STATUSTEXT) go to ``<log>.events.jsonl``.
+(mode changes, STATUSTEXT) go to ``<log>.events.jsonl``.  ``--max-mb`` caps the log and its
+sidecars together (default 1024 MB, as ``run --max-log-mb``): reaching it ends the recording
+like ``--duration`` does, exit 0, and the stop line says so (``log_recorder``, "Size cap").
 """
 
 from __future__ import annotations
@@ -44,7 +46,8 @@ from pathlib import Path
 
 from ..argtypes import plain_text, positive_float as _positive_float, sysid_or_all
 from ..errors import CliError
-from ..telemetry.log_recorder import Recorder, SequenceTracker, Verdict, sidecar_paths  # noqa: F401  (re-exported)
+from ..telemetry.log_recorder import (  # noqa: F401  (SequenceTracker, Verdict: re-exported)
+    DEFAULT_MAX_MB, Recorder, SequenceTracker, Verdict, log_bytes_on_disk, sidecar_paths)
 from ..telemetry.log_schema import LOG_COLUMN_NAMES, LOG_COLUMNS_TYPED, LOG_SCHEMA  # noqa: F401  (re-exported)
 from ..telemetry.log_sources import DEFAULT_CONNECT, mavlink_samples, zenoh_samples
 from ..telemetry.log_writers import DiskError, check_resumable
@@ -92,6 +95,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     stop.add_argument("--samples", type=_count, metavar="N", help="stop after N state samples")
     stop.add_argument("--until-gone", action="store_true",
                       help="stop when the vehicle's liveliness token <prefix>/<sysid>/alive disappears (Zenoh)")
+    stop.add_argument("--max-mb", type=_positive_float, default=DEFAULT_MAX_MB, metavar="MB",
+                      help=f"stop once the log and its sidecars reach MB megabytes on disk (default {DEFAULT_MAX_MB:g}; "
+                           "checked at each flush, so passed by at most one flush)")
     p.add_argument("--wait", type=_positive_float, default=DEFAULT_WAIT_S, metavar="S",
                    help=f"fail if no sample arrives within S seconds (default {DEFAULT_WAIT_S:g}; live sources)")
     p.add_argument("--flush-s", type=_positive_float, default=DEFAULT_FLUSH_S, metavar="S",
@@ -161,6 +167,9 @@ def log_main(args: argparse.Namespace) -> int:
     if args.tlog and not Path(args.tlog).is_file():
         raise CliError(f"--tlog {args.tlog}: no such file")
     out, fmt = check_output(args)
+    if args.resume and log_bytes_on_disk(out) >= args.max_mb * (1 << 20):
+        raise CliError(f"--out {out}: it and its sidecars already hold {log_bytes_on_disk(out):,} bytes, "
+                       f"at or over --max-mb {args.max_mb:g}: raise --max-mb or choose a new path")
     source = (f"tlog:{args.tlog}" if args.tlog else f"mavlink:{args.mavlink}" if args.mavlink else
               f"zenoh:{','.join(args.zenoh_connect) or (args.zenoh_config or DEFAULT_CONNECT)}"
               f" {args.prefix}/{args.sysid}/state")
@@ -174,7 +183,8 @@ def log_main(args: argparse.Namespace) -> int:
     try:
         try:
             import orjson
-            recorder = Recorder(out, fmt, source, args.flush_s, resume=args.resume, dumps=orjson.dumps)
+            recorder = Recorder(out, fmt, source, args.flush_s, resume=args.resume, dumps=orjson.dumps,
+                                max_mb=args.max_mb)
         except (OSError, DiskError) as exc:
             raise CliError(f"cannot write {out}: {getattr(exc, 'strerror', None) or exc}") from None
         status = _record(args, recorder, bool(sources), stop_signal)
@@ -199,7 +209,7 @@ def _record(args: argparse.Namespace, recorder: Recorder, mavlink: bool, stop_si
         + (f"; resuming after {recorder.writer.rows_before} rows" if args.resume and recorder.writer.rows_before else ""))
 
     def should_stop() -> bool:
-        return bool(stop_signal) or recorder.vehicle_gone or recorder.disk_error is not None or (
+        return bool(stop_signal) or recorder.vehicle_gone or recorder.disk_error is not None or bool(recorder.full) or (
             args.samples is not None and recorder.state_samples >= args.samples) or (
             args.duration is not None and time.monotonic() - t_start >= args.duration)
 
@@ -230,6 +240,8 @@ def _record(args: argparse.Namespace, recorder: Recorder, mavlink: bool, stop_si
         return f"stopped by {stop_signal[0]}"
     if recorder.vehicle_gone:
         return "vehicle gone (liveliness token removed)"
+    if recorder.full:
+        return recorder.full
     return "complete"
 
 

@@ -14,6 +14,14 @@ order) and is written.  ``missing`` is the seq range seen minus the distinct sam
 received.  A sample older than the fingerprint window (``stale``) cannot be checked and is
 dropped, counted.  When the vehicle's liveliness token goes away and its seq then goes back
 (the service restarted), a new *epoch* starts: its seq begins again and is not a conflict.
+
+**Size cap** (``log --max-mb``, default :data:`DEFAULT_MAX_MB`, the same as ``run --max-log-mb``):
+the log and its sidecars together.  The size on disk is read after each flush (and at the
+start, for ``--resume``); once it reaches the cap the recording stops as it would at
+``--duration``: what was received is written, the files are closed whole, and the stop line
+and the sidecar say so.  A columnar file's size is only known once written (Parquet
+compresses), so the cap can be passed by at most one flush: ``--flush-s`` of samples, and never
+more than :data:`MAX_ROWS_IN_MEMORY` rows and as many event lines.
 """
 
 from __future__ import annotations
@@ -27,6 +35,7 @@ from typing import Any, Callable
 
 from .log_schema import LOG_SCHEMA, decode_payload, digest, validate_state
 from .log_writers import AppendFile, ColumnarWriter, DiskError, atomic_write_json
+from .recorder import DEFAULT_MAX_LOG_MB as DEFAULT_MAX_MB
 
 #: fingerprints kept per vehicle (about 150 B each: 2.5 MB per vehicle at most)
 SEQ_WINDOW = 1 << 14
@@ -132,12 +141,30 @@ def sidecar_paths(out: Path) -> dict[str, Path]:
     return {kind: out.with_name(f"{out.name}.{kind}") for kind in ("meta.json", "events.jsonl", "conflicts.jsonl")}
 
 
+def log_bytes_on_disk(out: Path) -> int:
+    """The log (a file, or a directory of Parquet parts) and its sidecars, in bytes."""
+    total = 0
+    for path in (out, *sidecar_paths(out).values()):
+        try:
+            if path.is_dir():
+                total += sum(f.stat().st_size for f in path.rglob("*") if f.is_file())
+            elif path.exists():
+                total += path.stat().st_size
+        except OSError:  # a part removed under us: the next flush reads again
+            pass
+    return total
+
+
 class Recorder:
     """Checks each sample, feeds the writer, counts, and writes the sidecar at each flush.
     Every write failure is raised as :class:`DiskError` (the caller stops the recording)."""
 
-    def __init__(self, out: Path, fmt: str, source: str, flush_s: float, *, resume: bool = False, dumps=None):
+    def __init__(self, out: Path, fmt: str, source: str, flush_s: float, *, resume: bool = False, dumps=None,
+                 max_mb: float = DEFAULT_MAX_MB):
         paths = sidecar_paths(out)
+        self.max_mb = max_mb
+        #: set once the files on disk reach ``max_mb`` (module doc, "Size cap"): the recording stops
+        self.full: str | None = None
         self.out, self.meta_path, self.conflicts_path = out, paths["meta.json"], paths["conflicts.jsonl"]
         self.previous = _read_json(self.meta_path) if resume else None
         self.writer = open_writer(out, fmt, resume=resume)
@@ -165,6 +192,12 @@ class Recorder:
         self.vehicle_gone = False
         self._last_flush = time.monotonic()
         self.write_meta()
+        self._check_size()
+
+    def _check_size(self) -> None:
+        size = log_bytes_on_disk(self.out)
+        if self.full is None and size >= self.max_mb * (1 << 20):
+            self.full = f"stopped at --max-mb {self.max_mb:g} MB ({size:,} bytes on disk)"
 
     @property
     def state_samples(self) -> int:
@@ -235,7 +268,7 @@ class Recorder:
 
     def due(self) -> bool:
         return (time.monotonic() - self._last_flush >= self.flush_s
-                or len(self.writer.rows) >= MAX_ROWS_IN_MEMORY)
+                or len(self.writer.rows) >= MAX_ROWS_IN_MEMORY or len(self._event_lines) >= MAX_ROWS_IN_MEMORY)
 
     def flush(self) -> None:
         self._last_flush = time.monotonic()
@@ -249,6 +282,7 @@ class Recorder:
                 self._conflict_file = AppendFile(self.conflicts_path, resume=True)
             self._conflict_file.write(lines)
         self.write_meta()
+        self._check_size()
 
     def summary(self) -> dict[str, Any]:
         missing = sum(t.missing for t in self.trackers.values())
@@ -269,6 +303,7 @@ class Recorder:
             "duplicates": sum(t.duplicates for t in self.trackers.values()),
             "schema_warnings": sorted(self.schema_warnings),
             "disk_error": self.disk_error,
+            "max_mb": self.max_mb, "size_cap_reached": self.full,
             "resumed": None if not self._resume else {
                 "rows_before": w.rows_before, "torn_bytes_cut": w.torn_bytes_cut,
                 "previous_status": (self.previous or {}).get("status"),
