@@ -220,14 +220,8 @@ class MavlinkEndpoint(StreamRequests):
         self._expire_client_rates()
         for ls in self.links:
             due = ls.schedule.due(t)
-            if not due:
-                continue
-            frame = ls.framer.frame
-            out = ls.out
-            for msgid in due:
-                crc = P[msgid].crc_extra
-                for payload in tel.payloads(msgid):
-                    out.append(frame(msgid, crc, payload))
+            if due:
+                ls.framer.frame_each(due, tel.current, ls.out)
         self.flush(coalesce=True)
 
     def status_text(self, t_us: int, severity: int, text: str) -> None:

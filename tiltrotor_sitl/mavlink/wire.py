@@ -9,9 +9,11 @@ default links and must run >= 100x real time, so telemetry is built here instead
   from the generated dialect, nothing is re-declared);
 * a payload is packed once per loop iteration and shared by every link;
 * a :class:`Framer` per link adds the header with that link's sequence number and the
-  CRC (fastcrc).  MAVLink 2 signing (docs/mavlink.md "Signing") belongs in :meth:`Framer.frame`:
-  set ``sign`` to a callable that takes the unsigned frame (with INCOMPAT_FLAG_SIGNED
-  set) and returns the 13-byte signature.
+  CRC (fastcrc); :meth:`Framer.frame_each` frames a loop iteration's telemetry for one link
+  in one call, without a method call and two lookups per frame, and :meth:`Framer.frame`
+  is the same code for one frame.  MAVLink 2 signing (docs/mavlink.md "Signing") belongs
+  there: set ``sign`` to a callable that takes the unsigned frame (with
+  INCOMPAT_FLAG_SIGNED set) and returns the 13-byte signature.
 
 tests/unit/test_mavlink_codec.py (``test_every_packer_matches_pymavlink_byte_for_byte``) checks
 every packer against pymavlink's own encoder, byte for byte.
@@ -20,7 +22,7 @@ every packer against pymavlink's own encoder, byte for byte.
 from __future__ import annotations
 
 import struct
-from typing import Callable
+from typing import Callable, Iterable, Mapping, Sequence
 
 from fastcrc.crc16 import mcrf4xx
 from pymavlink.dialects.v20 import common as mav
@@ -30,6 +32,8 @@ _CRC = struct.Struct("<H")
 _EXTRA = [bytes((i,)) for i in range(256)]
 MAGIC_V2 = 0xFD
 INCOMPAT_SIGNED = 0x01
+#: msgid -> CRC_EXTRA, from the dialect
+_CRC_EXTRA = {msgid: cls.crc_extra for msgid, cls in mav.mavlink_map.items()}
 
 
 class Packer:
@@ -96,20 +100,39 @@ class Framer:
         self.sign: Callable[[bytes], bytes] | None = None
 
     def frame(self, msgid: int, crc_extra: int, payload: bytes) -> bytes:
+        """One frame of ``payload`` (``crc_extra``: the message's CRC_EXTRA, from the dialect)."""
+        out: list[bytes] = []
+        self._frame_each((msgid,), {msgid: (payload,)}, out, {msgid: crc_extra})
+        return out[0]
+
+    def frame_each(self, msgids: Iterable[int], payloads: Mapping[int, Sequence[bytes]], out: list[bytes]) -> None:
+        """Append to ``out`` a frame of each of ``payloads[msgid]``, for each msgid in turn, one
+        sequence number each: the telemetry path, one call per link and loop iteration
+        (``payloads`` is :attr:`.codec.Telemetry.current`)."""
+        self._frame_each(msgids, payloads, out, _CRC_EXTRA)
+
+    def _frame_each(self, msgids, payloads, out, crc_extra) -> None:
+        sign = self.sign
+        flags = 0 if sign is None else INCOMPAT_SIGNED
         seq = self.seq
-        self.seq = (seq + 1) & 0xFF
-        # the header after the magic byte: len, incompat, compat, seq, then the 5 bytes that
-        # are the same for every frame of a message id on this framer (sysid, compid, msgid)
-        tail = self._tails.get(msgid)
-        if tail is None:
-            tail = self._tails[msgid] = _HDR9.pack(0, 0, 0, 0, self.system_id, self.component_id,
-                                                   msgid & 0xFFFF, msgid >> 16)[4:]
-        if self.sign is None:
-            body = bytes((len(payload), 0, 0, seq)) + tail + payload
-            return b"\xfd" + body + _CRC.pack(mcrf4xx(_EXTRA[crc_extra], mcrf4xx(body)))
-        body = bytes((len(payload), INCOMPAT_SIGNED, 0, seq)) + tail + payload
-        out = b"\xfd" + body + _CRC.pack(mcrf4xx(_EXTRA[crc_extra], mcrf4xx(body)))
-        return out + self.sign(out)
+        tails = self._tails
+        append = out.append
+        try:
+            for msgid in msgids:
+                # after len, incompat, compat, seq: the 5 header bytes that are the same for
+                # every frame of a message id on this framer (sysid, compid, msgid)
+                tail = tails.get(msgid)
+                if tail is None:
+                    tail = tails[msgid] = _HDR9.pack(0, 0, 0, 0, self.system_id, self.component_id,
+                                                     msgid & 0xFFFF, msgid >> 16)[4:]
+                extra = _EXTRA[crc_extra[msgid]]
+                for payload in payloads[msgid]:
+                    body = bytes((len(payload), flags, 0, seq)) + tail + payload
+                    frame = b"\xfd" + body + _CRC.pack(mcrf4xx(extra, mcrf4xx(body)))
+                    seq = (seq + 1) & 0xFF
+                    append(frame if sign is None else frame + sign(frame))
+        finally:  # the numbers of the frames made stay used, whatever raised
+            self.seq = seq
 
     def message(self, p: Packer, *values) -> bytes:
         return self.frame(p.msgid, p.crc_extra, p.payload(*values))
