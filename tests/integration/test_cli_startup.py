@@ -19,9 +19,10 @@ from tiltrotor_sitl.cli.main import build_parser
 from tiltrotor_sitl.cli.simulate import build_run
 from tiltrotor_sitl.core import backend, layout
 from tiltrotor_sitl.core.sim import Simulation
+from tiltrotor_sitl.telemetry import state_table
 
 #: top-level packages (and package modules) simulate must never load
-NOT_IMPORTED = ("pandas", "zenoh", "pymavlink", "dask", "distributed", "matplotlib", "foxglove",
+NOT_IMPORTED = ("pandas", "polars", "zenoh", "pymavlink", "dask", "distributed", "matplotlib", "foxglove",
                 "mcap", "orjson", "tqdm", "tiltrotor_sitl.mavlink", "tiltrotor_sitl.service",
                 "tiltrotor_sitl.sweep", "tiltrotor_sitl.flight.logic")
 
@@ -54,12 +55,19 @@ def test_simulate_imports_only_what_it_uses(tmp_path, which):
     assert "scipy.linalg" not in modules
 
 
-def test_the_tables_are_the_cores_table_bit_for_bit(tmp_path):
-    argv = ["simulate", "--duration", "3", "--log-rate", "200", "--out", str(tmp_path)]
+#: (duration s, log rate Hz): a short table (pyarrow writes its CSV) and one of more than
+#: state_table.POLARS_MIN_ROWS rows (polars writes it)
+TABLES = {"short": (3, 200), "long": (70, 1000)}
+
+
+@pytest.mark.parametrize("duration_s, rate_hz", TABLES.values(), ids=TABLES)
+def test_the_tables_are_the_cores_table_bit_for_bit(tmp_path, duration_s, rate_hz):
+    argv = ["simulate", "--duration", str(duration_s), "--log-rate", str(rate_hz), "--out", str(tmp_path)]
     res = subprocess.run([*CLI, *argv], cwd=ROOT, capture_output=True, text=True, timeout=300)
     assert res.returncode == 0, res.stderr
     config, reference, _ = build_run(build_parser("simulate").parse_args(argv))
-    core = Simulation(config, reference=reference).run(3_000_000, 5_000).table
+    core = Simulation(config, reference=reference).run(duration_s * 1_000_000, 1_000_000 // rate_hz).table
+    assert (core.shape[0] >= state_table.POLARS_MIN_ROWS) == (duration_s == TABLES["long"][0])
     parquet = pq.read_table(tmp_path / "state.parquet")
     assert parquet.column_names == list(layout.LOG_COLUMNS)
     assert np.array_equal(np.column_stack(list(parquet.to_pydict().values())), core, equal_nan=True)

@@ -3,8 +3,10 @@
 ``simulate`` runs the paper's scenario by default (docs/model.md §6): Gait 1, the circle
 of eqs. (5)-(7), start at the origin at rest with |varpi| = 300 rad/s, no ground,
 zero reference acceleration, for two laps (4 pi / 0.1 s).  It writes the state table
-(CSV and Parquet, both by pyarrow from one Arrow table; the CSV's numbers read back to the
-same float64) with one row per logged step and ends with a one-screen summary.
+(state.csv and state.parquet, from one Arrow table; the CSV's numbers read back to the same
+float64) with one row per logged step and ends with a one-screen summary.  A long table's CSV
+is written by polars, at a third of pyarrow's CPU per row; it writes integral values as 1.0
+where pyarrow writes 1 (telemetry/state_table.py).
 """
 
 from __future__ import annotations
@@ -169,8 +171,7 @@ def simulate_main(args: argparse.Namespace) -> int:
         state_table.write_csv(arrow, out / "state.csv")
         written.append(out / "state.csv")
     if not args.no_parquet:
-        import pyarrow.parquet as pq
-        pq.write_table(arrow, out / "state.parquet")
+        state_table.write_parquet(arrow, out / "state.parquet")
         written.append(out / "state.parquet")
     if args.mcap:
         from ..telemetry.log_mcap import write_table_mcap

@@ -113,7 +113,9 @@ class RunResult:
     """A batch run.  The table's last row is the instant the run ended: the requested end, or
     the failure (the state at which it was detected, never integrated past)."""
 
-    table: np.ndarray  # (rows, len(layout.LOG_COLUMNS))
+    #: (rows, len(layout.LOG_COLUMNS)), stored by column: ``table.T`` is one contiguous array per
+    #: column (``table[:, i]`` is column i without a copy)
+    table: np.ndarray
     exit_reason: ExitReason
     t_end_us: int
     saturated_steps: int
@@ -270,28 +272,38 @@ class Simulation:
             progress: Callable[[int], None] | None = None, chunk_us: int = 1_000_000) -> RunResult:
         """Run to ``until_us`` (or a failure), logging a row every ``log_interval_us``.
 
-        The kernel runs ``chunk_us`` at a time so that ``progress(t_us)`` can be called."""
+        The kernel runs ``chunk_us`` at a time so that ``progress(t_us)`` can be called.  It
+        writes each chunk's rows into a small scratch block (it stays in cache), and the block
+        goes into the table column by column: the table is stored one contiguous array per
+        column, as Arrow, Parquet and the metrics read it, so nothing transposes or copies the
+        whole table afterwards (200 laps: 1.26 M rows, 0.4 GB; README "The paper's simulation")."""
         if log_interval_us <= 0 or log_interval_us % self.dt_us:
             raise ValueError(f"log interval {log_interval_us} us must be a positive multiple of the step {self.dt_us} us")
-        n_rows = (until_us - self.t_us) // log_interval_us + 2
-        table = np.empty((max(n_rows, 1), layout.N_LOG))
+        capacity = max((until_us - self.t_us) // log_interval_us + 2, 1)
+        columns = np.empty((layout.N_LOG, capacity))
+        block = np.empty((min(capacity, chunk_us // log_interval_us + 2), layout.N_LOG))
         rows = 0
         while self.t_us < until_us and not self.exit_reason.failed:
             n = min(chunk_us, until_us - self.t_us) // self.dt_us
             if n <= 0:
                 break
-            rows += self._run_kernel(n, table[rows:], log_interval_us)
+            k = self._run_kernel(n, block[:capacity - rows], log_interval_us)
+            columns[:, rows:rows + k] = block[:k].T
+            rows += k
             if progress is not None:
                 progress(self.t_us)
         # the final instant gets its row too, with the diagnostics of the last step; a failed
         # run's last row is the state at which the failure was detected, off the log grid
         final = self.exit_reason.failed or self.t_us % log_interval_us == 0
-        if final and rows < table.shape[0] and (rows == 0 or table[rows - 1, 0] < self.t_us * 1e-6):
-            backend.write_log_row(table[rows], self.t_us * 1e-6, self.X, self.D)
+        if final and rows < capacity and (rows == 0 or columns[0, rows - 1] < self.t_us * 1e-6):
+            backend.write_log_row(block[0], self.t_us * 1e-6, self.X, self.D)
+            columns[:, rows] = block[0]
             rows += 1
         if self.exit_reason == ExitReason.RUNNING:
             self.exit_reason = ExitReason.COMPLETED
-        return RunResult(table[:rows].copy(), self.exit_reason, self.t_us, int(self.C[layout.C_SAT_STEPS]),
+        # a run that failed early leaves most of the table unused: give that memory back
+        table = (columns[:, :rows] if 2 * rows >= capacity else columns[:, :rows].copy()).T
+        return RunResult(table, self.exit_reason, self.t_us, int(self.C[layout.C_SAT_STEPS]),
                          int(self.C[layout.C_CLAMP_STEPS]), self.gait_check, self.first_saturation_us,
                          self.t_us if self.exit_reason is ExitReason.LOST_CONTROL else None, self.failure_detail)
 
