@@ -116,7 +116,7 @@ def build_run(args: argparse.Namespace):
 
 def simulate_main(args: argparse.Namespace) -> int:
     from ..core import layout
-    from ..analysis.metrics import tracking_summary
+    from ..analysis.tracking import tracking_summary
     from ..core.sim import Simulation
     from ..telemetry import state_table
 
