@@ -145,3 +145,25 @@ def test_attitude_stays_orthonormal_over_a_long_run():
     assert np.linalg.norm(q) == pytest.approx(1.0, abs=1e-12)
     r = frames.quat_to_matrix(q)
     np.testing.assert_allclose(r @ r.T, np.eye(3), atol=1e-12)
+
+
+def test_the_batch_table_does_not_depend_on_how_the_run_is_cut():
+    """run() hands the kernel stretches of RUN_BLOCK_ROWS rows, or 1 s with a progress callback:
+    the table is the same to the bit, and stored one contiguous array per column."""
+    ticks = []
+    tables = [Simulation(CFG).run(30_000_000, 10_000).table,
+              Simulation(CFG).run(30_000_000, 10_000, progress=ticks.append).table,
+              Simulation(CFG).run(30_000_000, 10_000, chunk_us=7_000).table]
+    assert ticks[:2] == [1_000_000, 2_000_000] and ticks[-1] == 30_000_000
+    assert tables[0].shape == (3001, kernel.N_LOG) and tables[0].strides[0] == tables[0].itemsize  # by column
+    for t in tables[1:]:
+        assert t.tobytes() == tables[0].tobytes()
+
+
+def test_a_failed_batch_run_keeps_only_its_rows():
+    """A run that fails early gives back the memory it had set aside for the rest."""
+    result = Simulation(dataclasses.replace(CFG, gait="gait2")).run(3_600_000_000, 10_000)
+    assert result.exit_reason is ExitReason.LOST_CONTROL
+    cols = result.table.T
+    assert cols.base is None or cols.base.size == cols.size  # 360,002 rows were reserved
+    assert result.table[-1, 0] == result.t_end_us * 1e-6  # its last row: the failure instant

@@ -47,6 +47,9 @@ for _x, _n, _group in ((layout.X_P, 3, "position_enu_m"), (layout.X_V, 3, "veloc
 _POS, _VEL, _QUAT, _RATES, _FORCE = (slice(*_G[g]) for g in (
     "position_enu_m", "velocity_enu_m_s", "quat_enu_flu", "omega_flu_rad_s", "specific_force_flu_m_s2"))
 _Z = layout.ROW_P + 2
+#: Simulation.run's scratch block without a progress callback: 1024 rows of N_LOG float64 (320 kB)
+#: stay in a core's 512 kB L2 between the kernel writing them and the table taking them
+RUN_BLOCK_ROWS = 1024
 
 _EXIT_BY_CODE = {
     layout.EXIT_RUNNING: ExitReason.RUNNING,
@@ -272,13 +275,16 @@ class Simulation:
             progress: Callable[[int], None] | None = None, chunk_us: int = 1_000_000) -> RunResult:
         """Run to ``until_us`` (or a failure), logging a row every ``log_interval_us``.
 
-        The kernel runs ``chunk_us`` at a time so that ``progress(t_us)`` can be called.  It
-        writes each chunk's rows into a small scratch block (it stays in cache), and the block
+        The kernel runs ``chunk_us`` at a time so that ``progress(t_us)`` can be called (without
+        ``progress``, stretches of RUN_BLOCK_ROWS rows: each call costs ~9 us of glue).  It
+        writes each stretch's rows into a small scratch block (it stays in cache), and the block
         goes into the table column by column: the table is stored one contiguous array per
         column, as Arrow, Parquet and the metrics read it, so nothing transposes or copies the
         whole table afterwards (200 laps: 1.26 M rows, 0.4 GB; README "The paper's simulation")."""
         if log_interval_us <= 0 or log_interval_us % self.dt_us:
             raise ValueError(f"log interval {log_interval_us} us must be a positive multiple of the step {self.dt_us} us")
+        if progress is None:
+            chunk_us = max(chunk_us, RUN_BLOCK_ROWS * log_interval_us)
         capacity = max((until_us - self.t_us) // log_interval_us + 2, 1)
         columns = np.empty((layout.N_LOG, capacity))
         block = np.empty((min(capacity, chunk_us // log_interval_us + 2), layout.N_LOG))
