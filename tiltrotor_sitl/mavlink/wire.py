@@ -28,10 +28,18 @@ from fastcrc.crc16 import mcrf4xx
 from pymavlink.dialects.v20 import common as mav
 
 _HDR9 = struct.Struct("<BBBBBBHB")  # len, incompat, compat, seq, sysid, compid, msgid lo16, msgid hi8 (after 0xFD)
+_HEAD = struct.Struct("<BBBBB5s")  # magic, len, incompat, compat, seq, then sysid, compid, msgid (per framer)
 _CRC = struct.Struct("<H")
 _EXTRA = [bytes((i,)) for i in range(256)]
 MAGIC_V2 = 0xFD
 INCOMPAT_SIGNED = 0x01
+#: The CRC-16/MCRF4XX state from which the magic byte leads to the CRC's initial state 0xFFFF.
+#: MAVLink's checksum leaves the magic byte out; started here, one fastcrc call runs over the
+#: frame as built, magic byte first (no sliced or separate body: one bytes object fewer per
+#: frame).  Found with fastcrc by a search of the 65536 states; checked at import.
+_CRC_FROM_MAGIC = 0x3085
+if mcrf4xx(bytes((MAGIC_V2,)), _CRC_FROM_MAGIC) != 0xFFFF:
+    raise ImportError("wire._CRC_FROM_MAGIC does not lead the magic byte to 0xFFFF")
 #: msgid -> CRC_EXTRA, from the dialect
 _CRC_EXTRA = {msgid: cls.crc_extra for msgid, cls in mav.mavlink_map.items()}
 
@@ -117,18 +125,19 @@ class Framer:
         seq = self.seq
         tails = self._tails
         append = out.append
+        head, crc, magic, crc_from_magic = _HEAD.pack, _CRC.pack, MAGIC_V2, _CRC_FROM_MAGIC
         try:
             for msgid in msgids:
-                # after len, incompat, compat, seq: the 5 header bytes that are the same for
-                # every frame of a message id on this framer (sysid, compid, msgid)
+                # the 5 header bytes that are the same for every frame of a message id on this
+                # framer (sysid, compid, msgid)
                 tail = tails.get(msgid)
                 if tail is None:
                     tail = tails[msgid] = _HDR9.pack(0, 0, 0, 0, self.system_id, self.component_id,
                                                      msgid & 0xFFFF, msgid >> 16)[4:]
                 extra = _EXTRA[crc_extra[msgid]]
                 for payload in payloads[msgid]:
-                    body = bytes((len(payload), flags, 0, seq)) + tail + payload
-                    frame = b"\xfd" + body + _CRC.pack(mcrf4xx(extra, mcrf4xx(body)))
+                    frame = head(magic, len(payload), flags, 0, seq, tail) + payload
+                    frame += crc(mcrf4xx(extra, mcrf4xx(frame, crc_from_magic)))
                     seq = (seq + 1) & 0xFF
                     append(frame if sign is None else frame + sign(frame))
         finally:  # the numbers of the frames made stay used, whatever raised
