@@ -152,6 +152,9 @@ class Simulation:
         self._sensor_rows = np.empty((0, layout.N_LOG))
         self._wrench = np.empty((3, 4))  # scratch for kernel.body_wrench
         self._wrench_x = np.zeros(layout.N_X)
+        #: (w, f_out, tau_out): body_wrench's arguments, views of _wrench made once (a view is
+        #: a new object each time it is sliced; the IMU samples a logged row every other iteration)
+        self._wrench_args = (self._wrench[2], self._wrench[0, :3], self._wrench[1, :3])
         self._set_gait(gait or resolve_gait(self.config.gait))
         self.reference: Reference = reference or CircleReference()
         self._R = reference_array(self.reference)
@@ -345,10 +348,10 @@ class Simulation:
         if not on_ground:
             X = self._wrench_x
             X[:] = row[_ROW_TO_X]
-            w = self._wrench
-            backend.body_wrench(X, self._P, w[2], w[0, :3], w[1, :3])
+            w, f_out, tau_out = self._wrench_args
+            backend.body_wrench(X, self._P, w, f_out, tau_out)
             m = self._P[layout.P_M]
-            fx, fy, fz = w[0, :3].tolist()
+            fx, fy, fz = f_out.tolist()
             f = (fx / m, fy / m, fz / m)
         return Truth(t_us, tuple(v[_POS]), tuple(v[_VEL]), tuple(v[_QUAT]), tuple(v[_RATES]), f, on_ground)
 

@@ -312,28 +312,39 @@ class FlightLogic(ReferenceMixin, ManeuversMixin, ArmingMixin, OffboardMixin, Fa
 
     # ---------------------------------------------------------------- the clock
     def next_deadline(self, t_us: int) -> int | None:
-        """The next simulation time at which the logic must run (a piece starts, a timer ends)."""
-        cands = []
+        """The next simulation time at which the logic must run (a piece starts, a timer ends).
+
+        The earliest candidate after ``t_us``, kept as a running minimum (no lists: the
+        service asks once per loop iteration, issue 14)."""
+        best = None
         plan = self._plan
         if plan is not None:
-            if plan.next_index < len(plan.pieces):
-                cands.append(plan.pieces[plan.next_index].t_us)
-            elif plan.t_end_us > t_us:
-                cands.append(plan.t_end_us)
+            c = plan.pieces[plan.next_index].t_us if plan.next_index < len(plan.pieces) else plan.t_end_us
+            if c > t_us:
+                best = c
         if self.mode is M.OFFBOARD and self.armed and self._last_setpoint_us is not None:
-            cands.append(self._last_setpoint_us + int(self.params.offboard_loss_timeout_s * 1e6))
-        if self._failsafe_action_at_us is not None:
-            cands.append(self._failsafe_action_at_us)
-        manual_loss_us = self.manual_loss_deadline_us()
-        if manual_loss_us is not None:
-            cands.append(manual_loss_us)
+            c = self._last_setpoint_us + int(self.params.offboard_loss_timeout_s * 1e6)
+            if c > t_us and (best is None or c < best):
+                best = c
+        c = self._failsafe_action_at_us
+        if c is not None and c > t_us and (best is None or c < best):
+            best = c
+        c = self.manual_loss_deadline_us()
+        if c is not None and c > t_us and (best is None or c < best):
+            best = c
         if self.mission.state is MissionState.WAIT and self.mode is M.AUTO_MISSION:
-            cands.append(self.mission.wait_until_us)
-        disarm_us = self.land_detector.disarm_deadline_us(self.params)
-        if self.armed and disarm_us is not None:
-            cands.append(disarm_us)
-        cands = [c for c in cands if c > t_us]
-        return min(cands) if cands else None
+            c = self.mission.wait_until_us
+            if c > t_us and (best is None or c < best):
+                best = c
+        if self.armed:
+            c = self.land_detector.disarm_deadline_us(self.params)
+            if c is not None and c > t_us and (best is None or c < best):
+                best = c
+        return best
+
+    def has_output(self) -> bool:
+        """Whether :meth:`drain` has anything (the service drains after every iteration)."""
+        return bool(self._events or self._texts or self._reached)
 
     def tick(self, t_us: int, snap: Snapshot) -> None:
         """Run the logic at ``t_us`` with the state ``snap`` (the state at that time)."""

@@ -146,11 +146,20 @@ class MavlinkEndpoint(StreamRequests):
         PX4's defaults), as PX4's own mavlink loop sends what is due when it runs: a 30 Hz
         stream goes out at 40, 70, 100 ... ms (jitter below one grid step, the average
         rate exact) instead of costing the loop an extra stop (and a snapshot) per message."""
-        dues = [d for d in (ls.schedule.next_due_us() for ls in self.links) if d is not None]
-        if not dues:
+        nxt = grid = None
+        for ls in self.links:  # one pass, no lists: the loop asks once per iteration
+            sch = ls.schedule
+            d = sch.next_due_us()
+            if d is None:
+                continue
+            iv = sch.min_interval_us()
+            if nxt is None or d < nxt:
+                nxt = d
+            if grid is None or iv < grid:
+                grid = iv
+        if nxt is None:
             return None
-        grid = min((ls.schedule.min_interval_us() for ls in self.links if ls.schedule.streams), default=1)
-        return -(-min(dues) // grid) * grid
+        return -(-nxt // grid) * grid
 
     # ================================================================ output
     def _queue(self, ls: LinkState, msgid: int, payload: bytes) -> None:
@@ -187,6 +196,10 @@ class MavlinkEndpoint(StreamRequests):
                 ls.pending.extend(out)
                 ls.pending_size += sum(map(len, out))
             if not ls.pending or ls.pending_size < hold:
+                continue
+            if ls.pending_size <= MAX_DATAGRAM:  # all in one datagram (nearly always): no split
+                ls.link.send(b"".join(ls.pending))
+                ls.pending, ls.pending_size = [], 0
                 continue
             chunk: list[bytes] = []
             size = 0

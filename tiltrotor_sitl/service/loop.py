@@ -103,10 +103,10 @@ class Service:
     # ---------------------------------------------------------------- one step of the loop
     def _deadline(self, t: int, dt: int) -> int:
         v = self.vehicle
-        cands = [t + MAX_CHUNK_US]
+        deadline = t + MAX_CHUNK_US  # the earliest of the candidates (module doc), without a list
         d = self.endpoint.next_due_us()
-        if d is not None:
-            cands.append(d)
+        if d is not None and d < deadline:
+            deadline = d
         try:
             d = v.flight.next_deadline(t)
         except Exception as exc:  # a broken timer must not freeze the clock: the loop runs on without it
@@ -114,13 +114,13 @@ class Service:
             if not self._deadline_failed:
                 self._deadline_failed = True
                 v.report_exception("the flight logic's next deadline", exc)
-        if d is not None:
-            cands.append(d)
-        if self.recorder is not None and self.recorder.state is not None:
-            cands.append(self.recorder.state.next_us)
-        if self.duration_us is not None:
-            cands.append(self.duration_us)
-        deadline = min(cands)
+        if d is not None and d < deadline:
+            deadline = d
+        rec = self.recorder
+        if rec is not None and rec.state is not None and rec.state.next_us < deadline:
+            deadline = rec.state.next_us
+        if self.duration_us is not None and self.duration_us < deadline:
+            deadline = self.duration_us
         # round up to a whole step, at least one step ahead
         deadline = -(-deadline // dt) * dt
         return max(deadline, t + dt)
@@ -131,12 +131,13 @@ class Service:
         n = (target_us - sim.t_us) // sim.dt_us
         if n <= 0:
             return
-        events, v.events = v.events, []
-        for ev in events:  # one at a time: a refused event (a SetConfig the core refused) is the only one lost
-            try:
-                sim.apply((ev,))
-            except Exception as exc:
-                v.report_exception(f"applying {type(ev).__name__} (dropped; the vehicle keeps the old one)", exc)
+        if v.events:
+            events, v.events = v.events, []
+            for ev in events:  # one at a time: a refused event (a SetConfig the core refused) is the only one lost
+                try:
+                    sim.apply((ev,))
+                except Exception as exc:
+                    v.report_exception(f"applying {type(ev).__name__} (dropped; the vehicle keeps the old one)", exc)
         t0_us = sim.t_us
         try:
             snap = sim.advance(n)
@@ -170,15 +171,17 @@ class Service:
 
     def _drain_flight_unguarded(self) -> None:
         v = self.vehicle
-        events, texts, reached = v.flight.drain()
-        v.events.extend(events)
-        for sev, text in texts:
-            v.say(sev, text)
-        for seq in reached:
-            self.endpoint.mission_item_reached(seq)
-        key = (v.mission_seq, v.mission_total, v.mission_state, v.flight.mode == "AUTO.MISSION")
-        if key != self._mission_key or v.flight.mission_changed:
-            v.flight.mission_changed = False
+        fl = v.flight
+        if fl.has_output():  # most iterations have nothing to drain
+            events, texts, reached = fl.drain()
+            v.events.extend(events)
+            for sev, text in texts:
+                v.say(sev, text)
+            for seq in reached:
+                self.endpoint.mission_item_reached(seq)
+        key = (v.mission_seq, v.mission_total, v.mission_state, fl.mode == "AUTO.MISSION")
+        if key != self._mission_key or fl.mission_changed:
+            fl.mission_changed = False
             self._mission_key = key
             self.endpoint.mission_current_changed()
 

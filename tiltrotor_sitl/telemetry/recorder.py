@@ -196,12 +196,13 @@ class TlogWriter(_Writer):
             schedule = getattr(link, "schedule", None)
             if schedule is None or schedule.min_interval_us() < _FLOOR_INTERVAL_US:
                 frames = [f for f in frames if len(f) > 9 and self._keep(t_us, link, f)]
+        if not frames:
+            return
         self._buffered += len(frames)
         stamp = _STAMP.pack(self.epoch_us + t_us)
         buf = self._buf
-        for f in frames:
-            buf += stamp
-            buf += f
+        buf += stamp  # every frame after its stamp: stamp f1 stamp f2 ... in one join
+        buf += stamp.join(frames)
         self.frames += len(frames)
         if len(buf) > 1 << 20:
             self.flush()
