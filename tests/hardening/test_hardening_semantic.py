@@ -323,7 +323,7 @@ def test_mission_uploads_that_stop_halfway_or_arrive_out_of_order(svc):
     ack, answered = upload(c, items + [items[0]], expect=None, stop_after=2)
     assert answered == 2
     assert ack.type == M.MAV_MISSION_OPERATION_CANCELLED, ack
-    # bounded: the vehicle re-requests MAX_RETRIES times RETRY_S apart in wall time (about 3 s);
+    # bounded: the vehicle re-requests every RETRY_S and gives up after PROTOCOL_TIMEOUT_S of silence (5 s);
     # the bound leaves a loaded machine room
     assert time.time() - t0 < 60
     assert _mission_count(c) == 4

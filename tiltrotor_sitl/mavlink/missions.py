@@ -17,6 +17,12 @@ GF_MAX_HOR_DIST / GF_MAX_VER_DIST (0 = off).  A refused upload keeps the previou
 Retries are counted in *wall* time: they wait for the client process, which runs in wall
 time; at ``--speedup max`` a simulation-time timeout would expire before any client could
 answer.  (Everything the vehicle itself enforces, e.g. COM_OF_LOSS_T, is in simulation time.)
+The timing is PX4's (``mavlink_mission.h``: MAVLINK_MISSION_RETRY_TIMEOUT_DEFAULT 250 ms,
+MAVLINK_MISSION_PROTOCOL_TIMEOUT_DEFAULT 5 s): the item still missing is asked for again every
+:data:`RETRY_S`, and the upload is cancelled (MISSION_ACK OPERATION_CANCELLED and a STATUSTEXT)
+once :data:`PROTOCOL_TIMEOUT_S` pass with nothing received.  As in PX4, a repeat of the item
+just stored (the answer to a request sent again while the first answer was on its way) is
+ignored, so a slow client's duplicates do not breed more requests.
 """
 
 from __future__ import annotations
@@ -37,8 +43,10 @@ from .fence_items import MissionError, resolve_fence, resolve_rally
 NAV_FRAMES = (mav.MAV_FRAME_GLOBAL, mav.MAV_FRAME_GLOBAL_INT, mav.MAV_FRAME_GLOBAL_RELATIVE_ALT,
               mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)
 RELATIVE_FRAMES = (mav.MAV_FRAME_GLOBAL_RELATIVE_ALT, mav.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT)
-RETRY_S = 0.5
-MAX_RETRIES = 5
+#: wall seconds between requests for the item still missing (PX4: 250 ms)
+RETRY_S = 0.25
+#: wall seconds with nothing received before an upload is cancelled (PX4: 5 s)
+PROTOCOL_TIMEOUT_S = 5.0
 #: the most mission items one upload may hold (a resource bound: an upload is kept in memory
 #: and a mission is flown item by item).  PX4 stores up to ~2000 on a NuttX board and fewer
 #: on small ones; 1000 covers any hand-made or QGC SimpleItem mission, and a larger
@@ -273,7 +281,7 @@ class MissionProtocol:
             self._ack(link, src, mav.MAV_MISSION_NO_SPACE, mtype)
             return
         self._done = None
-        self._upload = {"link": link, "src": src, "count": count, "items": [], "wall": wall_s, "retries": 0,
+        self._upload = {"link": link, "src": src, "count": count, "items": [], "heard": wall_s, "asked": wall_s,
                         "type": mtype}
         self._request(0)
 
@@ -300,13 +308,17 @@ class MissionProtocol:
             self._ack(link, src, mav.MAV_MISSION_OPERATION_CANCELLED if u is None else mav.MAV_MISSION_DENIED, mtype)
             return
         expected = len(u["items"])
+        u["heard"] = wall_s
+        if msg.seq == expected - 1:
+            return  # a repeat of the item just stored (module doc): the next one is already asked for
         if msg.seq != expected:
             self._request(expected)  # out of sequence: ask again for the one we need
+            u["asked"] = wall_s
             return
         u["items"].append(RawItem.from_msg(msg))
-        u["wall"], u["retries"] = wall_s, 0
         if len(u["items"]) < u["count"]:
             self._request(len(u["items"]))
+            u["asked"] = wall_s
             return
         self._upload = None
         v = self.ep.vehicle
@@ -330,15 +342,16 @@ class MissionProtocol:
     # ---------------------------------------------------------------- retries (wall time, see module doc)
     def tick(self, wall_s: float) -> None:
         u = self._upload
-        if u is None or wall_s - u["wall"] < RETRY_S:
+        if u is None:
             return
-        if u["retries"] >= MAX_RETRIES:
+        if wall_s - u["heard"] >= PROTOCOL_TIMEOUT_S:
             self._upload = None
             self._ack(u["link"], u["src"], mav.MAV_MISSION_OPERATION_CANCELLED, u["type"])
             self.ep.vehicle.say(Severity.WARNING, f"{NOUN[u['type']]} upload timed out")
             return
-        u["retries"] += 1
-        u["wall"] = wall_s
+        if wall_s - u["asked"] < RETRY_S:
+            return
+        u["asked"] = wall_s
         self._request(len(u["items"]))
 
 
