@@ -12,13 +12,22 @@ command or an unknown one builds the whole parser, so the usage lists every comm
 
 from __future__ import annotations
 
-import argparse
-import importlib
 import os
-import signal
-import sys
 
-from ..errors import CliError
+# One BLAS thread per process, unless the user says otherwise, set before anything imports numpy.
+# The package's linear algebra is on 3x3 to 8x8 matrices (the gait check, the decoupler), where
+# OpenBLAS's worker threads only spin: with numpy 2.4 they were ~25 % of `simulate`'s start-up
+# CPU (0.43 against 0.25 s user time, `/usr/bin/time`). The parallelism is processes: a sweep's
+# Dask workers inherit this, which is what Dask's nanny sets for its own workers.
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import argparse  # noqa: E402
+import importlib  # noqa: E402
+import signal  # noqa: E402
+import sys  # noqa: E402
+
+from ..errors import CliError  # noqa: E402
 
 #: each command -> the module that registers it, in the order ``--help`` lists them
 #: (tests/unit/test_cli_dispatch.py holds this table to what the modules register)
