@@ -68,8 +68,8 @@ def test_a_resumed_log_already_at_the_cap_is_refused_before_recording(tmp_path):
     rec.close("complete")
     size = log_bytes_on_disk(out)
     before = out.read_bytes()
-    args = _args(tmp_path, "--tlog", str(out), "--out", str(out), "--resume", "--max-mb", f"{size / 2 / (1 << 20):.6f}")
-    args.tlog = None  # the check under test comes before the source is opened
+    # no source given: the refusal comes before any source is opened
+    args = _args(tmp_path, "--out", str(out), "--resume", "--max-mb", f"{size / 2 / (1 << 20):.6f}")
     with pytest.raises(CliError, match=r"already hold .* at or over --max-mb"):
         log_main(args)
     assert out.read_bytes() == before

@@ -167,8 +167,9 @@ def log_main(args: argparse.Namespace) -> int:
     if args.tlog and not Path(args.tlog).is_file():
         raise CliError(f"--tlog {args.tlog}: no such file")
     out, fmt = check_output(args)
-    if args.resume and log_bytes_on_disk(out) >= args.max_mb * (1 << 20):
-        raise CliError(f"--out {out}: it and its sidecars already hold {log_bytes_on_disk(out):,} bytes, "
+    held = log_bytes_on_disk(out) if args.resume else 0
+    if held >= args.max_mb * (1 << 20):
+        raise CliError(f"--out {out}: it and its sidecars already hold {held:,} bytes, "
                        f"at or over --max-mb {args.max_mb:g}: raise --max-mb or choose a new path")
     source = (f"tlog:{args.tlog}" if args.tlog else f"mavlink:{args.mavlink}" if args.mavlink else
               f"zenoh:{','.join(args.zenoh_connect) or (args.zenoh_config or DEFAULT_CONNECT)}"
