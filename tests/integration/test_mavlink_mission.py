@@ -14,7 +14,21 @@ from pymavlink.dialects.v20 import common as M  # noqa: E402  (the dialect the s
 HOME = (47.397742, 8.545594, 488.0)
 
 
-SERVICE = dict(speedup=40)  # the module's service (conftest ``svc``)
+# The module's service (conftest ``svc``) streams only what these tests read. The API profile at
+# --speedup 40 is ~23 000 messages a wall second, more than this Python client parses beside two
+# busy processes: its backlog grew past the 5 s the tests give a MISSION_ACK, and past the
+# vehicle's own 5 s upload time-out ("Fence upload timed out").
+SERVICE = dict(speedup=40, profile="minimal")
+#: what the tests read, at the API profile's rates (the rest of the minimal profile: HEARTBEAT 1 Hz)
+STREAMS_HZ = {M.MAVLINK_MSG_ID_LOCAL_POSITION_NED: 30.0, M.MAVLINK_MSG_ID_MISSION_CURRENT: 1.0}
+
+
+@pytest.fixture(autouse=True)
+def _streams(request):
+    if "svc" in request.fixturenames:
+        c = request.getfixturevalue("svc").client
+        for msgid, hz in STREAMS_HZ.items():
+            c.set_interval(msgid, hz)
 
 
 def test_mission_upload_download_fly_and_every_item_reached(svc):
